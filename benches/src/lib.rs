@@ -1,0 +1,1 @@
+//! Workspace-level benchmarks; the code is under `benches/`.

@@ -1,0 +1,18 @@
+//! The MPC shared controller for the IGT C-arm, `no_std` and allocation-free.
+//!
+//! This crate holds everything that runs in the real-time loop:
+//! - [`robot`]: the robot model (kinematic structure, collision spheres,
+//!   limits), fixed-size;
+//! - [`kinematics`]: end-effector pose, sphere centres and their Jacobians;
+//! - [`esdf`]: a borrowed view of a precomputed signed distance table with
+//!   trilinear interpolation and analytic gradients.
+//!
+//! It never allocates and never needs `std`; tests run on the host.
+#![no_std]
+
+pub mod esdf;
+pub mod kinematics;
+pub mod robot;
+
+pub use esdf::{EsdfError, EsdfHeader, EsdfView};
+pub use robot::{CollisionSphere, JointLimits, Link, MAX_SPHERES, NUM_JOINTS, RobotError, RobotModel};

@@ -1,0 +1,2 @@
+//! The `tuner` command-line program.
+fn main() {}
