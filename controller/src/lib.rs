@@ -11,6 +11,8 @@
 #![no_std]
 
 pub mod esdf;
+pub mod mpc;
+pub mod qp;
 pub mod kinematics;
 pub mod robot;
 

@@ -1,0 +1,1 @@
+//! MPC formulation and SQP solver (in progress).

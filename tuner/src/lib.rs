@@ -1,0 +1,6 @@
+//! The offline tuner: ESDF tooling and the clarabel reference solver.
+//!
+//! Movements, rollouts, metrics and Bayesian optimization arrive with the
+//! tuner issue.
+
+pub mod reference;

@@ -1,0 +1,1 @@
+//! Reference solvers built on clarabel, used to cross-check the controller.
