@@ -223,9 +223,10 @@ pub fn parse_header(bytes: &[u8]) -> Result<EsdfHeader, EsdfError> {
     if header.dims.contains(&0) {
         return Err(EsdfError::BadDimensions);
     }
-    if !header.origin.iter().all(|o| o.is_finite())
-        || !(header.voxel_size.is_finite() && header.voxel_size > 0.0)
-    {
+    let geometry_ok = header.origin.iter().all(|o| o.is_finite())
+        && header.voxel_size.is_finite()
+        && header.voxel_size > 0.0;
+    if !geometry_ok {
         return Err(EsdfError::BadGeometry);
     }
     let needed = header.file_len().ok_or(EsdfError::BadDimensions)?;
