@@ -1,0 +1,1120 @@
+//! The condensed NLP of paper eqs. 1-6: evaluation of cost and constraints
+//! along the predicted trajectory, the exact gradient, the convexified
+//! Gauss-Newton Hessian and the linearized constraint rows.
+//!
+//! Everything here works on the decision vector `u = (u_0, …, u_{N_c-1})`
+//! and writes into a [`QpSink`], so it can be checked without a QP solver.
+//!
+//! Indices: `k` is a stage, `j`, `l` are input blocks (3 variables each). The
+//! state `q_k = q_0 + Ts·Σ_j c(k, j)·u_j` with the hold count
+//! `c(k, j) = [j < k]` for `j < N_c − 1` and `max(0, k − N_c + 1)` for the last
+//! input, which is held from stage `N_c − 1` on.
+
+// Loops over the three joints or components index several arrays at once;
+// an index reads better there than zipped iterators.
+#![allow(clippy::needless_range_loop)]
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+use crate::esdf::EsdfView;
+use crate::kinematics::{LinkFrames, sphere_centre};
+use crate::robot::RobotModel;
+
+use super::params::MpcParams;
+
+/// Everything about one solve that does not change between SQP iterations.
+pub(crate) struct Setup<'a> {
+    pub robot: &'a RobotModel,
+    pub esdf: &'a EsdfView<'a>,
+    pub np: usize,
+    pub nc: usize,
+    pub ts: f64,
+    /// α·Q_i, the tracking weight per end-effector component.
+    pub tracking_weights: [f64; 3],
+    /// 1 − α.
+    pub barrier_weight: f64,
+    pub barrier_scale: f64,
+    pub barrier_steepness: f64,
+    pub q0: Vector3<f64>,
+    pub reference: Vector3<f64>,
+    /// The last applied command as given; used by the jerk rows.
+    pub previous: Vector3<f64>,
+    /// The last applied command clamped into the velocity box; used by the
+    /// hard acceleration constraint so that the hard set is never empty.
+    pub previous_in_box: Vector3<f64>,
+    pub before_previous: Vector3<f64>,
+    /// L1 weight ρ of every soft row.
+    pub soft_penalty: f64,
+    /// Levenberg-Marquardt term added to the Hessian diagonal.
+    pub regularization: f64,
+    pub velocity_max: Vector3<f64>,
+    /// a_max·Ts: the largest velocity change per step.
+    pub acceleration_step: Vector3<f64>,
+    /// j_max·Ts²: the largest second difference of velocity per step.
+    pub jerk_step: Vector3<f64>,
+}
+
+impl<'a> Setup<'a> {
+    /// Collects the data of one solve. Inputs must have been validated.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        robot: &'a RobotModel,
+        esdf: &'a EsdfView<'a>,
+        params: &MpcParams,
+        q0: [f64; 3],
+        reference: [f64; 3],
+        previous: [f64; 3],
+        before_previous: [f64; 3],
+        soft_penalty: f64,
+        regularization: f64,
+    ) -> Self {
+        let ts = robot.sample_time;
+        let limits = &robot.limits;
+        let velocity_max = Vector3::from(limits.velocity_max);
+        let previous = Vector3::from(previous);
+        let previous_in_box = previous.zip_map(&velocity_max, |p, v| clamp(p, -v, v));
+        let alpha = params.blending;
+        Setup {
+            robot,
+            esdf,
+            np: params.prediction_horizon,
+            nc: params.control_horizon,
+            ts,
+            tracking_weights: params.tracking_weights.map(|w| alpha * w),
+            barrier_weight: 1.0 - alpha,
+            barrier_scale: params.barrier_scale,
+            barrier_steepness: params.barrier_steepness,
+            q0: Vector3::from(q0),
+            reference: Vector3::from(reference),
+            previous,
+            previous_in_box,
+            before_previous: Vector3::from(before_previous),
+            soft_penalty,
+            regularization,
+            velocity_max,
+            acceleration_step: Vector3::from(limits.acceleration_max) * ts,
+            jerk_step: Vector3::from(limits.jerk_max) * (ts * ts),
+        }
+    }
+
+    /// Number of decision variables, 3·N_c.
+    pub fn variables(&self) -> usize {
+        3 * self.nc
+    }
+
+    /// Number of QP rows: positions 3·N_p, accelerations 3·(N_c − 1) (the
+    /// first step is a variable bound), jerks 3·N_c, end-effector 3·N_c.
+    pub fn rows(&self) -> usize {
+        3 * self.np + 9 * self.nc - 3
+    }
+
+    fn acceleration_rows_start(&self) -> usize {
+        3 * self.np
+    }
+
+    fn jerk_rows_start(&self) -> usize {
+        3 * self.np + 3 * (self.nc - 1)
+    }
+
+    fn ee_rows_start(&self) -> usize {
+        3 * self.np + 6 * self.nc - 3
+    }
+
+    /// Hold count `c(k, j)`: how often input `j` enters `q_k`.
+    pub fn hold_count(&self, k: usize, j: usize) -> f64 {
+        if j + 1 < self.nc {
+            if j < k { 1.0 } else { 0.0 }
+        } else {
+            (k + 1).saturating_sub(self.nc) as f64
+        }
+    }
+
+    /// Velocity bounds of input block `j`: the box, intersected for `u_0`
+    /// with the acceleration step from the (clamped) previous command.
+    pub fn input_bounds(&self, j: usize) -> (Vector3<f64>, Vector3<f64>) {
+        let mut lo = -self.velocity_max;
+        let mut hi = self.velocity_max;
+        if j == 0 {
+            lo = lo.sup(&(self.previous_in_box - self.acceleration_step));
+            hi = hi.inf(&(self.previous_in_box + self.acceleration_step));
+        }
+        (lo, hi)
+    }
+
+    /// Moves `u` onto the hard constraint set (velocity box and acceleration
+    /// steps) by clamping each input into the interval its predecessor
+    /// allows. The interval always contains the predecessor, which is inside
+    /// the box, so it is never empty. A feasible `u` is unchanged.
+    pub fn project_hard(&self, u: &mut [[f64; 3]]) {
+        let mut before = self.previous_in_box;
+        for (j, uj) in u.iter_mut().take(self.nc).enumerate() {
+            for i in 0..3 {
+                let (lo, hi) = if j == 0 {
+                    let (lo, hi) = self.input_bounds(0);
+                    (lo[i], hi[i])
+                } else {
+                    (
+                        f64::max(-self.velocity_max[i], before[i] - self.acceleration_step[i]),
+                        f64::min(self.velocity_max[i], before[i] + self.acceleration_step[i]),
+                    )
+                };
+                // NaN compares false everywhere: send it to the interval's middle.
+                uj[i] = if uj[i].is_nan() {
+                    0.5 * (lo + hi)
+                } else {
+                    clamp(uj[i], lo, hi)
+                };
+            }
+            before = Vector3::from(*uj);
+        }
+    }
+}
+
+/// `x` limited to `[lo, hi]`; `lo ≤ hi` is the caller's invariant.
+pub(crate) fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
+    f64::min(f64::max(x, lo), hi)
+}
+
+/// The sigmoid barrier `c1 / (1 + exp(c2·(sd − c3)))` and its first and
+/// second derivative in `sd`. Written with `exp` of a non-positive argument
+/// only, so that no intermediate overflows for any finite `sd`.
+pub(crate) fn sigmoid_barrier(sd: f64, c1: f64, c2: f64, c3: f64) -> (f64, f64, f64) {
+    let z = c2 * (sd - c3);
+    // p = 1 / (1 + e^z) and 1 − p, each from e^{-|z|} ∈ (0, 1].
+    let e = libm::exp(-libm::fabs(z));
+    let (p, one_minus_p) = if z > 0.0 {
+        (e / (1.0 + e), 1.0 / (1.0 + e))
+    } else {
+        (1.0 / (1.0 + e), e / (1.0 + e))
+    };
+    let spread = p * one_minus_p;
+    (
+        c1 * p,
+        -c1 * c2 * spread,
+        c1 * c2 * c2 * spread * (one_minus_p - p),
+    )
+}
+
+/// Counter-clockwise quarter turn.
+fn perp(v: Vector2<f64>) -> Vector2<f64> {
+    Vector2::new(-v.y, v.x)
+}
+
+/// End-effector Jacobian `J_e(q)` from the link frames.
+pub(crate) fn ee_jacobian(robot: &RobotModel, frames: &LinkFrames) -> Matrix3<f64> {
+    let p = frames.point(2, robot.c_arm_reach, 0.0);
+    let to_arm = perp(p - frames.origins[1]);
+    let to_c_arm = perp(p - frames.origins[2]);
+    let rail = frames.headings[0];
+    Matrix3::new(
+        rail.x, to_arm.x, to_c_arm.x, //
+        rail.y, to_arm.y, to_c_arm.y, //
+        0.0, 1.0, 1.0,
+    )
+}
+
+/// `∂(J_e(q)·v)/∂q` for a fixed joint velocity `v`.
+///
+/// With `a = p − o_arm` and `b = p − o_carm` the planar part of `J_e·v` is
+/// `e_rail·v1 + perp(a)·v2 + perp(b)·v3`; turning `q2` rotates `a` and `b`,
+/// turning `q3` rotates only `b` (so `∂a/∂q3 = perp(b)`), and `q1` translates
+/// everything. With `perp∘perp = −1` that gives the columns below; the θ row
+/// of `J_e` is constant.
+pub(crate) fn ee_jacobian_rate(
+    robot: &RobotModel,
+    frames: &LinkFrames,
+    v: &Vector3<f64>,
+) -> Matrix3<f64> {
+    let p = frames.point(2, robot.c_arm_reach, 0.0);
+    let a = p - frames.origins[1];
+    let b = p - frames.origins[2];
+    let column2 = -(a * v.y + b * v.z);
+    let column3 = -b * (v.y + v.z);
+    Matrix3::new(
+        0.0, column2.x, column3.x, //
+        0.0, column2.y, column3.y, //
+        0.0, 0.0, 0.0,
+    )
+}
+
+/// Per-stage data of one evaluation, sized by the capacity `N`.
+pub(crate) struct Stages<const N: usize> {
+    /// `J_e(q_k)` for `k < N_c`.
+    ee_jacobian: [Matrix3<f64>; N],
+    /// `Ts·∂(J_e(q)·u_k)/∂q` at `q_k`, for `k < N_c`: the sensitivity of
+    /// stage `k`'s end-effector velocity to every earlier input.
+    ee_jacobian_rate: [Matrix3<f64>; N],
+    /// `J_e(q_k)·u_k` for `k < N_c`.
+    ee_velocity: [Vector3<f64>; N],
+    /// `Σ_m B'_m·∇_q sd_m` at `q_k`, index `k − 1` for `k = 1..N_p`.
+    barrier_gradient: [Vector3<f64>; N],
+    /// `Σ_m max(B''_m, 0)·∇_q sd_m ∇_q sd_mᵀ` at `q_k`, index `k − 1`.
+    barrier_curvature: [Matrix3<f64>; N],
+}
+
+impl<const N: usize> Stages<N> {
+    pub const fn new() -> Self {
+        Stages {
+            ee_jacobian: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
+            ee_jacobian_rate: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
+            ee_velocity: [Vector3::new(0.0, 0.0, 0.0); N],
+            barrier_gradient: [Vector3::new(0.0, 0.0, 0.0); N],
+            barrier_curvature: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
+        }
+    }
+}
+
+/// Values of the NLP at one point.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct Evaluation {
+    /// α·Σ tracking + (1 − α)·Σ barrier.
+    pub cost: f64,
+    /// Σ of soft-row violations in row units (what ρ multiplies).
+    pub soft_violation: f64,
+    /// Largest violation of any constraint, hard or soft, in its natural
+    /// unit (m, rad, m/s, rad/s).
+    pub max_violation: f64,
+}
+
+impl Evaluation {
+    /// The L1 merit `cost + ρ·Σ soft violations`.
+    pub fn merit(&self, soft_penalty: f64) -> f64 {
+        self.cost + soft_penalty * self.soft_violation
+    }
+}
+
+fn excess(value: f64, bound: f64) -> f64 {
+    f64::max(libm::fabs(value) - bound, 0.0)
+}
+
+/// Evaluates cost and constraint violations at `u` (length ≥ N_c) and, when
+/// `derivatives` is set, stores the stage data the gradient, Hessian and
+/// rows need.
+pub(crate) fn evaluate<const N: usize>(
+    setup: &Setup,
+    u: &[[f64; 3]],
+    stages: &mut Stages<N>,
+    derivatives: bool,
+) -> Evaluation {
+    let robot = setup.robot;
+    let limits = &robot.limits;
+    let mut tracking = 0.0;
+    let mut barrier = 0.0;
+    let mut soft = 0.0;
+    let mut worst = 0.0f64;
+    let mut q = setup.q0;
+    let mut before = setup.previous;
+    let mut before_that = setup.before_previous;
+    let mut before_in_box = setup.previous_in_box;
+    let c1 = setup.barrier_scale;
+    let c2 = setup.barrier_steepness;
+    for k in 0..=setup.np {
+        let frames = LinkFrames::new(robot, &[q.x, q.y, q.z]);
+        if k >= 1 {
+            // Barrier and position limits on q_k, k = 1..N_p.
+            let mut gradient = Vector3::zeros();
+            let mut curvature = Matrix3::zeros();
+            for sphere in &robot.spheres {
+                let centre = sphere_centre(&frames, sphere);
+                let (sd, sd_gradient) = setup.esdf.distance_gradient(&centre);
+                let (value, slope, bend) = sigmoid_barrier(sd, c1, c2, sphere.radius);
+                barrier += value;
+                if derivatives {
+                    let jacobian = frames.point_jacobian(sphere.link.index(), centre.xy());
+                    let g = jacobian.transpose() * sd_gradient.xy();
+                    gradient += g * slope;
+                    curvature += (g * g.transpose()) * f64::max(bend, 0.0);
+                }
+            }
+            if derivatives {
+                stages.barrier_gradient[k - 1] = gradient;
+                stages.barrier_curvature[k - 1] = curvature;
+            }
+            for i in 0..3 {
+                let out = f64::max(
+                    f64::max(limits.position_min[i] - q[i], q[i] - limits.position_max[i]),
+                    0.0,
+                );
+                soft += out / setup.ts;
+                worst = worst.max(out);
+            }
+        }
+        if k == setup.np {
+            break;
+        }
+        let held = Vector3::from(u[k.min(setup.nc - 1)]);
+        if k < setup.nc {
+            let jacobian = ee_jacobian(robot, &frames);
+            let velocity = jacobian * held;
+            let error = velocity - setup.reference;
+            for i in 0..3 {
+                tracking += setup.tracking_weights[i] * error[i] * error[i];
+                let ee = excess(velocity[i], robot.ee_velocity_max[i]);
+                let jerk = excess(
+                    held[i] - 2.0 * before[i] + before_that[i],
+                    setup.jerk_step[i],
+                );
+                soft += ee + jerk;
+                let box_excess = excess(held[i], setup.velocity_max[i]);
+                let step_excess = excess(held[i] - before_in_box[i], setup.acceleration_step[i]);
+                worst = worst.max(ee).max(jerk).max(box_excess).max(step_excess);
+            }
+            if derivatives {
+                stages.ee_jacobian[k] = jacobian;
+                stages.ee_velocity[k] = velocity;
+                stages.ee_jacobian_rate[k] = ee_jacobian_rate(robot, &frames, &held) * setup.ts;
+            }
+            before_that = before;
+            before = held;
+            before_in_box = held;
+        }
+        q += held * setup.ts;
+    }
+    Evaluation {
+        cost: tracking + setup.barrier_weight * barrier,
+        soft_violation: soft,
+        max_violation: worst,
+    }
+}
+
+/// The QP data the formulation writes. Implemented by the QP workspace.
+pub(crate) trait QpSink {
+    /// `n × n` row-major Hessian.
+    fn hessian_mut(&mut self) -> &mut [f64];
+    /// Linear term, length `n`.
+    fn linear_mut(&mut self) -> &mut [f64];
+    /// Variable bounds, length `n` each.
+    fn bounds_mut(&mut self) -> (&mut [f64], &mut [f64]);
+    /// Coefficients of row `i`, length `n`, zero on entry.
+    fn row_mut(&mut self, i: usize) -> &mut [f64];
+    /// Limits of row `i`; `soft` rows get the L1 weight ρ. Returns false if
+    /// the QP refused them.
+    fn set_row_limits(&mut self, i: usize, lower: f64, upper: f64, soft: Option<f64>) -> bool;
+}
+
+fn add_block(h: &mut [f64], n: usize, row_block: usize, col_block: usize, m: &Matrix3<f64>) {
+    for r in 0..3 {
+        for c in 0..3 {
+            if let Some(x) = h.get_mut((3 * row_block + r) * n + 3 * col_block + c) {
+                *x = m[(r, c)];
+            }
+        }
+    }
+}
+
+fn set_vector(target: &mut [f64], block: usize, v: &Vector3<f64>) {
+    if let Some(slot) = target.get_mut(3 * block..3 * block + 3) {
+        slot.copy_from_slice(v.as_slice());
+    }
+}
+
+/// Writes the exact cost gradient at the point of the last derivative
+/// evaluation into `g` (length 3·N_c).
+///
+/// Tracking: `2·G_kᵀ·αQ·r_k` with `G_k`'s block `k` = `J_k` and blocks
+/// `j < k` = `A_k`, summed as a suffix over `k`. Barrier: `(1−α)·Ts·Σ_k c(k, j)·w_k`.
+pub(crate) fn gradient<const N: usize>(setup: &Setup, stages: &Stages<N>, g: &mut [f64]) {
+    let nc = setup.nc;
+    let weights = Vector3::from(setup.tracking_weights);
+    let mut later = Vector3::zeros();
+    let beta = setup.barrier_weight * setup.ts;
+    // Barrier suffix Σ_{k ≥ j+1} w_k for the blocks j < N_c − 1.
+    let mut barrier_suffix = Vector3::zeros();
+    let mut held_sum = Vector3::zeros();
+    for k in (1..=setup.np).rev() {
+        let w = stages.barrier_gradient[k - 1];
+        barrier_suffix += w;
+        if k >= nc {
+            held_sum += w * (k + 1 - nc) as f64;
+        }
+        // Barrier contribution of block j = k − 1 for j < N_c − 1.
+        if k < nc {
+            set_vector(g, k - 1, &(barrier_suffix * beta));
+        }
+    }
+    set_vector(g, nc - 1, &(held_sum * beta));
+    for j in (0..nc).rev() {
+        let t = (stages.ee_velocity[j] - setup.reference).component_mul(&weights) * 2.0;
+        let block = stages.ee_jacobian[j].transpose() * t + later;
+        if let Some(slot) = g.get_mut(3 * j..3 * j + 3) {
+            for (s, b) in slot.iter_mut().zip(block.iter()) {
+                *s += b;
+            }
+        }
+        later += stages.ee_jacobian_rate[j].transpose() * t;
+    }
+}
+
+/// Writes the convexified Gauss-Newton Hessian (plus the Levenberg-Marquardt
+/// term) into `h`, `n × n` row-major, `n = 3·N_c`.
+///
+/// Every block `(j, l)` with `j < l` is the same matrix `X_l`, so the fill is
+/// `O(N_c²)` block copies after `O(N_p)` suffix sums:
+/// `X_l = 2·A_lᵀ·αQ·J_l + Σ_{k>l} 2·A_kᵀ·αQ·A_k + γ·Σ_k c(k, j)·c(k, l)·M_k`,
+/// and the diagonal block has `2·J_lᵀ·αQ·J_l` in place of the first term,
+/// with `γ = (1 − α)·Ts²`.
+pub(crate) fn hessian<const N: usize>(setup: &Setup, stages: &Stages<N>, h: &mut [f64]) {
+    let nc = setup.nc;
+    let np = setup.np;
+    let n = 3 * nc;
+    let q = Matrix3::from_diagonal(&Vector3::from(setup.tracking_weights)) * 2.0;
+    let gamma = setup.barrier_weight * setup.ts * setup.ts;
+    let mut held_once = Matrix3::zeros();
+    let mut held_twice = Matrix3::zeros();
+    let mut suffix = Matrix3::zeros();
+    for k in nc..=np {
+        let c = (k + 1 - nc) as f64;
+        let m = &stages.barrier_curvature[k - 1];
+        held_once += m * c;
+        held_twice += m * (c * c);
+        suffix += m;
+    }
+    let mut tracking_suffix = Matrix3::zeros();
+    let lm = Matrix3::identity() * setup.regularization;
+    for l in (0..nc).rev() {
+        let (barrier_off, barrier_diag) = if l + 1 == nc {
+            (held_once, held_twice)
+        } else {
+            suffix += stages.barrier_curvature[l];
+            (suffix, suffix)
+        };
+        let jac = &stages.ee_jacobian[l];
+        let rate = &stages.ee_jacobian_rate[l];
+        let qj = q * jac;
+        let diag = jac.transpose() * qj + tracking_suffix + barrier_diag * gamma + lm;
+        // Symmetric in exact arithmetic; make it so in floating point too.
+        let diag = (diag + diag.transpose()) * 0.5;
+        let off = rate.transpose() * qj + tracking_suffix + barrier_off * gamma;
+        add_block(h, n, l, l, &diag);
+        let off_t = off.transpose();
+        for j in 0..l {
+            add_block(h, n, j, l, &off);
+            add_block(h, n, l, j, &off_t);
+        }
+        tracking_suffix += rate.transpose() * q * rate;
+    }
+}
+
+/// Fills the QP at the current point: Hessian, gradient, bounds on the step
+/// `d` and all rows, linearized so that the rows constrain `a_iᵀ·d`. Returns
+/// false if the sink refused a row (non-finite data).
+pub(crate) fn build_qp<const N: usize>(
+    setup: &Setup,
+    u: &[[f64; 3]],
+    stages: &Stages<N>,
+    qp: &mut impl QpSink,
+) -> bool {
+    let nc = setup.nc;
+    hessian(setup, stages, qp.hessian_mut());
+    gradient(setup, stages, qp.linear_mut());
+    {
+        let (lb, ub) = qp.bounds_mut();
+        for (j, uj) in u.iter().take(nc).enumerate() {
+            let (lo, hi) = setup.input_bounds(j);
+            for i in 0..3 {
+                if let (Some(l), Some(h)) = (lb.get_mut(3 * j + i), ub.get_mut(3 * j + i)) {
+                    *l = f64::min(lo[i] - uj[i], 0.0);
+                    *h = f64::max(hi[i] - uj[i], 0.0);
+                }
+            }
+        }
+    }
+    let rho = Some(setup.soft_penalty);
+    let mut ok = true;
+    // Position rows, scaled by 1/Ts so that they read in velocity units like
+    // every other row: Σ_j c(k, j)·u_j ∈ [(q_min − q0)/Ts, (q_max − q0)/Ts].
+    let limits = &setup.robot.limits;
+    for k in 1..=setup.np {
+        for i in 0..3 {
+            let r = 3 * (k - 1) + i;
+            let row = qp.row_mut(r);
+            let mut value = 0.0;
+            for (j, uj) in u.iter().take(nc).enumerate() {
+                let c = setup.hold_count(k, j);
+                if let Some(x) = row.get_mut(3 * j + i) {
+                    *x = c;
+                }
+                value += c * uj[i];
+            }
+            let lower = (limits.position_min[i] - setup.q0[i]) / setup.ts - value;
+            let upper = (limits.position_max[i] - setup.q0[i]) / setup.ts - value;
+            ok &= qp.set_row_limits(r, lower, upper, rho);
+        }
+    }
+    // Hard acceleration rows u_k − u_{k−1}, k = 1..N_c−1.
+    for k in 1..nc {
+        for i in 0..3 {
+            let r = setup.acceleration_rows_start() + 3 * (k - 1) + i;
+            let row = qp.row_mut(r);
+            if let Some(x) = row.get_mut(3 * k + i) {
+                *x = 1.0;
+            }
+            if let Some(x) = row.get_mut(3 * (k - 1) + i) {
+                *x = -1.0;
+            }
+            let step = u[k][i] - u[k - 1][i];
+            let a = setup.acceleration_step[i];
+            // The current point is feasible, so 0 lies within the limits up
+            // to rounding; keep it there so the QP stays feasible.
+            ok &= qp.set_row_limits(r, f64::min(-a - step, 0.0), f64::max(a - step, 0.0), None);
+        }
+    }
+    // Soft jerk rows u_k − 2u_{k−1} + u_{k−2}, history from the input.
+    for k in 0..nc {
+        for i in 0..3 {
+            let r = setup.jerk_rows_start() + 3 * k + i;
+            let row = qp.row_mut(r);
+            let at = |j: usize| if j < nc { u[j][i] } else { 0.0 };
+            let (minus1, minus2) = match k {
+                0 => (setup.previous[i], setup.before_previous[i]),
+                1 => (at(0), setup.previous[i]),
+                _ => (at(k - 1), at(k - 2)),
+            };
+            if let Some(x) = row.get_mut(3 * k + i) {
+                *x = 1.0;
+            }
+            if k >= 1 {
+                if let Some(x) = row.get_mut(3 * (k - 1) + i) {
+                    *x = -2.0;
+                }
+            }
+            if k >= 2 {
+                if let Some(x) = row.get_mut(3 * (k - 2) + i) {
+                    *x = 1.0;
+                }
+            }
+            let jerk = at(k) - 2.0 * minus1 + minus2;
+            let b = setup.jerk_step[i];
+            ok &= qp.set_row_limits(r, -b - jerk, b - jerk, rho);
+        }
+    }
+    // Soft end-effector velocity rows, linearized: G_k·d with block k = J_k
+    // and blocks j < k = A_k.
+    for k in 0..nc {
+        let jac = &stages.ee_jacobian[k];
+        let rate = &stages.ee_jacobian_rate[k];
+        let velocity = &stages.ee_velocity[k];
+        for i in 0..3 {
+            let r = setup.ee_rows_start() + 3 * k + i;
+            let row = qp.row_mut(r);
+            for j in 0..=k {
+                let source = if j == k { jac } else { rate };
+                for c in 0..3 {
+                    if let Some(x) = row.get_mut(3 * j + c) {
+                        *x = source[(i, c)];
+                    }
+                }
+            }
+            let e = setup.robot.ee_velocity_max[i];
+            ok &= qp.set_row_limits(r, -e - velocity[i], e - velocity[i], rho);
+        }
+    }
+    ok
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use std::vec;
+    use std::vec::Vec;
+
+    use super::*;
+    use crate::esdf::{EsdfHeader, HEADER_LEN, checksum};
+    use crate::kinematics::ee_pose_jacobian;
+    use crate::robot::{CollisionSphere, JointLimits, Link};
+
+    fn robot() -> RobotModel {
+        let mut spheres = heapless::Vec::new();
+        for (link, offset) in [
+            (Link::Carriage, [0.1, -0.2, 2.3]),
+            (Link::Arm, [0.5, 0.1, 2.3]),
+            (Link::CArm, [0.2, 0.3, 1.0]),
+            (Link::CArm, [1.2, 0.0, 0.4]),
+        ] {
+            spheres
+                .push(CollisionSphere {
+                    link,
+                    offset,
+                    radius: 0.4,
+                })
+                .unwrap();
+        }
+        RobotModel {
+            rail_origin: [1.0, 4.5],
+            rail_angle: 0.3,
+            arm_length: 1.0,
+            c_arm_reach: 1.2,
+            spheres,
+            limits: JointLimits {
+                position_min: [0.0, -3.0, -3.0],
+                position_max: [6.0, 3.0, 3.0],
+                velocity_max: [0.3, 0.5, 0.5],
+                acceleration_max: [0.5, 1.0, 1.0],
+                jerk_max: [5.0, 10.0, 10.0],
+            },
+            ee_velocity_max: [0.3, 0.3, 0.5],
+            sample_time: 0.05,
+        }
+    }
+
+    /// A smooth field: the distance to a wall along the line x = 5.5, so
+    /// that obstacles are in reach, with curvature from a gentle bump.
+    fn table() -> Vec<u8> {
+        let header = EsdfHeader {
+            dims: [60, 50, 3],
+            origin: [-1.0, 0.0, 0.0],
+            voxel_size: 0.2,
+        };
+        let mut out = vec![0u8; header.file_len().unwrap()];
+        out[..HEADER_LEN].copy_from_slice(&header.encode());
+        for iz in 0..3usize {
+            for iy in 0..50usize {
+                for ix in 0..60usize {
+                    let x = -1.0 + 0.2 * ix as f64;
+                    let y = 0.2 * iy as f64;
+                    let d = 5.5 - x + 0.05 * libm::sin(y);
+                    let at = HEADER_LEN + 4 * (ix + 60 * (iy + 50 * iz));
+                    out[at..at + 4].copy_from_slice(&(d as f32).to_le_bytes());
+                }
+            }
+        }
+        let n = out.len();
+        let crc = checksum(&out[..n - 4]);
+        out[n - 4..].copy_from_slice(&crc.to_le_bytes());
+        out
+    }
+
+    struct DenseQp {
+        n: usize,
+        h: Vec<f64>,
+        f: Vec<f64>,
+        lb: Vec<f64>,
+        ub: Vec<f64>,
+        rows: Vec<Vec<f64>>,
+        limits: Vec<(f64, f64, Option<f64>)>,
+    }
+
+    impl DenseQp {
+        fn new(n: usize, m: usize) -> Self {
+            DenseQp {
+                n,
+                h: vec![0.0; n * n],
+                f: vec![0.0; n],
+                lb: vec![0.0; n],
+                ub: vec![0.0; n],
+                rows: vec![vec![0.0; n]; m],
+                limits: vec![(f64::NAN, f64::NAN, None); m],
+            }
+        }
+    }
+
+    impl QpSink for DenseQp {
+        fn hessian_mut(&mut self) -> &mut [f64] {
+            &mut self.h
+        }
+        fn linear_mut(&mut self) -> &mut [f64] {
+            &mut self.f
+        }
+        fn bounds_mut(&mut self) -> (&mut [f64], &mut [f64]) {
+            (&mut self.lb, &mut self.ub)
+        }
+        fn row_mut(&mut self, i: usize) -> &mut [f64] {
+            &mut self.rows[i]
+        }
+        fn set_row_limits(&mut self, i: usize, lower: f64, upper: f64, soft: Option<f64>) -> bool {
+            self.limits[i] = (lower, upper, soft);
+            lower <= upper
+        }
+    }
+
+    const N: usize = 12;
+
+    fn params() -> MpcParams {
+        MpcParams {
+            prediction_horizon: 9,
+            control_horizon: 4,
+            tracking_weights: [1.5, 0.7, 2.0],
+            barrier_scale: 5.0,
+            barrier_steepness: 6.0,
+            blending: 0.4,
+        }
+    }
+
+    fn inputs() -> Vec<[f64; 3]> {
+        vec![
+            [0.2, -0.1, 0.3],
+            [0.22, -0.05, 0.25],
+            [0.25, 0.0, 0.2],
+            [0.27, 0.04, 0.18],
+        ]
+    }
+
+    fn with_setup<R>(f: impl FnOnce(&Setup) -> R) -> R {
+        let robot = robot();
+        let bytes = table();
+        let esdf = EsdfView::from_bytes(&bytes).unwrap();
+        let params = params();
+        params.validate::<N>().unwrap();
+        let setup = Setup::new(
+            &robot,
+            &esdf,
+            &params,
+            [3.0, 0.4, -0.8],
+            [0.1, -0.05, 0.2],
+            [0.19, -0.12, 0.28],
+            [0.18, -0.13, 0.27],
+            1e4,
+            1e-8,
+        );
+        f(&setup)
+    }
+
+    fn cost(setup: &Setup, u: &[[f64; 3]]) -> f64 {
+        let mut stages = Stages::<N>::new();
+        evaluate(setup, u, &mut stages, false).cost
+    }
+
+    fn linearized(setup: &Setup, u: &[[f64; 3]]) -> (DenseQp, Evaluation) {
+        let mut stages = Stages::<N>::new();
+        let eval = evaluate(setup, u, &mut stages, true);
+        let mut qp = DenseQp::new(setup.variables(), setup.rows());
+        assert!(build_qp(setup, u, &stages, &mut qp));
+        (qp, eval)
+    }
+
+    fn perturbed(u: &[[f64; 3]], var: usize, h: f64) -> Vec<[f64; 3]> {
+        let mut p = u.to_vec();
+        p[var / 3][var % 3] += h;
+        p
+    }
+
+    #[test]
+    fn barrier_derivatives_match_differences_and_stay_finite() {
+        for sd in [-0.3, 0.2, 0.4, 0.45, 1.0] {
+            let (_, d1, d2) = sigmoid_barrier(sd, 5.0, 20.0, 0.4);
+            let h = 1e-6;
+            let (p, d1p, _) = sigmoid_barrier(sd + h, 5.0, 20.0, 0.4);
+            let (m, d1m, _) = sigmoid_barrier(sd - h, 5.0, 20.0, 0.4);
+            assert!((d1 - (p - m) / (2.0 * h)).abs() < 1e-6);
+            assert!((d2 - (d1p - d1m) / (2.0 * h)).abs() < 1e-4);
+        }
+        for sd in [-1e6, -1e300, 1e300, f64::MAX, -f64::MAX] {
+            let (v, d1, d2) = sigmoid_barrier(sd, 20.0, 50.0, 0.4);
+            assert!(v.is_finite() && d1.is_finite() && d2.is_finite(), "{sd}");
+        }
+        assert_eq!(sigmoid_barrier(-1e6, 5.0, 20.0, 0.4).0, 5.0);
+        assert_eq!(sigmoid_barrier(1e6, 5.0, 20.0, 0.4).0, 0.0);
+    }
+
+    #[test]
+    fn ee_jacobian_matches_kinematics_and_its_rate_matches_differences() {
+        let robot = robot();
+        let v = Vector3::new(0.3, -0.4, 0.7);
+        for q in [[0.5, 0.3, -1.0], [2.0, -2.0, 2.5], [4.0, 1.0, 0.2]] {
+            let frames = LinkFrames::new(&robot, &q);
+            let jac = ee_jacobian(&robot, &frames);
+            assert!((jac - ee_pose_jacobian(&robot, &q).1).norm() < 1e-12);
+            let rate = ee_jacobian_rate(&robot, &frames, &v);
+            for c in 0..3 {
+                let h = 1e-6;
+                let mut qp = q;
+                let mut qm = q;
+                qp[c] += h;
+                qm[c] -= h;
+                let fd = (ee_pose_jacobian(&robot, &qp).1 * v
+                    - ee_pose_jacobian(&robot, &qm).1 * v)
+                    / (2.0 * h);
+                assert!((rate.column(c) - fd).norm() < 1e-8, "q {q:?} column {c}");
+            }
+        }
+    }
+
+    #[test]
+    fn gradient_matches_central_differences() {
+        with_setup(|setup| {
+            let u = inputs();
+            let (qp, _) = linearized(setup, &u);
+            let h = 1e-6;
+            let mut barrier_active = false;
+            for var in 0..setup.variables() {
+                let fd = (cost(setup, &perturbed(&u, var, h))
+                    - cost(setup, &perturbed(&u, var, -h)))
+                    / (2.0 * h);
+                assert!(
+                    (qp.f[var] - fd).abs() < 1e-6 * (1.0 + fd.abs()),
+                    "variable {var}: {} vs {fd}",
+                    qp.f[var]
+                );
+                barrier_active |= fd.abs() > 1e-3;
+            }
+            assert!(barrier_active);
+        });
+    }
+
+    /// Cholesky factorization succeeds exactly for symmetric positive
+    /// definite matrices.
+    fn is_spd(h: &[f64], n: usize) -> bool {
+        let mut l = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..=i {
+                let mut s = h[i * n + j];
+                for k in 0..j {
+                    s -= l[i * n + k] * l[j * n + k];
+                }
+                if i == j {
+                    if s <= 0.0 {
+                        return false;
+                    }
+                    l[i * n + i] = s.sqrt();
+                } else {
+                    l[i * n + j] = s / l[j * n + j];
+                }
+            }
+        }
+        true
+    }
+
+    #[test]
+    fn hessian_is_symmetric_positive_definite() {
+        with_setup(|setup| {
+            let (qp, _) = linearized(setup, &inputs());
+            let n = setup.variables();
+            for i in 0..n {
+                for j in 0..n {
+                    assert_eq!(qp.h[i * n + j], qp.h[j * n + i]);
+                }
+            }
+            assert!(is_spd(&qp.h, n));
+        });
+    }
+
+    /// Dense reference for the Hessian: the same model, summed term by term
+    /// over stages and spheres from the per-stage data.
+    #[test]
+    fn hessian_equals_the_dense_sum_of_its_terms() {
+        with_setup(|setup| {
+            let u = inputs();
+            let mut stages = Stages::<N>::new();
+            evaluate(setup, &u, &mut stages, true);
+            let n = setup.variables();
+            let mut fast = vec![0.0; n * n];
+            hessian(setup, &stages, &mut fast);
+            let mut dense = vec![0.0; n * n];
+            let mut add_outer = |row: &[f64], w: f64| {
+                for a in 0..n {
+                    for b in 0..n {
+                        dense[a * n + b] += w * row[a] * row[b];
+                    }
+                }
+            };
+            for k in 0..setup.nc {
+                for i in 0..3 {
+                    let mut g = vec![0.0; n];
+                    for j in 0..=k {
+                        for c in 0..3 {
+                            g[3 * j + c] = if j == k {
+                                stages.ee_jacobian[k][(i, c)]
+                            } else {
+                                stages.ee_jacobian_rate[k][(i, c)]
+                            };
+                        }
+                    }
+                    add_outer(&g, 2.0 * setup.tracking_weights[i]);
+                }
+            }
+            for k in 1..=setup.np {
+                // M_k is a sum of outer products; use its symmetric square
+                // root through the dense form Σ_{a,b} directly.
+                let m = stages.barrier_curvature[k - 1];
+                for a in 0..n {
+                    for b in 0..n {
+                        let ca = setup.hold_count(k, a / 3);
+                        let cb = setup.hold_count(k, b / 3);
+                        dense[a * n + b] += setup.barrier_weight
+                            * setup.ts
+                            * setup.ts
+                            * ca
+                            * cb
+                            * m[(a % 3, b % 3)];
+                    }
+                }
+            }
+            for a in 0..n {
+                dense[a * n + a] += setup.regularization;
+            }
+            for (x, y) in fast.iter().zip(&dense) {
+                assert!((x - y).abs() < 1e-12 * (1.0 + y.abs()), "{x} vs {y}");
+            }
+        });
+    }
+
+    /// With a negligible barrier and zero tracking residual, Gauss-Newton is
+    /// the exact Hessian: compare with second differences of the cost.
+    #[test]
+    fn hessian_is_exact_at_zero_residual_without_obstacles() {
+        let robot = robot();
+        let bytes = table();
+        let esdf = EsdfView::from_bytes(&bytes).unwrap();
+        let mut params = params();
+        params.barrier_steepness = 50.0; // the wall is ≥ 1 m away: B ≈ 1e-20
+        let q0 = [1.0, 0.4, -0.8];
+        let u0 = [0.05, 0.1, -0.05];
+        let reference = ee_pose_jacobian(&robot, &q0).1 * Vector3::from(u0);
+        let setup = Setup::new(
+            &robot,
+            &esdf,
+            &params,
+            q0,
+            reference.into(),
+            u0,
+            u0,
+            1e4,
+            0.0,
+        );
+        // Zero residual along the horizon: u_k = J(q_k)⁻¹·reference.
+        let mut u = vec![[0.0; 3]; setup.nc];
+        let mut q = Vector3::from(q0);
+        for uk in u.iter_mut() {
+            let jac = ee_pose_jacobian(&robot, &q.into()).1;
+            let v = jac.try_inverse().unwrap() * reference;
+            *uk = v.into();
+            q += v * setup.ts;
+        }
+        let (qp, _) = linearized(&setup, &u);
+        let n = setup.variables();
+        let h = 1e-4;
+        for a in 0..n {
+            for b in 0..n {
+                let pp = cost(&setup, &perturbed(&perturbed(&u, a, h), b, h));
+                let pm = cost(&setup, &perturbed(&perturbed(&u, a, h), b, -h));
+                let mp = cost(&setup, &perturbed(&perturbed(&u, a, -h), b, h));
+                let mm = cost(&setup, &perturbed(&perturbed(&u, a, -h), b, -h));
+                let fd = (pp - pm - mp + mm) / (4.0 * h * h);
+                assert!(
+                    (qp.h[a * n + b] - fd).abs() < 1e-5,
+                    "({a}, {b}): {} vs {fd}",
+                    qp.h[a * n + b]
+                );
+            }
+        }
+    }
+
+    /// Each row's coefficients are the derivative of its constraint function
+    /// and its limits put the current value inside [lower, upper] + value.
+    #[test]
+    fn rows_are_the_linearized_constraints() {
+        with_setup(|setup| {
+            let u = inputs();
+            let (qp, _) = linearized(setup, &u);
+            // Constraint functions, in the same order and units as the rows.
+            let values = |u: &[[f64; 3]]| -> Vec<f64> {
+                let mut out = Vec::new();
+                let mut q = setup.q0;
+                let mut states = Vec::new();
+                for k in 0..setup.np {
+                    q += Vector3::from(u[k.min(setup.nc - 1)]) * setup.ts;
+                    states.push(q);
+                }
+                for q in &states {
+                    for i in 0..3 {
+                        out.push((q[i] - setup.q0[i]) / setup.ts);
+                    }
+                }
+                for k in 1..setup.nc {
+                    for i in 0..3 {
+                        out.push(u[k][i] - u[k - 1][i]);
+                    }
+                }
+                for k in 0..setup.nc {
+                    for i in 0..3 {
+                        let m1 = if k >= 1 {
+                            u[k - 1][i]
+                        } else {
+                            setup.previous[i]
+                        };
+                        let m2 = match k {
+                            0 => setup.before_previous[i],
+                            1 => setup.previous[i],
+                            _ => u[k - 2][i],
+                        };
+                        out.push(u[k][i] - 2.0 * m1 + m2);
+                    }
+                }
+                let mut q = setup.q0;
+                for k in 0..setup.nc {
+                    let v = ee_pose_jacobian(setup.robot, &q.into()).1 * Vector3::from(u[k]);
+                    for i in 0..3 {
+                        out.push(v[i]);
+                    }
+                    q += Vector3::from(u[k]) * setup.ts;
+                }
+                out
+            };
+            let base = values(&u);
+            assert_eq!(base.len(), setup.rows());
+            let h = 1e-6;
+            for var in 0..setup.variables() {
+                let plus = values(&perturbed(&u, var, h));
+                let minus = values(&perturbed(&u, var, -h));
+                for r in 0..setup.rows() {
+                    let fd = (plus[r] - minus[r]) / (2.0 * h);
+                    assert!((qp.rows[r][var] - fd).abs() < 1e-7, "row {r} var {var}");
+                }
+            }
+            // Natural limits of each row family, in row units.
+            let l = &setup.robot.limits;
+            for r in 0..setup.rows() {
+                let (lower, upper, soft) = qp.limits[r];
+                let (lo, hi) = if r < 3 * setup.np {
+                    let i = r % 3;
+                    (
+                        (l.position_min[i] - setup.q0[i]) / setup.ts,
+                        (l.position_max[i] - setup.q0[i]) / setup.ts,
+                    )
+                } else if r < setup.jerk_rows_start() {
+                    let a = setup.acceleration_step[r % 3];
+                    (-a, a)
+                } else if r < setup.ee_rows_start() {
+                    let j = setup.jerk_step[r % 3];
+                    (-j, j)
+                } else {
+                    let e = setup.robot.ee_velocity_max[r % 3];
+                    (-e, e)
+                };
+                let is_hard = (3 * setup.np..setup.jerk_rows_start()).contains(&r);
+                assert_eq!(soft.is_none(), is_hard, "row {r}");
+                if !is_hard {
+                    assert!((lower - (lo - base[r])).abs() < 1e-12, "row {r}");
+                    assert!((upper - (hi - base[r])).abs() < 1e-12, "row {r}");
+                }
+            }
+        });
+    }
+
+    #[test]
+    fn projection_makes_any_point_hard_feasible() {
+        with_setup(|setup| {
+            let mut u = vec![
+                [5.0, f64::NAN, -9.0],
+                [-1.0, 1.0, 0.0],
+                [0.3, 0.3, 0.3],
+                [f64::INFINITY; 3],
+            ];
+            setup.project_hard(&mut u);
+            let mut stages = Stages::<N>::new();
+            let eval = evaluate(setup, &u, &mut stages, false);
+            assert!(eval.cost.is_finite());
+            let mut before = setup.previous_in_box;
+            for uk in &u {
+                for i in 0..3 {
+                    assert!(uk[i].abs() <= setup.velocity_max[i]);
+                    assert!((uk[i] - before[i]).abs() <= setup.acceleration_step[i] + 1e-15);
+                }
+                before = Vector3::from(*uk);
+            }
+            let copy = u.clone();
+            setup.project_hard(&mut u);
+            assert_eq!(u, copy);
+        });
+    }
+}
