@@ -348,10 +348,8 @@ impl<'a> EsdfView<'a> {
         let origin = base[0] + strides[1] * base[1] + strides[2] * base[2];
         let mut corner = [0.0f64; 8];
         for (c, slot) in corner.iter_mut().enumerate() {
-            let index = origin
-                + (c & 1) * steps[0]
-                + ((c >> 1) & 1) * steps[1]
-                + ((c >> 2) & 1) * steps[2];
+            let index =
+                origin + (c & 1) * steps[0] + ((c >> 1) & 1) * steps[1] + ((c >> 2) & 1) * steps[2];
             match self.value(index) {
                 Some(v) => *slot = v,
                 None => return invalid,
@@ -402,10 +400,7 @@ mod tests {
     use super::*;
 
     /// Builds a table in a fixed buffer from a function of the voxel centre.
-    fn table<const LEN: usize>(
-        header: EsdfHeader,
-        f: impl Fn(Vector3<f64>) -> f32,
-    ) -> [u8; LEN] {
+    fn table<const LEN: usize>(header: EsdfHeader, f: impl Fn(Vector3<f64>) -> f32) -> [u8; LEN] {
         let mut out = [0u8; LEN];
         assert_eq!(header.file_len(), Some(LEN));
         out[..HEADER_LEN].copy_from_slice(&header.encode());

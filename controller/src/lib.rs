@@ -11,10 +11,12 @@
 #![no_std]
 
 pub mod esdf;
+pub mod kinematics;
 pub mod mpc;
 pub mod qp;
-pub mod kinematics;
 pub mod robot;
 
 pub use esdf::{EsdfError, EsdfHeader, EsdfView};
-pub use robot::{CollisionSphere, JointLimits, Link, MAX_SPHERES, NUM_JOINTS, RobotError, RobotModel};
+pub use robot::{
+    CollisionSphere, JointLimits, Link, MAX_SPHERES, NUM_JOINTS, RobotError, RobotModel,
+};
