@@ -1,0 +1,83 @@
+//! Command-line parsing and dispatch. Each subcommand group has its own
+//! module with its arguments, its runner and its errors.
+
+mod esdf;
+
+use std::ffi::OsString;
+use std::process::ExitCode;
+
+use clap::{CommandFactory, Parser, Subcommand};
+
+/// Offline tools for the MPC shared controller.
+#[derive(Debug, Parser)]
+#[command(name = "tuner", version, about)]
+pub struct Cli {
+    /// What to do; without one, the help is printed.
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+/// The subcommand groups.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Build and inspect signed distance tables (ESDF).
+    #[command(subcommand)]
+    Esdf(esdf::EsdfCommand),
+}
+
+/// A failed subcommand: the message names the file and what is wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// An `esdf` subcommand failed.
+    #[error(transparent)]
+    Esdf(#[from] esdf::EsdfCliError),
+}
+
+/// Parses `args` (program name first), runs the subcommand and maps the
+/// outcome to an exit code: errors go to stderr and exit with failure.
+pub fn run(args: impl IntoIterator<Item = OsString>) -> ExitCode {
+    let cli = match Cli::try_parse_from(args) {
+        Ok(cli) => cli,
+        // Usage errors, --help and --version: clap prints and picks the code.
+        Err(e) => e.exit(),
+    };
+    match execute(cli, &mut std::io::stdout().lock()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Runs a parsed command, writing its report to `out`.
+pub fn execute(cli: Cli, out: &mut dyn std::io::Write) -> Result<(), CliError> {
+    match cli.command {
+        None => {
+            // Failing to print the help is not worth an error of its own.
+            let _ = write!(out, "{}", Cli::command().render_help());
+            Ok(())
+        }
+        Some(Command::Esdf(command)) => Ok(esdf::run(command, out)?),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_command_line_definition_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn no_subcommand_prints_the_help() {
+        let cli = Cli::try_parse_from(["tuner"]).unwrap();
+        let mut out = Vec::new();
+        execute(cli, &mut out).unwrap();
+        let text = String::from_utf8(out).unwrap();
+        assert!(text.contains("Usage: tuner"), "{text}");
+        assert!(text.contains("esdf"), "{text}");
+    }
+}
