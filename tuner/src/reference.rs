@@ -1,1 +1,234 @@
 //! Reference solvers built on clarabel, used to cross-check the controller.
+//!
+//! [`ClarabelQp`] solves the controller's QP subproblem with the interior
+//! point solver clarabel, in the explicit-slack form the controller's exact
+//! L1 penalty stands for:
+//!
+//! ```text
+//! minimize    ½ xᵀ H x + fᵀ x + Σ_soft ρ_i s_i
+//! subject to  lb ≤ x ≤ ub,   lower_i ≤ a_iᵀ x ≤ upper_i            (hard)
+//!             lower_i − s_i ≤ a_iᵀ x ≤ upper_i + s_i,  s_i ≥ 0      (soft)
+//! ```
+//!
+//! Every finite side becomes one row of clarabel's nonnegative cone
+//! (`b − A z ≥ 0`), infinite sides are dropped. The results go back into the
+//! workspace with [`QpWorkspace::store_solution`], so the SQP reads them as it
+//! reads the built-in solver's: a row's multiplier is
+//! `z_upper − z_lower`, which is the controller's convention (`> 0` upper
+//! side active, stationarity `H x + f + Aᵀ λ = 0`).
+
+pub mod problems;
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, SupportedConeT,
+};
+use controller::qp::{QpBackend, QpReport, QpSettings, QpStatus, QpWorkspace, Softness};
+
+/// The QP backend that solves with clarabel (heap-allocating, std only).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClarabelQp {
+    /// Absolute and relative gap and feasibility tolerance given to clarabel.
+    pub tolerance: f64,
+    /// Interior-point iteration cap (the built-in solver's
+    /// [`QpSettings::max_iterations`] counts active-set changes, a different
+    /// unit, so it is not used).
+    pub max_iterations: u32,
+}
+
+impl Default for ClarabelQp {
+    /// Tight tolerances (1e-10) for cross-checking, 500 iterations.
+    fn default() -> Self {
+        Self {
+            tolerance: 1e-10,
+            max_iterations: 500,
+        }
+    }
+}
+
+/// Which multiplier a clarabel constraint row feeds, with its sign.
+#[derive(Clone, Copy, Debug)]
+enum Feeds {
+    Row(usize, f64),
+    Bound(usize, f64),
+    Slack,
+}
+
+/// The QP in clarabel's form, built from a workspace.
+struct ConicForm {
+    p: CscMatrix<f64>,
+    q: Vec<f64>,
+    a: CscMatrix<f64>,
+    b: Vec<f64>,
+    feeds: Vec<Feeds>,
+}
+
+impl ConicForm {
+    fn new<const N: usize>(qp: &QpWorkspace<N>) -> Self {
+        let (n, m) = (qp.variables(), qp.rows());
+        let mut slack_of_row = vec![None; m];
+        let mut q = qp.linear().to_vec();
+        for (i, slack) in slack_of_row.iter_mut().enumerate() {
+            if let (_, _, _, Softness::Soft { l1_weight }) = qp.row(i) {
+                *slack = Some(q.len());
+                q.push(l1_weight);
+            }
+        }
+        let columns = q.len();
+
+        // Upper triangle of the symmetric part of H (clarabel reads triu(P)).
+        let h = qp.hessian();
+        let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
+        for i in 0..n {
+            for j in i..n {
+                let value = 0.5 * (h[i * n + j] + h[j * n + i]);
+                if value != 0.0 {
+                    pi.push(i);
+                    pj.push(j);
+                    pv.push(value);
+                }
+            }
+        }
+        let p = CscMatrix::new_from_triplets(columns, columns, pi, pj, pv);
+
+        let (mut ai, mut aj, mut av) = (Vec::new(), Vec::new(), Vec::new());
+        let mut b = Vec::new();
+        let mut feeds = Vec::new();
+        // Adds the row `sign · coefficients · x − slack ≤ sign · limit`.
+        let mut push =
+            |coefficients: &[(usize, f64)], slack: Option<usize>, limit: f64, feed: Feeds| {
+                let r = b.len();
+                for &(j, v) in coefficients {
+                    if v != 0.0 {
+                        ai.push(r);
+                        aj.push(j);
+                        av.push(v);
+                    }
+                }
+                if let Some(s) = slack {
+                    ai.push(r);
+                    aj.push(s);
+                    av.push(-1.0);
+                }
+                b.push(limit);
+                feeds.push(feed);
+            };
+        let (lb, ub) = qp.bounds();
+        for k in 0..n {
+            if ub[k].is_finite() {
+                push(&[(k, 1.0)], None, ub[k], Feeds::Bound(k, 1.0));
+            }
+            if lb[k].is_finite() {
+                push(&[(k, -1.0)], None, -lb[k], Feeds::Bound(k, -1.0));
+            }
+        }
+        let mut coefficients = Vec::with_capacity(n);
+        for (i, slack) in slack_of_row.iter().enumerate() {
+            let (row, lower, upper, _) = qp.row(i);
+            if upper.is_finite() {
+                coefficients.clear();
+                coefficients.extend(row.iter().copied().enumerate());
+                push(&coefficients, *slack, upper, Feeds::Row(i, 1.0));
+            }
+            if lower.is_finite() {
+                coefficients.clear();
+                coefficients.extend(row.iter().map(|v| -v).enumerate());
+                push(&coefficients, *slack, -lower, Feeds::Row(i, -1.0));
+            }
+        }
+        for s in slack_of_row.iter().flatten() {
+            push(&[(*s, -1.0)], None, 0.0, Feeds::Slack);
+        }
+        let a = CscMatrix::new_from_triplets(b.len(), columns, ai, aj, av);
+        Self { p, q, a, b, feeds }
+    }
+}
+
+impl<const N: usize> QpBackend<N> for ClarabelQp {
+    /// Solves with clarabel and stores x and the multipliers in `qp`.
+    ///
+    /// The status maps as: solved (also to reduced accuracy) → `Optimal`,
+    /// primal infeasible → `Infeasible`, H failing the controller's Cholesky
+    /// test or invalid data → `NotConvex` (checked first, as clarabel would
+    /// accept a semidefinite H), anything else → `IterationLimit`. Unless
+    /// optimal, x and the multipliers are stored as zeros.
+    /// `active_constraints` counts multipliers above 1e-7 in magnitude.
+    fn solve(&mut self, qp: &mut QpWorkspace<N>, _settings: &QpSettings) -> QpReport {
+        let (n, m) = (qp.variables(), qp.rows());
+        let failed = |qp: &mut QpWorkspace<N>, status: QpStatus, iterations: u32| {
+            // Zeros of the right lengths are always accepted.
+            let _ = qp.store_solution(&vec![0.0; n], &vec![0.0; m], &vec![0.0; n]);
+            QpReport {
+                status,
+                iterations,
+                objective: f64::INFINITY,
+                active_constraints: 0,
+            }
+        };
+        match qp.validate() {
+            Ok(()) => {}
+            Err(controller::qp::QpError::InvertedBounds { .. }) => {
+                return failed(qp, QpStatus::Infeasible, 0);
+            }
+            Err(_) => return failed(qp, QpStatus::NotConvex, 0),
+        }
+        if !qp.hessian_is_positive_definite() {
+            return failed(qp, QpStatus::NotConvex, 0);
+        }
+        let form = ConicForm::new(qp);
+        let settings = DefaultSettings {
+            verbose: false,
+            max_iter: self.max_iterations,
+            tol_gap_abs: self.tolerance,
+            tol_gap_rel: self.tolerance,
+            tol_feas: self.tolerance,
+            ..DefaultSettings::default()
+        };
+        let cones: [SupportedConeT<f64>; 1] = [NonnegativeConeT(form.b.len())];
+        let cones: &[SupportedConeT<f64>] = if form.b.is_empty() { &[] } else { &cones };
+        let Ok(mut solver) =
+            DefaultSolver::new(&form.p, &form.q, &form.a, &form.b, cones, settings)
+        else {
+            return failed(qp, QpStatus::NotConvex, 0);
+        };
+        solver.solve();
+        let solution = &solver.solution;
+        let status = match solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => QpStatus::Optimal,
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                QpStatus::Infeasible
+            }
+            _ => QpStatus::IterationLimit,
+        };
+        if status != QpStatus::Optimal {
+            return failed(qp, status, solution.iterations);
+        }
+        let mut row_multipliers = vec![0.0; m];
+        let mut bound_multipliers = vec![0.0; n];
+        for (feed, z) in form.feeds.iter().zip(&solution.z) {
+            match *feed {
+                Feeds::Row(i, sign) => row_multipliers[i] += sign * z,
+                Feeds::Bound(k, sign) => bound_multipliers[k] += sign * z,
+                Feeds::Slack => {}
+            }
+        }
+        let x = &solution.x[..n];
+        if qp
+            .store_solution(x, &row_multipliers, &bound_multipliers)
+            .is_err()
+        {
+            return failed(qp, QpStatus::IterationLimit, solution.iterations);
+        }
+        let active = row_multipliers
+            .iter()
+            .chain(&bound_multipliers)
+            .filter(|v| v.abs() > 1e-7)
+            .count();
+        QpReport {
+            status,
+            iterations: solution.iterations,
+            objective: qp.objective(),
+            active_constraints: active,
+        }
+    }
+}

@@ -1,0 +1,346 @@
+//! Dense factorizations the QP solver needs, on row-major slices.
+//!
+//! All routines take the dimension explicitly and only touch the leading
+//! `k × k` (or `n × n`) part of a matrix stored with row stride `stride`, so
+//! the same fixed-capacity buffer serves every problem size. Callers guarantee
+//! that the slices are at least `stride * k` long; the routines use plain
+//! indexing on those proven ranges.
+
+/// Smallest accepted Cholesky pivot relative to the diagonal entry it came
+/// from: below this, H is treated as not positive definite instead of being
+/// factored into a matrix with entries of 1e8 and more.
+const CHOLESKY_RELATIVE_PIVOT: f64 = 1e-14;
+
+/// Cholesky factor `H = L Lᵀ` of the symmetric part of `h` (`n × n`,
+/// row-major, stride `n`), written to the lower triangle of `l` (stride `n`;
+/// the strict upper triangle is zeroed).
+///
+/// Only the symmetric part matters for `½ xᵀ H x`, so `(h_ij + h_ji) / 2` is
+/// factored; that keeps an asymmetric input from silently meaning something
+/// else than the objective it defines. Returns `false` if a pivot is not
+/// positive (relative to its diagonal entry) or not finite.
+pub(crate) fn cholesky(h: &[f64], l: &mut [f64], n: usize) -> bool {
+    for i in 0..n {
+        for j in 0..=i {
+            let mut sum = 0.5 * (h[i * n + j] + h[j * n + i]);
+            let (row_j, row_i) = (&l[j * n..j * n + j], &l[i * n..i * n + j]);
+            sum -= dot(row_i, row_j);
+            if i == j {
+                let diagonal = h[i * n + i];
+                if !(sum.is_finite() && sum > CHOLESKY_RELATIVE_PIVOT * diagonal) {
+                    return false;
+                }
+                l[i * n + i] = libm::sqrt(sum);
+            } else {
+                l[i * n + j] = sum / l[j * n + j];
+            }
+        }
+        l[i * n + i + 1..(i + 1) * n].fill(0.0);
+    }
+    true
+}
+
+/// Solves `L y = b` in place (`b` becomes `y`) for the lower-triangular `l`
+/// (stride `n`), knowing that `b[..start]` is zero, which skips the leading
+/// part for sparse rows and unit vectors.
+pub(crate) fn forward_substitution(l: &[f64], n: usize, b: &mut [f64], start: usize) {
+    for i in start..n {
+        let row = &l[i * n..i * n + i];
+        let sum = b[i] - dot(&row[start..], &b[start..i]);
+        b[i] = sum / l[i * n + i];
+    }
+}
+
+/// Solves `Lᵀ x = y` in place (`y` becomes `x`) for the lower-triangular `l`
+/// (stride `n`), sweeping rows of `L` so memory access stays contiguous.
+pub(crate) fn backward_substitution_transposed(l: &[f64], n: usize, y: &mut [f64]) {
+    for i in (0..n).rev() {
+        let xi = y[i] / l[i * n + i];
+        y[i] = xi;
+        let row = &l[i * n..i * n + i];
+        for (yk, lik) in y[..i].iter_mut().zip(row) {
+            *yk -= lik * xi;
+        }
+    }
+}
+
+/// Inner product of two slices over their common length.
+#[inline]
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// `y += alpha * x` over the common length.
+#[inline]
+pub(crate) fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi += alpha * xi;
+    }
+}
+
+/// Appends a row and column to the factorization `M = L D Lᵀ` of size `k`
+/// (unit lower `ldl` with stride `stride`, diagonal `diag`).
+///
+/// `column` holds the new off-diagonal entries `M[0..k, k]` on entry and is
+/// overwritten with scratch values. The new pivot is `m_kk − lᵀ D l`; if it is
+/// not above `relative_tolerance · m_kk` the new row is (numerically) a
+/// combination of the old ones, nothing is changed and `false` is returned.
+pub(crate) fn ldl_append(
+    ldl: &mut [f64],
+    diag: &mut [f64],
+    stride: usize,
+    k: usize,
+    column: &mut [f64],
+    m_kk: f64,
+    relative_tolerance: f64,
+) -> bool {
+    // y = L⁻¹ column, in place.
+    for i in 0..k {
+        let row = &ldl[i * stride..i * stride + i];
+        column[i] -= dot(row, &column[..i]);
+    }
+    let mut pivot = m_kk;
+    for i in 0..k {
+        pivot -= column[i] * column[i] / diag[i];
+    }
+    if !(pivot.is_finite() && pivot > relative_tolerance * m_kk) {
+        return false;
+    }
+    let row = &mut ldl[k * stride..k * stride + k + 1];
+    for i in 0..k {
+        row[i] = column[i] / diag[i];
+    }
+    row[k] = 1.0;
+    diag[k] = pivot;
+    true
+}
+
+/// Solves `L D Lᵀ z = rhs` in place for the factorization of size `k`.
+pub(crate) fn ldl_solve(ldl: &[f64], diag: &[f64], stride: usize, k: usize, rhs: &mut [f64]) {
+    for i in 0..k {
+        let row = &ldl[i * stride..i * stride + i];
+        rhs[i] -= dot(row, &rhs[..i]);
+    }
+    for i in 0..k {
+        rhs[i] /= diag[i];
+    }
+    for i in (0..k).rev() {
+        let zi = rhs[i];
+        let row = &ldl[i * stride..i * stride + i];
+        for (rj, lij) in rhs[..i].iter_mut().zip(row) {
+            *rj -= lij * zi;
+        }
+    }
+}
+
+/// Removes row and column `p` from the factorization `M = L D Lᵀ` of size `k`,
+/// leaving the factorization of the reduced matrix (size `k − 1`) in place.
+///
+/// Deleting column `p` of `L` leaves the trailing block as
+/// `L₃₃ D₃ L₃₃ᵀ + d_p c cᵀ` with `c = L[p+1.., p]`; that positive rank-one
+/// term is folded back in with the classic stable LDLᵀ update, so the cost is
+/// `O((k − p)²)` instead of a refactorization. `scratch` needs `k` entries.
+pub(crate) fn ldl_remove(
+    ldl: &mut [f64],
+    diag: &mut [f64],
+    stride: usize,
+    k: usize,
+    p: usize,
+    scratch: &mut [f64],
+) {
+    if p >= k {
+        return;
+    }
+    let tail = k - 1 - p;
+    for (t, c) in scratch[..tail].iter_mut().enumerate() {
+        *c = ldl[(p + 1 + t) * stride + p];
+    }
+    let mut alpha = diag[p];
+    // Shift rows below p up by one and drop column p.
+    for i in p + 1..k {
+        let (dst, src) = ((i - 1) * stride, i * stride);
+        ldl.copy_within(src..src + p, dst);
+        ldl.copy_within(src + p + 1..src + i + 1, dst + p);
+        diag[i - 1] = diag[i];
+    }
+    // Rank-one update of the trailing block (rows and columns p..k-1).
+    for j in 0..tail {
+        let col = p + j;
+        let zj = scratch[j];
+        let d_new = diag[col] + alpha * zj * zj;
+        let beta = zj * alpha / d_new;
+        alpha *= diag[col] / d_new;
+        diag[col] = d_new;
+        for i in j + 1..tail {
+            let entry = &mut ldl[(p + i) * stride + col];
+            scratch[i] -= zj * *entry;
+            *entry += beta * scratch[i];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A deterministic symmetric positive definite test matrix `BᵀB + I`.
+    fn spd(n: usize) -> [f64; 36] {
+        let mut b = [0.0; 36];
+        for i in 0..n {
+            for j in 0..n {
+                b[i * n + j] = libm::sin((1 + i * 7 + j * 3) as f64);
+            }
+        }
+        let mut h = [0.0; 36];
+        for i in 0..n {
+            for j in 0..n {
+                let mut s = if i == j { 1.0 } else { 0.0 };
+                for t in 0..n {
+                    s += b[t * n + i] * b[t * n + j];
+                }
+                h[i * n + j] = s;
+            }
+        }
+        h
+    }
+
+    fn reconstruct_ldl(ldl: &[f64], diag: &[f64], stride: usize, i: usize, j: usize) -> f64 {
+        let mut s = 0.0;
+        for t in 0..=i.min(j) {
+            s += ldl[i * stride + t] * diag[t] * ldl[j * stride + t];
+        }
+        s
+    }
+
+    #[test]
+    fn cholesky_reconstructs_and_solves() {
+        let n = 6;
+        let h = spd(n);
+        let mut l = [f64::NAN; 36];
+        assert!(cholesky(&h, &mut l, n));
+        for i in 0..n {
+            for j in 0..n {
+                let llt: f64 = (0..n).map(|t| l[i * n + t] * l[j * n + t]).sum();
+                assert!((llt - h[i * n + j]).abs() < 1e-12, "({i},{j})");
+            }
+        }
+        // H x = b via the two substitutions.
+        let b = [1.0, -2.0, 0.5, 3.0, 0.0, -1.0];
+        let mut x = b;
+        forward_substitution(&l, n, &mut x, 0);
+        backward_substitution_transposed(&l, n, &mut x);
+        for i in 0..n {
+            let hx: f64 = (0..n).map(|j| h[i * n + j] * x[j]).sum();
+            assert!((hx - b[i]).abs() < 1e-11);
+        }
+        // A right-hand side with leading zeros gives the same result with a start offset.
+        let mut e = [0.0, 0.0, 1.0, 2.0, 0.0, 0.0];
+        let mut e_full = e;
+        forward_substitution(&l, n, &mut e, 2);
+        forward_substitution(&l, n, &mut e_full, 0);
+        assert_eq!(e, e_full);
+    }
+
+    #[test]
+    fn cholesky_rejects_indefinite_singular_and_nan() {
+        let indefinite = [1.0, 2.0, 2.0, 1.0];
+        let singular = [1.0, 1.0, 1.0, 1.0];
+        let nan = [1.0, f64::NAN, f64::NAN, 1.0];
+        let mut l = [0.0; 4];
+        assert!(!cholesky(&indefinite, &mut l, 2));
+        assert!(!cholesky(&singular, &mut l, 2));
+        assert!(!cholesky(&nan, &mut l, 2));
+        assert!(cholesky(&[4.0, 1.0, 1.0, 3.0], &mut l, 2));
+    }
+
+    #[test]
+    fn cholesky_uses_the_symmetric_part() {
+        let asymmetric = [2.0, 1.0, -1.0, 2.0];
+        let mut l = [0.0; 4];
+        assert!(cholesky(&asymmetric, &mut l, 2));
+        assert_eq!(l, [libm::sqrt(2.0), 0.0, 0.0, libm::sqrt(2.0)]);
+    }
+
+    /// Builds an LDLᵀ of the leading k×k block of `m` by appends, removes a
+    /// middle index and compares with the reduced matrix.
+    #[test]
+    fn ldl_append_solve_remove() {
+        let n = 6;
+        let m = spd(n);
+        let stride = 8;
+        let mut ldl = [0.0; 64];
+        let mut diag = [0.0; 8];
+        for k in 0..n {
+            let mut column = [0.0; 8];
+            for i in 0..k {
+                column[i] = m[i * n + k];
+            }
+            assert!(ldl_append(
+                &mut ldl,
+                &mut diag,
+                stride,
+                k,
+                &mut column,
+                m[k * n + k],
+                1e-12
+            ));
+        }
+        for i in 0..n {
+            for j in 0..n {
+                let r = reconstruct_ldl(&ldl, &diag, stride, i, j);
+                assert!((r - m[i * n + j]).abs() < 1e-11);
+            }
+        }
+        let b = [1.0, 2.0, 3.0, -1.0, 0.5, 0.25];
+        let mut z = b;
+        ldl_solve(&ldl, &diag, stride, n, &mut z);
+        for i in 0..n {
+            let mz: f64 = (0..n).map(|j| m[i * n + j] * z[j]).sum();
+            assert!((mz - b[i]).abs() < 1e-10);
+        }
+        for removed in [0, 2, 5] {
+            let (mut l2, mut d2) = (ldl, diag);
+            let mut scratch = [0.0; 8];
+            ldl_remove(&mut l2, &mut d2, stride, n, removed, &mut scratch);
+            let keep: [usize; 5] = core::array::from_fn(|t| if t < removed { t } else { t + 1 });
+            for (a, &i) in keep.iter().enumerate() {
+                for (b, &j) in keep.iter().enumerate() {
+                    let r = reconstruct_ldl(&l2, &d2, stride, a, b);
+                    assert!(
+                        (r - m[i * n + j]).abs() < 1e-10,
+                        "removed {removed}: ({a},{b})"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn ldl_append_refuses_dependent_rows() {
+        // M = v vᵀ for stacked copies of one vector is rank one.
+        let stride = 3;
+        let mut ldl = [0.0; 9];
+        let mut diag = [0.0; 3];
+        let mut column = [0.0; 3];
+        assert!(ldl_append(
+            &mut ldl,
+            &mut diag,
+            stride,
+            0,
+            &mut column,
+            2.0,
+            1e-12
+        ));
+        let mut column = [2.0, 0.0, 0.0];
+        assert!(!ldl_append(
+            &mut ldl,
+            &mut diag,
+            stride,
+            1,
+            &mut column,
+            2.0,
+            1e-12
+        ));
+        assert_eq!(diag[1], 0.0);
+    }
+}

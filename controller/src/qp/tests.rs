@@ -1,0 +1,328 @@
+//! Unit tests of the QP workspace and solver on problems with known answers.
+
+extern crate std;
+
+use super::*;
+
+type Small = QpWorkspace<4>;
+
+fn settings() -> QpSettings {
+    QpSettings {
+        warm_start: false,
+        ..QpSettings::default()
+    }
+}
+
+/// A workspace with H = diag(h) and the given f.
+fn diagonal(h: &[f64], f: &[f64], m: usize) -> std::boxed::Box<Small> {
+    let mut qp = std::boxed::Box::new(Small::new());
+    qp.reset(h.len(), m).unwrap();
+    let n = h.len();
+    for (i, &hi) in h.iter().enumerate() {
+        qp.hessian_mut()[i * n + i] = hi;
+    }
+    qp.linear_mut().copy_from_slice(f);
+    qp
+}
+
+fn assert_close(actual: &[f64], expected: &[f64], tolerance: f64) {
+    assert_eq!(actual.len(), expected.len());
+    for (i, (a, e)) in actual.iter().zip(expected).enumerate() {
+        assert!((a - e).abs() <= tolerance, "entry {i}: {a} vs {e}");
+    }
+}
+
+#[test]
+fn workspace_size_for_forty_stages_matches_the_docs() {
+    // The module documentation quotes this number; keep both in sync.
+    assert_eq!(core::mem::size_of::<QpWorkspace<40>>(), 962_696);
+}
+
+#[test]
+fn unconstrained_minimiser() {
+    let mut qp = diagonal(&[2.0, 4.0, 1.0], &[-2.0, 2.0, 0.5], 0);
+    let report = qp.solve(&settings());
+    assert_eq!(report.status, QpStatus::Optimal);
+    assert_close(qp.solution(), &[1.0, -0.5, -0.5], 1e-14);
+    assert_eq!(report.active_constraints, 0);
+    let expected = 0.5 * (2.0 + 4.0 * 0.25 + 0.25) + (-2.0 - 1.0 - 0.25);
+    assert!((qp.objective() - expected).abs() < 1e-14);
+    assert_eq!(report.objective, qp.objective());
+}
+
+#[test]
+fn bounds_clip_a_diagonal_problem_with_signed_multipliers() {
+    let mut qp = diagonal(&[1.0, 1.0, 2.0], &[-5.0, 5.0, -1.0], 0);
+    let (lb, ub) = qp.bounds_mut();
+    lb.copy_from_slice(&[-1.0, -1.0, -1.0]);
+    ub.copy_from_slice(&[1.0, 1.0, 1.0]);
+    let report = qp.solve(&settings());
+    assert_eq!(report.status, QpStatus::Optimal);
+    assert_close(qp.solution(), &[1.0, -1.0, 0.5], 1e-14);
+    // H x + f + λ = 0: upper active on x0 (λ > 0), lower on x1 (λ < 0).
+    assert_close(qp.bound_multipliers(), &[4.0, -4.0, 0.0], 1e-13);
+    assert_eq!(report.active_constraints, 2);
+}
+
+#[test]
+fn one_hard_row_projects_the_minimiser() {
+    // min ½‖x‖² − 1ᵀx s.t. x0 + x1 ≤ 1: x = (½, ½), λ = ½.
+    let mut qp = diagonal(&[1.0, 1.0], &[-1.0, -1.0], 1);
+    qp.row_mut(0).copy_from_slice(&[1.0, 1.0]);
+    qp.set_row_limits(0, f64::NEG_INFINITY, 1.0, Softness::Hard)
+        .unwrap();
+    let report = qp.solve(&settings());
+    assert_eq!(report.status, QpStatus::Optimal);
+    assert_close(qp.solution(), &[0.5, 0.5], 1e-14);
+    assert_close(qp.row_multipliers(), &[0.5], 1e-14);
+}
+
+#[test]
+fn soft_row_is_an_exact_l1_penalty() {
+    // min ½x² − 10x + ρ·max(0, x − 1): x = 10 − ρ while that exceeds 1, else 1.
+    for (rho, x, lambda) in [(3.0, 7.0, 3.0), (20.0, 1.0, 9.0), (9.0, 1.0, 9.0)] {
+        let mut qp = diagonal(&[1.0], &[-10.0], 1);
+        qp.row_mut(0)[0] = 1.0;
+        qp.set_row_limits(0, -5.0, 1.0, Softness::Soft { l1_weight: rho })
+            .unwrap();
+        let report = qp.solve(&settings());
+        assert_eq!(report.status, QpStatus::Optimal);
+        assert_close(qp.solution(), &[x], 1e-12);
+        assert_close(qp.row_multipliers(), &[lambda], 1e-12);
+        let objective = 0.5 * x * x - 10.0 * x + rho * (x - 1.0f64).max(0.0);
+        assert!((qp.objective() - objective).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn lower_side_of_a_soft_equality_row() {
+    // Row x0 − x1 = 0 soft with ρ = 1 against a pull apart of strength 2 each.
+    let mut qp = diagonal(&[1.0, 1.0], &[2.0, -2.0], 1);
+    qp.row_mut(0).copy_from_slice(&[1.0, -1.0]);
+    qp.set_row_limits(0, 0.0, 0.0, Softness::Soft { l1_weight: 1.0 })
+        .unwrap();
+    assert_eq!(qp.solve(&settings()).status, QpStatus::Optimal);
+    // Stationarity x + f + λ a = 0 with λ = −1 (lower side violated): x = (−1, 1).
+    assert_close(qp.solution(), &[-1.0, 1.0], 1e-13);
+    assert_close(qp.row_multipliers(), &[-1.0], 1e-13);
+}
+
+#[test]
+fn contradicting_hard_rows_are_infeasible_but_soft_ones_compromise() {
+    for softness in [Softness::Hard, Softness::Soft { l1_weight: 10.0 }] {
+        let mut qp = diagonal(&[1.0, 1.0], &[0.0, 0.0], 2);
+        qp.row_mut(0).copy_from_slice(&[1.0, 1.0]);
+        qp.row_mut(1).copy_from_slice(&[2.0, 2.0]);
+        qp.set_row_limits(0, 1.0, f64::INFINITY, Softness::Hard)
+            .unwrap();
+        qp.set_row_limits(1, f64::NEG_INFINITY, 0.0, softness)
+            .unwrap();
+        let report = qp.solve(&settings());
+        assert!(qp.solution().iter().all(|v| v.is_finite()));
+        match softness {
+            Softness::Hard => assert_eq!(report.status, QpStatus::Infeasible),
+            Softness::Soft { .. } => {
+                // Hard row holds at its limit; the penalty is cheaper than moving further.
+                assert_eq!(report.status, QpStatus::Optimal);
+                assert_close(qp.solution(), &[0.5, 0.5], 1e-12);
+            }
+        }
+    }
+}
+
+#[test]
+fn bound_against_row_is_infeasible() {
+    let mut qp = diagonal(&[1.0, 1.0], &[0.0, 0.0], 1);
+    qp.row_mut(0).copy_from_slice(&[1.0, 1.0]);
+    qp.set_row_limits(0, 3.0, f64::INFINITY, Softness::Hard)
+        .unwrap();
+    let (lb, ub) = qp.bounds_mut();
+    lb.fill(-1.0);
+    ub.fill(1.0);
+    assert_eq!(qp.solve(&settings()).status, QpStatus::Infeasible);
+}
+
+#[test]
+fn duplicate_and_parallel_rows_are_handled() {
+    // Four copies of x0 + x1 with different limits, two of them equalities at 1.
+    let mut qp = diagonal(&[1.0, 3.0], &[-4.0, -4.0], 4);
+    for i in 0..4 {
+        qp.row_mut(i).copy_from_slice(&[1.0, 1.0]);
+    }
+    let scaled = [2.0, 2.0];
+    qp.row_mut(3).copy_from_slice(&scaled);
+    qp.set_row_limits(0, 1.0, 1.0, Softness::Hard).unwrap();
+    qp.set_row_limits(1, 1.0, 1.0, Softness::Hard).unwrap();
+    qp.set_row_limits(2, f64::NEG_INFINITY, 1.5, Softness::Hard)
+        .unwrap();
+    qp.set_row_limits(3, 2.0, 2.0, Softness::Soft { l1_weight: 1.0 })
+        .unwrap();
+    let report = qp.solve(&settings());
+    assert_eq!(report.status, QpStatus::Optimal);
+    // x0 + x1 = 1 minimising ½x0² + 3/2 x1² − 4(x0 + x1): x = (3/4, 1/4).
+    assert_close(qp.solution(), &[0.75, 0.25], 1e-12);
+    let h_x_f = [0.75 - 4.0, 0.75 - 4.0];
+    let total: f64 = qp
+        .row_multipliers()
+        .iter()
+        .zip([1.0, 1.0, 1.0, 2.0])
+        .map(|(l, a)| l * a)
+        .sum();
+    assert!((h_x_f[0] + total).abs() < 1e-12);
+}
+
+#[test]
+fn indefinite_or_singular_hessian_is_not_convex() {
+    for h in [[1.0, 2.0, 2.0, 1.0], [0.0; 4], [1.0, 0.0, 0.0, -1e-3]] {
+        let mut qp = std::boxed::Box::new(Small::new());
+        qp.reset(2, 0).unwrap();
+        qp.hessian_mut().copy_from_slice(&h);
+        assert!(!qp.hessian_is_positive_definite());
+        let report = qp.solve(&settings());
+        assert_eq!(report.status, QpStatus::NotConvex);
+        assert_eq!(qp.last_error(), Some(QpError::NotPositiveDefinite));
+        assert_eq!(qp.try_solve(&settings()), Err(QpError::NotPositiveDefinite));
+        assert!(qp.solution().iter().all(|v| *v == 0.0));
+    }
+}
+
+#[test]
+fn iteration_cap_is_reported() {
+    let mut qp = diagonal(&[1.0, 1.0, 1.0], &[-5.0, 5.0, -5.0], 0);
+    let (lb, ub) = qp.bounds_mut();
+    lb.fill(-1.0);
+    ub.fill(1.0);
+    let capped = QpSettings {
+        max_iterations: 2,
+        ..settings()
+    };
+    let report = qp.solve(&capped);
+    assert_eq!(report.status, QpStatus::IterationLimit);
+    assert_eq!(report.iterations, 2);
+    assert!(qp.solution().iter().all(|v| v.is_finite()));
+    let report = qp.solve(&settings());
+    assert_eq!(report.status, QpStatus::Optimal);
+    assert!(report.iterations > 2);
+}
+
+#[test]
+fn dimension_and_limit_errors_name_the_input() {
+    let mut qp = std::boxed::Box::new(Small::new());
+    assert_eq!(
+        qp.reset(13, 0),
+        Err(QpError::TooManyVariables {
+            requested: 13,
+            capacity: 12
+        })
+    );
+    assert_eq!(
+        qp.reset(2, 49),
+        Err(QpError::TooManyRows {
+            requested: 49,
+            capacity: 48
+        })
+    );
+    qp.reset(2, 3).unwrap();
+    assert_eq!(
+        qp.set_row_limits(3, 0.0, 1.0, Softness::Hard),
+        Err(QpError::RowOutOfRange { row: 3, rows: 3 })
+    );
+    assert_eq!(
+        qp.set_row_limits(1, 2.0, 1.0, Softness::Hard),
+        Err(QpError::InvertedRowLimits { row: 1 })
+    );
+    assert_eq!(
+        qp.set_row_limits(1, f64::INFINITY, f64::INFINITY, Softness::Hard),
+        Err(QpError::InvertedRowLimits { row: 1 })
+    );
+    assert_eq!(
+        qp.set_row_limits(0, f64::NAN, 1.0, Softness::Hard),
+        Err(QpError::NonFiniteData)
+    );
+    for weight in [0.0, -1.0, f64::INFINITY, f64::NAN] {
+        assert_eq!(
+            qp.set_row_limits(2, 0.0, 1.0, Softness::Soft { l1_weight: weight }),
+            Err(QpError::InvalidL1Weight { row: 2 })
+        );
+    }
+    assert!(qp.row_mut(3).is_empty());
+    assert_eq!(qp.row(3).0.len(), 0);
+    assert_eq!(
+        qp.store_solution(&[0.0], &[0.0; 3], &[0.0; 2]),
+        Err(QpError::LengthMismatch)
+    );
+    assert_eq!(
+        qp.store_solution(&[0.0, f64::NAN], &[0.0; 3], &[0.0; 2]),
+        Err(QpError::NonFiniteData)
+    );
+}
+
+#[test]
+fn non_finite_data_and_inverted_bounds_are_rejected_by_solve() {
+    let mut qp = diagonal(&[1.0, 1.0], &[0.0, 0.0], 1);
+    qp.linear_mut()[1] = f64::NAN;
+    assert_eq!(qp.try_solve(&settings()), Err(QpError::NonFiniteData));
+    assert_eq!(qp.solve(&settings()).status, QpStatus::NotConvex);
+    assert_eq!(qp.last_error(), Some(QpError::NonFiniteData));
+    assert!(qp.solution().iter().all(|v| v.is_finite()));
+    qp.linear_mut()[1] = 0.0;
+    qp.row_mut(0)[0] = f64::INFINITY;
+    assert_eq!(qp.try_solve(&settings()), Err(QpError::NonFiniteData));
+    qp.row_mut(0)[0] = 1.0;
+    qp.bounds_mut().0[1] = 2.0;
+    qp.bounds_mut().1[1] = 1.0;
+    assert_eq!(
+        qp.try_solve(&settings()),
+        Err(QpError::InvertedBounds { variable: 1 })
+    );
+    assert_eq!(qp.solve(&settings()).status, QpStatus::Infeasible);
+    qp.bounds_mut().0[1] = f64::NAN;
+    assert_eq!(qp.try_solve(&settings()), Err(QpError::NonFiniteData));
+    qp.bounds_mut().0[1] = 0.0;
+    assert_eq!(qp.solve(&settings()).status, QpStatus::Optimal);
+    assert_eq!(qp.last_error(), None);
+}
+
+#[test]
+fn store_solution_recomputes_the_objective() {
+    let mut qp = diagonal(&[2.0], &[1.0], 1);
+    qp.row_mut(0)[0] = 1.0;
+    qp.set_row_limits(0, f64::NEG_INFINITY, 0.5, Softness::Soft { l1_weight: 4.0 })
+        .unwrap();
+    qp.store_solution(&[1.5], &[4.0], &[0.0]).unwrap();
+    assert_eq!(qp.solution(), &[1.5]);
+    assert_eq!(qp.row_multipliers(), &[4.0]);
+    assert!((qp.objective() - (0.5 * 2.0 * 2.25 + 1.5 + 4.0)).abs() < 1e-14);
+}
+
+#[test]
+fn reset_keeps_the_working_set_only_for_equal_dimensions() {
+    let mut qp = diagonal(&[1.0, 1.0, 1.0], &[-5.0, 5.0, -5.0], 0);
+    let (lb, ub) = qp.bounds_mut();
+    lb.fill(-1.0);
+    ub.fill(1.0);
+    let warm = QpSettings::default();
+    let cold = qp.solve(&warm);
+    assert_eq!(cold.iterations, 4);
+    // Same dimensions: the three active bounds are reused.
+    qp.reset(3, 0).unwrap();
+    for i in 0..3 {
+        qp.hessian_mut()[i * 3 + i] = 1.0;
+    }
+    qp.linear_mut().copy_from_slice(&[-5.0, 5.0, -5.0]);
+    let (lb, ub) = qp.bounds_mut();
+    lb.fill(-1.0);
+    ub.fill(1.0);
+    let again = qp.solve(&warm);
+    assert_eq!(again.status, QpStatus::Optimal);
+    assert_eq!(again.iterations, 1);
+    assert_close(qp.solution(), &[1.0, -1.0, 1.0], 1e-14);
+    // Different dimensions: a cold start.
+    qp.reset(2, 0).unwrap();
+    qp.hessian_mut().copy_from_slice(&[1.0, 0.0, 0.0, 1.0]);
+    qp.linear_mut().copy_from_slice(&[-5.0, 5.0]);
+    let (lb, ub) = qp.bounds_mut();
+    lb.fill(-1.0);
+    ub.fill(1.0);
+    assert_eq!(qp.solve(&warm).iterations, 3);
+}
