@@ -17,6 +17,10 @@ pub mod qp;
 pub mod robot;
 
 pub use esdf::{EsdfError, EsdfHeader, EsdfView};
+pub use mpc::{
+    MpcInput, MpcParams, MpcProblem, MpcWorkspace, SolveError, SolveReport, SolveStatus,
+    SolverSettings,
+};
 pub use robot::{
     CollisionSphere, JointLimits, Link, MAX_SPHERES, NUM_JOINTS, RobotError, RobotModel,
 };

@@ -37,11 +37,12 @@ pub(crate) struct Setup<'a> {
     pub barrier_steepness: f64,
     pub q0: Vector3<f64>,
     pub reference: Vector3<f64>,
-    /// The last applied command as given; used by the jerk rows.
-    pub previous: Vector3<f64>,
-    /// The last applied command clamped into the velocity box; used by the
-    /// hard acceleration constraint so that the hard set is never empty.
+    /// The last applied command clamped into the velocity box: the hard
+    /// acceleration constraint starts from it so that the hard set is never
+    /// empty. The jerk rows use it too (a command outside the box was never
+    /// feasible, and a huge one would overflow the rows).
     pub previous_in_box: Vector3<f64>,
+    /// The command before, clamped the same way.
     pub before_previous: Vector3<f64>,
     /// L1 weight ρ of every soft row.
     pub soft_penalty: f64,
@@ -71,8 +72,7 @@ impl<'a> Setup<'a> {
         let ts = robot.sample_time;
         let limits = &robot.limits;
         let velocity_max = Vector3::from(limits.velocity_max);
-        let previous = Vector3::from(previous);
-        let previous_in_box = previous.zip_map(&velocity_max, |p, v| clamp(p, -v, v));
+        let in_box = |p: [f64; 3]| Vector3::from(p).zip_map(&velocity_max, |p, v| clamp(p, -v, v));
         let alpha = params.blending;
         Setup {
             robot,
@@ -86,9 +86,8 @@ impl<'a> Setup<'a> {
             barrier_steepness: params.barrier_steepness,
             q0: Vector3::from(q0),
             reference: Vector3::from(reference),
-            previous,
-            previous_in_box,
-            before_previous: Vector3::from(before_previous),
+            previous_in_box: in_box(previous),
+            before_previous: in_box(before_previous),
             soft_penalty,
             regularization,
             velocity_max,
@@ -303,9 +302,8 @@ pub(crate) fn evaluate<const N: usize>(
     let mut soft = 0.0;
     let mut worst = 0.0f64;
     let mut q = setup.q0;
-    let mut before = setup.previous;
+    let mut before = setup.previous_in_box;
     let mut before_that = setup.before_previous;
-    let mut before_in_box = setup.previous_in_box;
     let c1 = setup.barrier_scale;
     let c2 = setup.barrier_steepness;
     for k in 0..=setup.np {
@@ -356,7 +354,7 @@ pub(crate) fn evaluate<const N: usize>(
                 );
                 soft += ee + jerk;
                 let box_excess = excess(held[i], setup.velocity_max[i]);
-                let step_excess = excess(held[i] - before_in_box[i], setup.acceleration_step[i]);
+                let step_excess = excess(held[i] - before[i], setup.acceleration_step[i]);
                 worst = worst.max(ee).max(jerk).max(box_excess).max(step_excess);
             }
             if derivatives {
@@ -366,7 +364,6 @@ pub(crate) fn evaluate<const N: usize>(
             }
             before_that = before;
             before = held;
-            before_in_box = held;
         }
         q += held * setup.ts;
     }
@@ -566,8 +563,8 @@ pub(crate) fn build_qp<const N: usize>(
             let row = qp.row_mut(r);
             let at = |j: usize| if j < nc { u[j][i] } else { 0.0 };
             let (minus1, minus2) = match k {
-                0 => (setup.previous[i], setup.before_previous[i]),
-                1 => (at(0), setup.previous[i]),
+                0 => (setup.previous_in_box[i], setup.before_previous[i]),
+                1 => (at(0), setup.previous_in_box[i]),
                 _ => (at(k - 1), at(k - 2)),
             };
             if let Some(x) = row.get_mut(3 * k + i) {
@@ -685,7 +682,6 @@ mod tests {
     }
 
     struct DenseQp {
-        n: usize,
         h: Vec<f64>,
         f: Vec<f64>,
         lb: Vec<f64>,
@@ -697,7 +693,6 @@ mod tests {
     impl DenseQp {
         fn new(n: usize, m: usize) -> Self {
             DenseQp {
-                n,
                 h: vec![0.0; n * n],
                 f: vec![0.0; n],
                 lb: vec![0.0; n],
@@ -1030,11 +1025,11 @@ mod tests {
                         let m1 = if k >= 1 {
                             u[k - 1][i]
                         } else {
-                            setup.previous[i]
+                            setup.previous_in_box[i]
                         };
                         let m2 = match k {
                             0 => setup.before_previous[i],
-                            1 => setup.previous[i],
+                            1 => setup.previous_in_box[i],
                             _ => u[k - 2][i],
                         };
                         out.push(u[k][i] - 2.0 * m1 + m2);

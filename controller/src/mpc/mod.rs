@@ -1,9 +1,497 @@
-//! MPC formulation and SQP solver (in progress: the SQP lands with the QP
-//! solver).
+//! The MPC shared controller (paper eqs. 1-6) and its SQP solver.
+//!
+//! # Problem
+//! Decision variables are the joint velocities `u_0..u_{N_c-1}` (3·N_c
+//! numbers); later inputs hold `u_{N_c-1}`. The state follows the
+//! integrator `q_{k+1} = q_k + Ts·u_k` from the measured `q_0`. The cost is
+//!
+//! `α·Σ_{k<N_c} ‖J_e(q_k)·u_k − ẋ_d‖²_Q + (1−α)·Σ_{k=1..N_p} Σ_m c1 / (1 + exp(c2·(sd_m(q_k) − r_m)))`
+//!
+//! with `sd_m` the ESDF distance at sphere `m`'s centre and `r_m` its radius
+//! (the paper's `c3 = r_cs`).
+//!
+//! # Method, and why
+//! The dynamics are linear, so the states can be eliminated exactly
+//! ("condensing"): `q_k` is an affine function of `u` and the QP has only
+//! 3·N_c variables. All nonlinearity sits in the cost (through `J_e(q_k)` and
+//! the barrier) and in the end-effector velocity limit. That makes a
+//! Gauss-Newton SQP on a small dense QP the natural method:
+//! - tracking is a least-squares term, so the Gauss-Newton Hessian `2·GᵀQG`
+//!   (including the dependence of `J_e` on earlier inputs through `q_k`) is
+//!   PSD and exact at zero residual; the gradient is exact;
+//! - the barrier is modelled by its second-order expansion in `sd` with the
+//!   curvature clipped at zero, times the linearized distance gradient:
+//!   `max(B'', 0)·(∂sd/∂u)(∂sd/∂u)ᵀ`, which is PSD and exact where the
+//!   sigmoid is convex (outside the sphere radius);
+//! - a small Levenberg-Marquardt term makes the Hessian positive definite.
+//!
+//! Because `∂q_k/∂u` is `Ts` times a block selector, all contributions sum as
+//! suffix sums over stages and the Hessian is filled in `O(N_p + N_c²)` 3×3
+//! blocks. The QP (dense, condensed) goes to a [`QpBackend`], by default the
+//! built-in dual active-set solver [`BuiltinQp`], warm started with the last
+//! working set; a dual active-set method suits this size (tens of variables,
+//! a few hundred rows, few active) and re-solves cheaply from a warm start.
+//! Steps are globalized by a backtracking Armijo line search on the exact L1
+//! merit `cost + ρ·Σ soft violations`. The first iterate is the previous
+//! solution shifted by one step (or the previous command held).
+//!
+//! # Constraints
+//! - velocity `|u_k| ≤ v_max`: variable bounds, hard;
+//! - acceleration `|u_k − u_{k−1}| ≤ a_max·Ts`, `k < N_c`: hard. `u_{−1}` is
+//!   the last applied command *clamped into the velocity box*: then holding
+//!   it satisfies both hard sets, so they are never jointly infeasible. The
+//!   first step is folded into the bounds of `u_0`;
+//! - jerk `|u_k − 2u_{k−1} + u_{k−2}| ≤ j_max·Ts²`, `k < N_c`, with the last
+//!   two applied commands as history: soft, because jerk-limited braking can
+//!   conflict with the acceleration history;
+//! - joint positions `q_min ≤ q_k ≤ q_max`, `k = 1..N_p`: soft, rows scaled
+//!   by `1/Ts` so that every row reads in velocity units;
+//! - end-effector velocity `|J_e(q_k)·u_k| ≤ ee_velocity_max`, `k < N_c`,
+//!   linearized at the iterate: soft.
+//!
+//! The command history (`u_{−1}`, `u_{−2}`) enters the acceleration and jerk
+//! rows clamped into the velocity box: a command outside it was never
+//! feasible, and a huge one would overflow the rows.
+//!
+//! Soft rows carry an exact L1 penalty `ρ` ([`SolverSettings::soft_penalty`]),
+//! exact whenever `ρ` exceeds the constraint's multiplier. With rows in
+//! velocity units the multipliers are bounded by the cost's sensitivity to a
+//! velocity change, at most a few hundred for the tuner's parameter box
+//! (Q ≤ 10, c1 ≤ 20, c2 ≤ 50), so the default `1e4` is exact in practice.
+//! The iterate is kept inside the hard set throughout; since every hard
+//! constraint is linear the QP is feasible at `d = 0`.
+//!
+//! # Convergence and limits
+//! The solve stops when the NLP's KKT residual (stationarity of the
+//! Lagrangian with the exact gradient and the QP multipliers, hard
+//! violation, complementarity) at the iterate is below
+//! [`SolverSettings::tolerance`]; otherwise at the SQP iteration cap, on a QP
+//! failure, when the line search cannot decrease the merit, or when the
+//! time budget would be exceeded by one more iteration of the mean length so
+//! far (measured with a caller's [`Clock`]). It always returns the best
+//! iterate found (the merit decreases monotonically) and its `u_0`.
+//!
+//! # Memory
+//! [`MpcWorkspace<N>`] holds all storage, allocated once by the caller (box
+//! it, or put it in a static): for `N = 40` it takes 977104 bytes (about
+//! 0.95 MiB, nearly all of it the QP's dense `120 × 120` matrices and
+//! `480 × 120` rows), checked with `size_of` by the test
+//! `workspace_size_is_documented`. Size it with the largest horizon used.
 
-// Used by the SQP, which lands with the QP solver.
-#[allow(dead_code)]
 mod formulation;
 mod params;
+mod sqp;
 
 pub use params::{DEFAULT_BLENDING, MpcParams, ParamsError};
+
+use crate::esdf::EsdfView;
+use crate::qp::{BuiltinQp, QpBackend, QpError, QpReport, QpStatus, QpWorkspace};
+use crate::robot::{RobotError, RobotModel};
+
+use formulation::Stages;
+
+/// Everything that defines the optimization problem apart from the
+/// measurement: the robot, the environment and the tuning parameters.
+#[derive(Clone, Copy, Debug)]
+pub struct MpcProblem<'a> {
+    /// The robot model (limits, spheres, sample time).
+    pub robot: &'a RobotModel,
+    /// The environment's signed distance field.
+    pub esdf: EsdfView<'a>,
+    /// Tuning parameters ξ and α.
+    pub params: MpcParams,
+}
+
+/// The measurement and user input of one control step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MpcInput {
+    /// Measured joint positions `q_0`.
+    pub q: [f64; 3],
+    /// User reference velocity of the end-effector (ẋ, ẏ, θ̇), held over the
+    /// horizon.
+    pub reference_velocity: [f64; 3],
+    /// The joint-velocity command applied in the last step, `u_{−1}`.
+    pub previous_command: [f64; 3],
+    /// The command applied the step before, `u_{−2}`.
+    pub command_before_previous: [f64; 3],
+}
+
+/// Solver settings; [`Default`] documents the defaults.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolverSettings {
+    /// SQP iteration cap (QP solves per control step).
+    pub max_sqp_iterations: u32,
+    /// Iteration cap of each QP solve.
+    pub max_qp_iterations: u32,
+    /// Optimality tolerance of each QP solve.
+    pub qp_tolerance: f64,
+    /// KKT residual at which the SQP has converged.
+    pub tolerance: f64,
+    /// Wall-time budget of one solve in nanoseconds, measured with the
+    /// caller's [`Clock`]; `None` for no budget.
+    pub time_budget_ns: Option<u64>,
+    /// L1 weight ρ of every soft row (jerk, position, end-effector velocity).
+    pub soft_penalty: f64,
+    /// Levenberg-Marquardt term added to the Hessian diagonal.
+    pub regularization: f64,
+    /// Halvings of the step the line search tries before giving up.
+    pub max_line_search_steps: u32,
+    /// Start from the shifted previous solution and the QP's last working set.
+    pub warm_start: bool,
+}
+
+impl Default for SolverSettings {
+    /// 30 SQP iterations, 200 QP iterations, QP tolerance 1e-10, KKT
+    /// tolerance 1e-6, no time budget, ρ = 1e4, regularization 1e-8 (small
+    /// against the Hessian's scale ~Q·|J_e|², so it slows convergence
+    /// negligibly), 30 line-search halvings, warm start on.
+    fn default() -> Self {
+        SolverSettings {
+            max_sqp_iterations: 30,
+            max_qp_iterations: 200,
+            qp_tolerance: 1e-10,
+            tolerance: 1e-6,
+            time_budget_ns: None,
+            soft_penalty: 1e4,
+            regularization: 1e-8,
+            max_line_search_steps: 30,
+            warm_start: true,
+        }
+    }
+}
+
+impl SolverSettings {
+    fn validate(&self) -> Result<(), SolveError> {
+        let bad = |field| Err(SolveError::InvalidSettings { field });
+        if self.max_sqp_iterations == 0 {
+            return bad("max_sqp_iterations");
+        }
+        if self.max_qp_iterations == 0 {
+            return bad("max_qp_iterations");
+        }
+        if !(self.qp_tolerance.is_finite() && self.qp_tolerance > 0.0) {
+            return bad("qp_tolerance");
+        }
+        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
+            return bad("tolerance");
+        }
+        if !(self.soft_penalty.is_finite() && self.soft_penalty > 0.0) {
+            return bad("soft_penalty");
+        }
+        if !(self.regularization.is_finite() && self.regularization >= 0.0) {
+            return bad("regularization");
+        }
+        if self.max_line_search_steps == 0 {
+            return bad("max_line_search_steps");
+        }
+        Ok(())
+    }
+}
+
+/// How a solve ended. Every status comes with a usable command.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SolveStatus {
+    /// The KKT residual reached the tolerance.
+    Converged,
+    /// The SQP iteration cap was reached first.
+    IterationLimit,
+    /// One more iteration would have exceeded the time budget.
+    TimeBudget,
+    /// The QP subproblem did not solve; the best iterate so far is returned.
+    QpFailure(QpStatus),
+    /// No step along the QP direction decreased the merit function (at a
+    /// non-smooth point of the ESDF, or at the limit of floating point).
+    LineSearchFailure,
+}
+
+/// What a solve did, clarabel style.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolveReport {
+    /// How the solve ended.
+    pub status: SolveStatus,
+    /// QP subproblems solved.
+    pub sqp_iterations: u32,
+    /// Total QP iterations.
+    pub qp_iterations: u32,
+    /// NLP cost at the returned iterate.
+    pub cost: f64,
+    /// KKT residual at the last iterate a QP was solved at (the returned
+    /// iterate when `status` is `Converged`; `inf` if never measured).
+    pub kkt_residual: f64,
+    /// Largest constraint violation at the returned iterate, soft
+    /// constraints included, in natural units (m, rad, m/s, rad/s).
+    pub max_constraint_violation: f64,
+    /// The command had to be clamped into the velocity box at the end. This
+    /// is a last line of defence and indicates a bug if ever true.
+    pub command_clamped: bool,
+}
+
+/// Why no solve was attempted. The caller should apply [`safe_command`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SolveError {
+    /// An input number is NaN or infinite.
+    NonFiniteInput {
+        /// Which input.
+        field: &'static str,
+    },
+    /// The measured joint position is outside its limits.
+    StateOutsideLimits {
+        /// Joint index, 0-based.
+        joint: usize,
+    },
+    /// A sphere's centre lies inside an obstacle (negative distance), where
+    /// the barrier is flat and gives no direction out.
+    StartsInCollision {
+        /// Sphere index.
+        sphere: usize,
+    },
+    /// A sphere's centre lies outside the ESDF's grid.
+    EsdfDoesNotCoverRobot {
+        /// Sphere index.
+        sphere: usize,
+    },
+    /// The tuning parameters are unusable.
+    InvalidParams(ParamsError),
+    /// The robot model is unusable.
+    InvalidRobot(RobotError),
+    /// A solver setting is out of range.
+    InvalidSettings {
+        /// Which setting.
+        field: &'static str,
+    },
+    /// The cost or its derivatives overflow `f64` for these inputs: a
+    /// reference velocity or weight far beyond physical values (say 1e150).
+    NumericalOverflow,
+    /// A diagnostic call got an iterate of the wrong length.
+    IterateLength {
+        /// `N_c`.
+        expected: usize,
+        /// Length given.
+        found: usize,
+    },
+    /// The QP workspace refused the problem's dimensions (a bug: they are
+    /// bounded by `N` after validation).
+    QpSetup(QpError),
+}
+
+impl core::fmt::Display for SolveError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            SolveError::NonFiniteInput { field } => write!(f, "input {field} is not finite"),
+            SolveError::StateOutsideLimits { joint } => {
+                write!(f, "joint {} is outside its position limits", joint + 1)
+            }
+            SolveError::StartsInCollision { sphere } => {
+                write!(f, "collision sphere {sphere} starts inside an obstacle")
+            }
+            SolveError::EsdfDoesNotCoverRobot { sphere } => {
+                write!(f, "collision sphere {sphere} is outside the ESDF grid")
+            }
+            SolveError::InvalidParams(e) => write!(f, "invalid MPC parameters: {e}"),
+            SolveError::InvalidRobot(e) => write!(f, "invalid robot model: {e}"),
+            SolveError::InvalidSettings { field } => {
+                write!(f, "solver setting {field} is out of range")
+            }
+            SolveError::NumericalOverflow => {
+                write!(
+                    f,
+                    "the cost overflows for these inputs (reference or weights too large)"
+                )
+            }
+            SolveError::IterateLength { expected, found } => {
+                write!(
+                    f,
+                    "iterate has {found} inputs, the control horizon is {expected}"
+                )
+            }
+            SolveError::QpSetup(e) => write!(f, "QP setup failed: {e:?}"),
+        }
+    }
+}
+
+/// A monotonic clock for the time budget, provided by the caller (the
+/// controller has no time source of its own).
+pub trait Clock {
+    /// Nanoseconds since an arbitrary fixed origin, non-decreasing.
+    fn now_ns(&mut self) -> u64;
+}
+
+/// A clock for solves without a time budget; never read then.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoClock;
+
+impl Clock for NoClock {
+    fn now_ns(&mut self) -> u64 {
+        0
+    }
+}
+
+/// Sees every QP of a solve, for tests and diagnostics. Both methods do
+/// nothing by default, so an unused observer costs nothing.
+pub trait SqpObserver<const N: usize> {
+    /// Called after the QP of SQP iteration `iteration` is built.
+    fn qp_built(&mut self, iteration: u32, qp: &QpWorkspace<N>) {
+        let _ = (iteration, qp);
+    }
+    /// Called after it is solved.
+    fn qp_solved(&mut self, iteration: u32, qp: &QpWorkspace<N>, report: &QpReport) {
+        let _ = (iteration, qp, report);
+    }
+}
+
+/// The observer that observes nothing.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoObserver;
+
+impl<const N: usize> SqpObserver<N> for NoObserver {}
+
+/// All storage of the controller for horizons up to `N`, allocated once and
+/// borrowed by every solve. It also carries the warm start between solves.
+pub struct MpcWorkspace<const N: usize> {
+    qp: QpWorkspace<N>,
+    stages: Stages<N>,
+    iterate: [[f64; 3]; N],
+    trial: [[f64; 3]; N],
+    warm: [[f64; 3]; N],
+    /// `N_c` of the stored warm start, 0 for none.
+    warm_len: usize,
+    scratch: [[f64; 3]; N],
+}
+
+impl<const N: usize> MpcWorkspace<N> {
+    /// A zeroed workspace without warm start. `const`, so that it can be a
+    /// `static`.
+    pub const fn new() -> Self {
+        MpcWorkspace {
+            qp: QpWorkspace::new(),
+            stages: Stages::new(),
+            iterate: [[0.0; 3]; N],
+            trial: [[0.0; 3]; N],
+            warm: [[0.0; 3]; N],
+            warm_len: 0,
+            scratch: [[0.0; 3]; N],
+        }
+    }
+
+    /// Forgets the warm start, e.g. after the robot was moved by hand.
+    pub fn forget_warm_start(&mut self) {
+        self.warm_len = 0;
+    }
+
+    /// The QP of the last SQP iteration or [`linearize`] call.
+    pub fn qp(&self) -> &QpWorkspace<N> {
+        &self.qp
+    }
+
+    /// The full input sequence `u_0..u_{N_c-1}` of the last solve.
+    pub fn last_solution(&self) -> &[[f64; 3]] {
+        self.warm.get(..self.warm_len).unwrap_or(&[])
+    }
+}
+
+impl<const N: usize> Default for MpcWorkspace<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Computes the next joint-velocity command with the built-in QP solver and
+/// no time budget. See [`solve_with`].
+pub fn solve<const N: usize>(
+    problem: &MpcProblem,
+    input: &MpcInput,
+    settings: &SolverSettings,
+    workspace: &mut MpcWorkspace<N>,
+) -> Result<([f64; 3], SolveReport), SolveError> {
+    sqp::solve(
+        problem,
+        input,
+        settings,
+        workspace,
+        &mut BuiltinQp,
+        &mut NoClock,
+        &mut NoObserver,
+    )
+}
+
+/// Computes the next joint-velocity command `u_0` with a chosen QP backend,
+/// clock (for [`SolverSettings::time_budget_ns`]) and observer.
+///
+/// The command always lies in the velocity box and is finite. On `Err` the
+/// caller should apply [`safe_command`].
+pub fn solve_with<const N: usize>(
+    problem: &MpcProblem,
+    input: &MpcInput,
+    settings: &SolverSettings,
+    workspace: &mut MpcWorkspace<N>,
+    backend: &mut impl QpBackend<N>,
+    clock: &mut impl Clock,
+    observer: &mut impl SqpObserver<N>,
+) -> Result<([f64; 3], SolveReport), SolveError> {
+    sqp::solve(
+        problem, input, settings, workspace, backend, clock, observer,
+    )
+}
+
+/// Values of the NLP at one point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NlpValues {
+    /// The cost, eq. 1.
+    pub cost: f64,
+    /// The L1 merit: cost + ρ·Σ soft violations (in row units).
+    pub merit: f64,
+    /// Largest violation of any constraint, natural units.
+    pub max_constraint_violation: f64,
+}
+
+/// Evaluates the NLP at the input sequence `u` (length `N_c`), for
+/// diagnostics and tests.
+pub fn evaluate<const N: usize>(
+    problem: &MpcProblem,
+    input: &MpcInput,
+    settings: &SolverSettings,
+    u: &[[f64; 3]],
+    workspace: &mut MpcWorkspace<N>,
+) -> Result<NlpValues, SolveError> {
+    sqp::evaluate_at(problem, input, settings, u, workspace, false)
+}
+
+/// Evaluates the NLP at `u` and builds the SQP's QP there, readable with
+/// [`MpcWorkspace::qp`]: its linear term is the exact cost gradient, its
+/// Hessian the convexified Gauss-Newton one, its rows the linearized
+/// constraints in the step `d = u⁺ − u`.
+pub fn linearize<const N: usize>(
+    problem: &MpcProblem,
+    input: &MpcInput,
+    settings: &SolverSettings,
+    u: &[[f64; 3]],
+    workspace: &mut MpcWorkspace<N>,
+) -> Result<NlpValues, SolveError> {
+    sqp::evaluate_at(problem, input, settings, u, workspace, true)
+}
+
+/// The fallback command when [`solve`] returns an error: the previous
+/// command clamped into the velocity box, then moved one acceleration step
+/// (`a_max·Ts`) toward zero per joint, stopping at zero. A non-finite
+/// previous component becomes zero. The result is always finite and inside
+/// the velocity box.
+pub fn safe_command(robot: &RobotModel, previous_command: &[f64; 3]) -> [f64; 3] {
+    let limits = &robot.limits;
+    let mut out = [0.0; 3];
+    for (i, slot) in out.iter_mut().enumerate() {
+        let v_max = limits.velocity_max[i];
+        let step = limits.acceleration_max[i] * robot.sample_time;
+        let p = previous_command[i];
+        if !(p.is_finite() && v_max.is_finite() && step.is_finite()) {
+            continue;
+        }
+        let v = formulation::clamp(p, -v_max.abs(), v_max.abs());
+        let slowed = libm::fabs(v) - step.abs();
+        *slot = if slowed > 0.0 {
+            libm::copysign(slowed, v)
+        } else {
+            0.0
+        };
+    }
+    out
+}

@@ -1,0 +1,392 @@
+//! The SQP loop: build the QP at the current iterate, solve it with a
+//! pluggable backend, test the KKT conditions, globalize with a backtracking
+//! line search on the L1 merit function.
+
+use nalgebra::Vector3;
+
+use crate::kinematics::{LinkFrames, sphere_centre};
+use crate::qp::{QpBackend, QpReport, QpSettings, QpStatus, QpWorkspace, Softness};
+use crate::robot::NUM_JOINTS;
+
+use super::formulation::{self, Evaluation, QpSink, Setup, Stages, clamp};
+use super::{
+    Clock, MpcInput, MpcProblem, MpcWorkspace, NlpValues, SolveError, SolveReport, SolveStatus,
+    SolverSettings, SqpObserver,
+};
+
+/// Sufficient-decrease fraction of the Armijo test on the merit function.
+const ARMIJO_FRACTION: f64 = 1e-4;
+
+impl<const N: usize> QpSink for QpWorkspace<N> {
+    fn hessian_mut(&mut self) -> &mut [f64] {
+        QpWorkspace::hessian_mut(self)
+    }
+    fn linear_mut(&mut self) -> &mut [f64] {
+        QpWorkspace::linear_mut(self)
+    }
+    fn bounds_mut(&mut self) -> (&mut [f64], &mut [f64]) {
+        QpWorkspace::bounds_mut(self)
+    }
+    fn row_mut(&mut self, i: usize) -> &mut [f64] {
+        QpWorkspace::row_mut(self, i)
+    }
+    fn set_row_limits(&mut self, i: usize, lower: f64, upper: f64, soft: Option<f64>) -> bool {
+        let softness = match soft {
+            Some(l1_weight) => Softness::Soft { l1_weight },
+            None => Softness::Hard,
+        };
+        QpWorkspace::set_row_limits(self, i, lower, upper, softness).is_ok()
+    }
+}
+
+fn finite3(v: &[f64; 3], field: &'static str) -> Result<(), SolveError> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(SolveError::NonFiniteInput { field })
+    }
+}
+
+/// Checks everything a solve depends on, in the order a caller would fix
+/// it: settings, parameters, robot, input numbers, then the state.
+pub(super) fn validate<const N: usize>(
+    problem: &MpcProblem,
+    input: &MpcInput,
+    settings: &SolverSettings,
+) -> Result<(), SolveError> {
+    settings.validate()?;
+    problem
+        .params
+        .validate::<N>()
+        .map_err(SolveError::InvalidParams)?;
+    problem.robot.validate().map_err(SolveError::InvalidRobot)?;
+    finite3(&input.q, "q")?;
+    finite3(&input.reference_velocity, "reference_velocity")?;
+    finite3(&input.previous_command, "previous_command")?;
+    finite3(&input.command_before_previous, "command_before_previous")?;
+    let limits = &problem.robot.limits;
+    if let Some(joint) = (0..NUM_JOINTS)
+        .find(|&j| !(input.q[j] >= limits.position_min[j] && input.q[j] <= limits.position_max[j]))
+    {
+        return Err(SolveError::StateOutsideLimits { joint });
+    }
+    let frames = LinkFrames::new(problem.robot, &input.q);
+    for (sphere, s) in problem.robot.spheres.iter().enumerate() {
+        let centre = sphere_centre(&frames, s);
+        if !problem.esdf.covers(&centre) {
+            return Err(SolveError::EsdfDoesNotCoverRobot { sphere });
+        }
+        if problem.esdf.distance(&centre) < 0.0 {
+            return Err(SolveError::StartsInCollision { sphere });
+        }
+    }
+    Ok(())
+}
+
+pub(super) fn setup<'a>(
+    problem: &'a MpcProblem<'a>,
+    input: &MpcInput,
+    settings: &SolverSettings,
+) -> Setup<'a> {
+    Setup::new(
+        problem.robot,
+        &problem.esdf,
+        &problem.params,
+        input.q,
+        input.reference_velocity,
+        input.previous_command,
+        input.command_before_previous,
+        settings.soft_penalty,
+        settings.regularization,
+    )
+}
+
+/// Evaluates the NLP at `u` and, with `qp`, builds the QP there.
+pub(super) fn evaluate_at<const N: usize>(
+    problem: &MpcProblem,
+    input: &MpcInput,
+    settings: &SolverSettings,
+    u: &[[f64; 3]],
+    workspace: &mut MpcWorkspace<N>,
+    build: bool,
+) -> Result<NlpValues, SolveError> {
+    validate::<N>(problem, input, settings)?;
+    let nc = problem.params.control_horizon;
+    if u.len() != nc {
+        return Err(SolveError::IterateLength {
+            expected: nc,
+            found: u.len(),
+        });
+    }
+    if !u.iter().flatten().all(|x| x.is_finite()) {
+        return Err(SolveError::NonFiniteInput { field: "iterate" });
+    }
+    let setup = setup(problem, input, settings);
+    let eval = formulation::evaluate(&setup, u, &mut workspace.stages, build);
+    if build {
+        build_qp(&setup, u, &workspace.stages, &mut workspace.qp)?;
+    }
+    Ok(NlpValues {
+        cost: eval.cost,
+        merit: eval.merit(settings.soft_penalty),
+        max_constraint_violation: eval.max_violation,
+    })
+}
+
+fn build_qp<const N: usize>(
+    setup: &Setup,
+    u: &[[f64; 3]],
+    stages: &Stages<N>,
+    qp: &mut QpWorkspace<N>,
+) -> Result<(), SolveError> {
+    qp.reset(setup.variables(), setup.rows())
+        .map_err(SolveError::QpSetup)?;
+    if formulation::build_qp(setup, u, stages, qp) {
+        Ok(())
+    } else {
+        Err(SolveError::NumericalOverflow)
+    }
+}
+
+/// `(lower, upper)` of row `i` at `d = 0`, and its L1 weight if soft.
+fn row_data<const N: usize>(qp: &QpWorkspace<N>, i: usize) -> (&[f64], f64, f64, Option<f64>) {
+    let (a, lower, upper, softness) = qp.row(i);
+    let weight = match softness {
+        Softness::Soft { l1_weight } => Some(l1_weight),
+        Softness::Hard => None,
+    };
+    (a, lower, upper, weight)
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// KKT residual of the NLP at the point the QP was built at, with the QP's
+/// multipliers: the largest of
+/// - stationarity `‖∇f + Σ_i y_i·a_i + z‖_∞` (exact cost gradient, rows are
+///   the exact constraint gradients at this point),
+/// - violation of hard rows and bounds (soft rows may be violated: that is
+///   the L1 penalty problem),
+/// - complementarity: a multiplier times the distance to the side it claims
+///   is active, and `(ρ − |y|)·violation` for violated soft rows, whose
+///   multiplier must sit at the penalty weight.
+fn kkt_residual<const N: usize>(qp: &QpWorkspace<N>, scratch: &mut [f64]) -> f64 {
+    let n = qp.variables();
+    let Some(stationarity) = scratch.get_mut(..n) else {
+        return f64::INFINITY;
+    };
+    for (s, f) in stationarity.iter_mut().zip(qp.linear()) {
+        *s = *f;
+    }
+    let (lb, ub) = qp.bounds();
+    let mut worst = 0.0f64;
+    let z = qp.bound_multipliers();
+    for (s, ((&zj, &l), &u)) in stationarity.iter_mut().zip(z.iter().zip(lb).zip(ub)) {
+        *s += zj;
+        worst = worst.max(l).max(-u);
+        worst = worst.max(if zj > 0.0 {
+            zj * u.max(0.0)
+        } else {
+            -zj * (-l).max(0.0)
+        });
+    }
+    let y = qp.row_multipliers();
+    for (i, &yi) in y.iter().enumerate().take(qp.rows()) {
+        let (a, lower, upper, weight) = row_data(qp, i);
+        for (s, aij) in stationarity.iter_mut().zip(a) {
+            *s += yi * aij;
+        }
+        let violation = lower.max(-upper).max(0.0);
+        let side = if yi > 0.0 {
+            yi * upper.max(0.0)
+        } else {
+            -yi * (-lower).max(0.0)
+        };
+        worst = worst.max(side);
+        match weight {
+            None => worst = worst.max(violation),
+            Some(rho) => worst = worst.max((rho - yi.abs()).max(0.0) * violation),
+        }
+    }
+    stationarity.iter().fold(worst, |acc, s| {
+        if s.is_nan() {
+            f64::INFINITY
+        } else {
+            acc.max(s.abs())
+        }
+    })
+}
+
+/// Predicted decrease of the merit's quadratic model along the QP step:
+/// `m(0) − m(d)`, `m(d) = ∇fᵀd + ½dᵀHd + Σ_soft ρ_i·viol_i(d)`.
+fn predicted_decrease<const N: usize>(qp: &QpWorkspace<N>) -> f64 {
+    let n = qp.variables();
+    let d = qp.solution();
+    let h = qp.hessian();
+    let mut model = dot(qp.linear(), d);
+    for (row, di) in h.chunks_exact(n.max(1)).zip(d) {
+        model += 0.5 * di * dot(row, d);
+    }
+    let mut at_zero = 0.0;
+    for i in 0..qp.rows() {
+        let (a, lower, upper, weight) = row_data(qp, i);
+        if let Some(rho) = weight {
+            let ad = dot(a, d);
+            model += rho * (lower - ad).max(ad - upper).max(0.0);
+            at_zero += rho * lower.max(-upper).max(0.0);
+        }
+    }
+    at_zero - model
+}
+
+fn clamp_to_box(u: &[f64; 3], bound: &Vector3<f64>) -> ([f64; 3], bool) {
+    let mut out = *u;
+    let mut changed = false;
+    for i in 0..3 {
+        let c = if u[i].is_nan() {
+            0.0
+        } else {
+            clamp(u[i], -bound[i], bound[i])
+        };
+        changed |= c != u[i];
+        out[i] = c;
+    }
+    (out, changed)
+}
+
+/// The SQP. See the module documentation for the method.
+pub(super) fn solve<const N: usize>(
+    problem: &MpcProblem,
+    input: &MpcInput,
+    settings: &SolverSettings,
+    workspace: &mut MpcWorkspace<N>,
+    backend: &mut impl QpBackend<N>,
+    clock: &mut impl Clock,
+    observer: &mut impl SqpObserver<N>,
+) -> Result<([f64; 3], SolveReport), SolveError> {
+    validate::<N>(problem, input, settings)?;
+    let start = match settings.time_budget_ns {
+        Some(_) => clock.now_ns(),
+        None => 0,
+    };
+    let setup = setup(problem, input, settings);
+    let nc = setup.nc;
+    let rho = settings.soft_penalty;
+    let MpcWorkspace {
+        qp,
+        stages,
+        iterate,
+        trial,
+        warm,
+        warm_len,
+        scratch,
+    } = workspace;
+    let (Some(u), Some(trial), Some(warm)) = (
+        iterate.get_mut(..nc),
+        trial.get_mut(..nc),
+        warm.get_mut(..nc),
+    ) else {
+        // Unreachable after validation (N_c ≤ N_p ≤ N); kept for totality.
+        return Err(SolveError::InvalidParams(
+            super::ParamsError::HorizonExceedsCapacity {
+                prediction: nc,
+                capacity: N,
+            },
+        ));
+    };
+    // Initial iterate: the previous solution shifted by one step, or the
+    // previous command held, made hard-feasible.
+    if settings.warm_start && *warm_len == nc {
+        for k in 0..nc {
+            u[k] = warm[(k + 1).min(nc - 1)];
+        }
+    } else {
+        u.fill(setup.previous_in_box.into());
+    }
+    setup.project_hard(u);
+    let mut eval: Evaluation = formulation::evaluate(&setup, u, stages, true);
+    let mut merit = eval.merit(rho);
+    if !merit.is_finite() {
+        return Err(SolveError::NumericalOverflow);
+    }
+    let qp_settings = QpSettings {
+        max_iterations: settings.max_qp_iterations,
+        tolerance: settings.qp_tolerance,
+        warm_start: settings.warm_start,
+    };
+    let mut report = SolveReport {
+        status: SolveStatus::IterationLimit,
+        sqp_iterations: 0,
+        qp_iterations: 0,
+        cost: eval.cost,
+        kkt_residual: f64::INFINITY,
+        max_constraint_violation: eval.max_violation,
+        command_clamped: false,
+    };
+    let n = setup.variables();
+    for iteration in 0..settings.max_sqp_iterations {
+        build_qp(&setup, u, stages, qp)?;
+        observer.qp_built(iteration, qp);
+        let qp_report: QpReport = backend.solve(qp, &qp_settings);
+        report.sqp_iterations = iteration + 1;
+        report.qp_iterations = report.qp_iterations.saturating_add(qp_report.iterations);
+        observer.qp_solved(iteration, qp, &qp_report);
+        if qp_report.status != QpStatus::Optimal || qp.solution().len() != n {
+            report.status = SolveStatus::QpFailure(qp_report.status);
+            break;
+        }
+        report.kkt_residual = kkt_residual(qp, scratch.as_flattened_mut());
+        if report.kkt_residual <= settings.tolerance {
+            report.status = SolveStatus::Converged;
+            break;
+        }
+        let predicted = predicted_decrease(qp).max(0.0);
+        let d = qp.solution();
+        let mut step = 1.0;
+        let mut accepted = false;
+        for _ in 0..settings.max_line_search_steps {
+            for (t, (uj, dj)) in trial.iter_mut().zip(u.iter().zip(d.chunks_exact(3))) {
+                for i in 0..3 {
+                    t[i] = uj[i] + step * dj[i];
+                }
+            }
+            setup.project_hard(trial);
+            let candidate = formulation::evaluate(&setup, trial, stages, true);
+            let candidate_merit = candidate.merit(rho);
+            if candidate_merit.is_finite()
+                && candidate_merit <= merit - ARMIJO_FRACTION * step * predicted
+            {
+                eval = candidate;
+                merit = candidate_merit;
+                accepted = true;
+                break;
+            }
+            step *= 0.5;
+        }
+        if !accepted {
+            report.status = SolveStatus::LineSearchFailure;
+            break;
+        }
+        u.copy_from_slice(trial);
+        if let Some(budget) = settings.time_budget_ns {
+            let elapsed = clock.now_ns().saturating_sub(start);
+            let mean = elapsed / u64::from(iteration + 1);
+            if elapsed.saturating_add(mean) > budget {
+                report.status = SolveStatus::TimeBudget;
+                break;
+            }
+        }
+    }
+    report.cost = eval.cost;
+    report.max_constraint_violation = eval.max_violation;
+    let (command, clamped) = clamp_to_box(&u[0], &setup.velocity_max);
+    report.command_clamped = clamped;
+    if u.iter().flatten().all(|x| x.is_finite()) {
+        warm.copy_from_slice(u);
+        *warm_len = nc;
+    } else {
+        *warm_len = 0;
+    }
+    Ok((command, report))
+}

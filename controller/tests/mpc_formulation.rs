@@ -1,0 +1,129 @@
+//! The NLP through the public diagnostics: cost gradient against finite
+//! differences and the convexified Hessian's definiteness, over random
+//! points near and far from the walls.
+
+// Per-joint loops index several arrays at once.
+#![allow(clippy::needless_range_loop)]
+
+mod mpc_support;
+
+use controller::mpc::{MpcInput, MpcParams, SolverSettings, evaluate, linearize};
+use mpc_support::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn random_params(rng: &mut ChaCha8Rng) -> MpcParams {
+    let np = rng.random_range(5..=N);
+    MpcParams {
+        prediction_horizon: np,
+        control_horizon: rng.random_range(1..=np.min(12)),
+        tracking_weights: [0.0; 3].map(|_: f64| rng.random_range(0.1..10.0)),
+        barrier_scale: rng.random_range(1.0..20.0),
+        // A gentle barrier keeps the ESDF's piecewise-linear gradient jumps
+        // (at voxel faces) out of the finite differences' way more often.
+        barrier_steepness: rng.random_range(5.0..15.0),
+        blending: rng.random_range(0.1..0.9),
+    }
+}
+
+#[test]
+fn gradient_matches_finite_differences_and_hessian_is_positive_definite() {
+    let robot = robot();
+    let table = room_table();
+    let settings = SolverSettings::default();
+    let mut ws = workspace();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut checked = 0;
+    let mut barrier_seen = false;
+    while checked < 40 {
+        let params = random_params(&mut rng);
+        let problem = problem(&robot, &table, params);
+        let q = [
+            rng.random_range(3.0..5.5),
+            rng.random_range(-1.5..1.5),
+            rng.random_range(-2.0..2.0),
+        ];
+        let input = MpcInput {
+            q,
+            reference_velocity: [
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.5..0.5),
+            ],
+            previous_command: [0.0; 3].map(|_: f64| rng.random_range(-0.2..0.2)),
+            command_before_previous: [0.0; 3].map(|_: f64| rng.random_range(-0.2..0.2)),
+        };
+        let nc = params.control_horizon;
+        let u: Vec<[f64; 3]> = (0..nc)
+            .map(|_| [0.0; 3].map(|_: f64| rng.random_range(-0.3..0.3)))
+            .collect();
+        // Starting positions that collide are errors; skip them.
+        let Ok(values) = linearize(&problem, &input, &settings, &u, &mut *ws) else {
+            continue;
+        };
+        assert!(values.cost.is_finite() && values.merit >= values.cost);
+        let qp = ws.qp();
+        let n = 3 * nc;
+        assert_eq!(qp.variables(), n);
+        assert!(is_positive_definite(qp.hessian(), n));
+        let gradient = qp.linear().to_vec();
+        let h = 1e-7;
+        let mut worst = 0.0f64;
+        let mut scale = 1.0f64;
+        for var in 0..n {
+            let mut shifted = |delta: f64| {
+                let mut v = u.clone();
+                v[var / 3][var % 3] += delta;
+                evaluate(&problem, &input, &settings, &v, &mut *ws)
+                    .unwrap()
+                    .cost
+            };
+            let fd = (shifted(h) - shifted(-h)) / (2.0 * h);
+            worst = worst.max((gradient[var] - fd).abs());
+            scale = scale.max(fd.abs());
+            barrier_seen |= values.cost > 1e-3 && fd.abs() > 1e-2;
+        }
+        // Tolerance covers the truncation error of the differences and the
+        // rare straddled voxel face, far below any formulation error.
+        assert!(
+            worst < 1e-4 * scale,
+            "case {checked}: error {worst}, scale {scale}"
+        );
+        checked += 1;
+    }
+    assert!(barrier_seen);
+}
+
+#[test]
+fn diagnostics_reject_bad_iterates() {
+    let robot = robot();
+    let table = room_table();
+    let problem = problem(&robot, &table, MpcParams::baseline());
+    let input = at_rest([3.0, 0.0, 0.0], [0.0; 3]);
+    let settings = SolverSettings::default();
+    let mut ws = workspace();
+    let short = vec![[0.0; 3]; 3];
+    assert!(matches!(
+        evaluate(&problem, &input, &settings, &short, &mut *ws),
+        Err(controller::mpc::SolveError::IterateLength {
+            expected: 13,
+            found: 3
+        })
+    ));
+    let mut bad = vec![[0.0; 3]; 13];
+    bad[4][1] = f64::NAN;
+    assert!(matches!(
+        linearize(&problem, &input, &settings, &bad, &mut *ws),
+        Err(controller::mpc::SolveError::NonFiniteInput { field: "iterate" })
+    ));
+}
+
+#[test]
+fn workspace_size_is_documented() {
+    let bytes = std::mem::size_of::<controller::mpc::MpcWorkspace<40>>();
+    let docs = include_str!("../src/mpc/mod.rs");
+    assert!(
+        docs.contains(&format!("it takes {bytes} bytes")),
+        "update the module docs: MpcWorkspace<40> is {bytes} bytes"
+    );
+}

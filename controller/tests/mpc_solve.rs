@@ -1,0 +1,622 @@
+//! End-to-end behaviour of the SQP on the synthetic room: tracking in free
+//! space, KKT at convergence, closed loop toward a wall, typed errors, the
+//! fallback command, the time budget and the observer.
+
+// Per-joint loops index several arrays at once.
+#![allow(clippy::needless_range_loop)]
+
+mod mpc_support;
+
+use controller::kinematics::ee_pose_jacobian;
+use controller::mpc::{
+    Clock, MpcInput, MpcParams, MpcWorkspace, NoClock, ParamsError, SolveError, SolveStatus,
+    SolverSettings, SqpObserver, safe_command, solve, solve_with,
+};
+use controller::qp::{BuiltinQp, QpReport, QpWorkspace, Softness};
+use mpc_support::*;
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Joint velocity that produces end-effector velocity `v` at `q`.
+fn joint_velocity(q: [f64; 3], v: [f64; 3]) -> [f64; 3] {
+    let jac = ee_pose_jacobian(&robot(), &q).1;
+    (jac.try_inverse().unwrap() * Vector3::from(v)).into()
+}
+
+#[test]
+fn tracks_the_reference_exactly_far_from_obstacles() {
+    let robot = robot();
+    let table = room_table();
+    let mut ws = workspace();
+    for params in [MpcParams::baseline(), MpcParams::paper_tuned()] {
+        let problem = problem(&robot, &table, params);
+        for (q, reference) in [
+            ([1.0, 0.3, -0.5], [0.05, -0.03, 0.1]),
+            ([2.0, -0.8, 1.2], [-0.04, 0.03, -0.05]),
+            ([0.5, 1.2, -0.8], [0.02, 0.06, 0.05]),
+        ] {
+            assert!(clearance(&robot, &problem.esdf, &q) > 1.5, "{q:?}");
+            // Already moving at the matching joint velocity, so that the
+            // acceleration limit does not bind.
+            let steady = joint_velocity(q, reference);
+            for i in 0..3 {
+                assert!(
+                    steady[i].abs() < robot.limits.velocity_max[i],
+                    "{q:?} {steady:?}"
+                );
+            }
+            let input = MpcInput {
+                q,
+                reference_velocity: reference,
+                previous_command: steady,
+                command_before_previous: steady,
+            };
+            ws.forget_warm_start();
+            let (u, report) =
+                solve(&problem, &input, &SolverSettings::default(), &mut *ws).unwrap();
+            assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+            let v = ee_pose_jacobian(&robot, &q).1 * Vector3::from(u);
+            assert!(
+                (v - Vector3::from(reference)).amax() < 1e-6,
+                "q {q:?}: {v} vs {reference:?}"
+            );
+        }
+    }
+}
+
+fn random_input(rng: &mut ChaCha8Rng) -> MpcInput {
+    let previous = [0.0; 3].map(|_: f64| rng.random_range(-0.25..0.25));
+    let mut before = previous;
+    for b in &mut before {
+        *b += rng.random_range(-0.02..0.02);
+    }
+    MpcInput {
+        q: [
+            rng.random_range(0.0..6.0),
+            rng.random_range(-3.0..3.0),
+            rng.random_range(-3.0..3.0),
+        ],
+        reference_velocity: [
+            rng.random_range(-0.4..0.4),
+            rng.random_range(-0.4..0.4),
+            rng.random_range(-0.6..0.6),
+        ],
+        previous_command: previous,
+        command_before_previous: before,
+    }
+}
+
+fn random_params(rng: &mut ChaCha8Rng) -> MpcParams {
+    let np = rng.random_range(5..=N);
+    MpcParams {
+        prediction_horizon: np,
+        control_horizon: rng.random_range(1..=np),
+        tracking_weights: [0.0; 3].map(|_: f64| rng.random_range(0.1..10.0)),
+        barrier_scale: rng.random_range(1.0..20.0),
+        barrier_steepness: rng.random_range(5.0..50.0),
+        blending: 0.5,
+    }
+}
+
+/// Counts QPs and checks each one the SQP hands to the solver.
+#[derive(Default)]
+struct Checker {
+    built: u32,
+    solved: u32,
+    last_soft_multiplier_ratio: f64,
+}
+
+impl SqpObserver<N> for Checker {
+    fn qp_built(&mut self, iteration: u32, qp: &QpWorkspace<N>) {
+        assert_eq!(iteration, self.built);
+        self.built += 1;
+        assert!(is_positive_definite(qp.hessian(), qp.variables()));
+        // The current iterate is hard-feasible: d = 0 satisfies every bound
+        // and hard row.
+        let (lb, ub) = qp.bounds();
+        assert!(lb.iter().zip(ub).all(|(l, u)| *l <= 0.0 && *u >= 0.0));
+        for i in 0..qp.rows() {
+            let (_, lower, upper, softness) = qp.row(i);
+            if softness == Softness::Hard {
+                assert!(lower <= 0.0 && upper >= 0.0, "row {i}");
+            }
+        }
+    }
+    fn qp_solved(&mut self, _iteration: u32, qp: &QpWorkspace<N>, _report: &QpReport) {
+        self.solved += 1;
+        let mut ratio = 0.0f64;
+        for i in 0..qp.rows() {
+            if let (_, _, _, Softness::Soft { l1_weight }) = qp.row(i) {
+                ratio = ratio.max(qp.row_multipliers()[i].abs() / l1_weight);
+            }
+        }
+        self.last_soft_multiplier_ratio = ratio;
+    }
+}
+
+#[test]
+fn random_instances_respect_bounds_and_converge_with_small_kkt() {
+    let robot = robot();
+    let table = room_table();
+    let mut ws = workspace();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let settings = SolverSettings::default();
+    let (mut solved, mut converged) = (0, 0);
+    while solved < 200 {
+        let params = random_params(&mut rng);
+        let problem = problem(&robot, &table, params);
+        let input = random_input(&mut rng);
+        let mut checker = Checker::default();
+        let result = solve_with(
+            &problem,
+            &input,
+            &settings,
+            &mut *ws,
+            &mut BuiltinQp,
+            &mut NoClock,
+            &mut checker,
+        );
+        let (u, report) = match result {
+            Ok(ok) => ok,
+            // Random states may start in collision; that is a typed error.
+            Err(SolveError::StartsInCollision { .. }) => continue,
+            Err(e) => panic!("{e:?}"),
+        };
+        solved += 1;
+        assert_eq!(checker.built, report.sqp_iterations);
+        assert_eq!(checker.solved, report.sqp_iterations);
+        assert!(!report.command_clamped);
+        let limits = &robot.limits;
+        for i in 0..3 {
+            assert!(u[i].is_finite());
+            assert!(u[i].abs() <= limits.velocity_max[i]);
+            let previous =
+                input.previous_command[i].clamp(-limits.velocity_max[i], limits.velocity_max[i]);
+            let step = limits.acceleration_max[i] * robot.sample_time;
+            assert!((u[i] - previous).abs() <= step * (1.0 + 1e-12));
+        }
+        assert!(report.cost.is_finite());
+        if report.status == SolveStatus::Converged {
+            converged += 1;
+            assert!(report.kkt_residual <= 1e-5, "{report:?}");
+            // The penalty is exact: no soft multiplier reaches ρ unless a
+            // soft constraint is violated.
+            if report.max_constraint_violation < 1e-9 {
+                assert!(checker.last_soft_multiplier_ratio < 1.0);
+            }
+        }
+    }
+    assert!(converged >= 180, "only {converged} of 200 converged");
+}
+
+#[test]
+fn closed_loop_toward_a_wall_slows_down_and_keeps_clearance() {
+    let robot = robot();
+    let table = room_table();
+    let mut ws = workspace();
+    for params in [MpcParams::baseline(), MpcParams::paper_tuned()] {
+        let problem = problem(&robot, &table, params);
+        ws.forget_warm_start();
+        // Push the end-effector straight at the wall x = 7 at 0.25 m/s.
+        let mut input = at_rest([3.0, 0.0, 0.0], [0.25, 0.0, 0.0]);
+        let mut speeds = Vec::new();
+        for step in 0..300 {
+            let (u, report) =
+                solve(&problem, &input, &SolverSettings::default(), &mut *ws).unwrap();
+            assert!(
+                report.max_constraint_violation < 1e-6,
+                "step {step}: {report:?}"
+            );
+            let v = ee_pose_jacobian(&robot, &input.q).1 * Vector3::from(u);
+            speeds.push(v.x);
+            input.command_before_previous = input.previous_command;
+            input.previous_command = u;
+            for i in 0..3 {
+                input.q[i] += robot.sample_time * u[i];
+            }
+            let c = clearance(&robot, &problem.esdf, &input.q);
+            assert!(
+                c >= 0.0,
+                "step {step}: a sphere is {c} m inside r_cs of the wall"
+            );
+        }
+        // It first moves toward the wall, then stops short of it.
+        let peak = speeds.iter().cloned().fold(0.0, f64::max);
+        assert!(peak > 0.1, "never approached: {peak}");
+        let last = speeds.last().unwrap().abs();
+        assert!(last < 0.01 * peak, "still moving at {last}");
+    }
+}
+
+#[test]
+fn bad_inputs_are_typed_errors() {
+    let robot = robot();
+    let table = room_table();
+    let mut ws = workspace();
+    let settings = SolverSettings::default();
+    let good = at_rest([3.0, 0.0, 0.0], [0.1, 0.0, 0.0]);
+    let run = |params: MpcParams,
+               input: &MpcInput,
+               settings: &SolverSettings,
+               ws: &mut MpcWorkspace<N>| {
+        solve(&problem(&robot, &table, params), input, settings, ws).map(|_| ())
+    };
+    let base = MpcParams::baseline();
+    assert_eq!(run(base, &good, &settings, &mut ws), Ok(()));
+    let cases: Vec<(MpcParams, ParamsError)> = vec![
+        (
+            MpcParams {
+                control_horizon: 0,
+                ..base
+            },
+            ParamsError::ZeroControlHorizon,
+        ),
+        (
+            MpcParams {
+                control_horizon: 26,
+                ..base
+            },
+            ParamsError::ControlHorizonExceedsPrediction {
+                control: 26,
+                prediction: 25,
+            },
+        ),
+        (
+            MpcParams {
+                prediction_horizon: 41,
+                ..base
+            },
+            ParamsError::HorizonExceedsCapacity {
+                prediction: 41,
+                capacity: 40,
+            },
+        ),
+        (
+            MpcParams {
+                tracking_weights: [1.0, f64::NAN, 1.0],
+                ..base
+            },
+            ParamsError::NotPositive {
+                field: "tracking_weights",
+                index: 1,
+            },
+        ),
+        (
+            MpcParams {
+                tracking_weights: [1.0, 1.0, 0.0],
+                ..base
+            },
+            ParamsError::NotPositive {
+                field: "tracking_weights",
+                index: 2,
+            },
+        ),
+        (
+            MpcParams {
+                barrier_scale: -1.0,
+                ..base
+            },
+            ParamsError::NotPositive {
+                field: "barrier_scale",
+                index: 0,
+            },
+        ),
+        (
+            MpcParams {
+                barrier_steepness: f64::INFINITY,
+                ..base
+            },
+            ParamsError::NotPositive {
+                field: "barrier_steepness",
+                index: 0,
+            },
+        ),
+        (
+            MpcParams {
+                blending: 1.5,
+                ..base
+            },
+            ParamsError::BlendingOutOfRange,
+        ),
+        (
+            MpcParams {
+                blending: f64::NAN,
+                ..base
+            },
+            ParamsError::BlendingOutOfRange,
+        ),
+    ];
+    for (params, expected) in cases {
+        assert_eq!(params.validate::<N>(), Err(expected));
+        assert_eq!(
+            run(params, &good, &settings, &mut ws),
+            Err(SolveError::InvalidParams(expected))
+        );
+    }
+    assert_eq!(
+        MpcParams {
+            blending: 0.0,
+            ..base
+        }
+        .validate::<N>(),
+        Ok(())
+    );
+    assert_eq!(
+        MpcParams {
+            blending: 1.0,
+            ..base
+        }
+        .validate::<N>(),
+        Ok(())
+    );
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        for (field, edit) in [
+            ("q", 0usize),
+            ("reference_velocity", 1),
+            ("previous_command", 2),
+            ("command_before_previous", 3),
+        ] {
+            for i in 0..3 {
+                let mut input = good;
+                match edit {
+                    0 => input.q[i] = bad,
+                    1 => input.reference_velocity[i] = bad,
+                    2 => input.previous_command[i] = bad,
+                    _ => input.command_before_previous[i] = bad,
+                }
+                assert_eq!(
+                    run(base, &input, &settings, &mut ws),
+                    Err(SolveError::NonFiniteInput { field })
+                );
+            }
+        }
+    }
+    for (joint, q) in [
+        (0, [-0.01, 0.0, 0.0]),
+        (1, [3.0, 3.1, 0.0]),
+        (2, [3.0, 0.0, -3.5]),
+    ] {
+        assert_eq!(
+            run(base, &at_rest(q, [0.0; 3]), &settings, &mut ws),
+            Err(SolveError::StateOutsideLimits { joint })
+        );
+    }
+    // q1 = 6 puts the arm's spheres beyond the wall at x = 7.
+    assert!(matches!(
+        run(
+            base,
+            &at_rest([6.0, 0.0, 0.0], [0.0; 3]),
+            &settings,
+            &mut ws
+        ),
+        Err(SolveError::StartsInCollision { .. })
+    ));
+    let mut far = robot.clone();
+    far.rail_origin = [-20.0, 0.0];
+    assert!(matches!(
+        solve(&problem(&far, &table, base), &good, &settings, &mut *ws),
+        Err(SolveError::EsdfDoesNotCoverRobot { sphere: 0 })
+    ));
+    let mut broken = robot.clone();
+    broken.sample_time = 0.0;
+    assert!(matches!(
+        solve(&problem(&broken, &table, base), &good, &settings, &mut *ws),
+        Err(SolveError::InvalidRobot(_))
+    ));
+    for (field, settings) in [
+        (
+            "max_sqp_iterations",
+            SolverSettings {
+                max_sqp_iterations: 0,
+                ..settings
+            },
+        ),
+        (
+            "tolerance",
+            SolverSettings {
+                tolerance: f64::NAN,
+                ..settings
+            },
+        ),
+        (
+            "soft_penalty",
+            SolverSettings {
+                soft_penalty: 0.0,
+                ..settings
+            },
+        ),
+        (
+            "regularization",
+            SolverSettings {
+                regularization: -1.0,
+                ..settings
+            },
+        ),
+    ] {
+        assert_eq!(
+            run(base, &good, &settings, &mut ws),
+            Err(SolveError::InvalidSettings { field })
+        );
+    }
+}
+
+#[test]
+fn safe_command_brakes_within_the_acceleration_limit() {
+    let robot = robot();
+    // a_max·Ts = 0.025, 0.05, 0.05; v_max = 0.3, 0.5, 0.5.
+    let cases = [
+        ([0.2, -0.3, 0.01], [0.175, -0.25, 0.0]),
+        ([1.0, -9.0, 0.0], [0.275, -0.45, 0.0]),
+        ([f64::NAN, f64::INFINITY, -0.04], [0.0, 0.0, 0.0]),
+    ];
+    for (previous, expected) in cases {
+        let out = safe_command(&robot, &previous);
+        for i in 0..3 {
+            assert!(
+                (out[i] - expected[i]).abs() < 1e-15,
+                "{previous:?} → {out:?}"
+            );
+        }
+    }
+}
+
+/// A clock that advances a fixed amount per reading.
+struct Ticking {
+    now: u64,
+    tick: u64,
+}
+
+impl Clock for Ticking {
+    fn now_ns(&mut self) -> u64 {
+        self.now += self.tick;
+        self.now
+    }
+}
+
+#[test]
+fn time_budget_stops_before_the_next_iteration_would_exceed_it() {
+    let robot = robot();
+    let table = room_table();
+    let problem = problem(&robot, &table, MpcParams::baseline());
+    let mut ws = workspace();
+    // Starting from rest toward a far reference needs several iterations.
+    let input = at_rest([3.0, 0.0, 0.0], [0.25, 0.1, 0.3]);
+    let settings = SolverSettings {
+        warm_start: false,
+        ..SolverSettings::default()
+    };
+    let (_, free) = solve(&problem, &input, &settings, &mut *ws).unwrap();
+    assert!(free.sqp_iterations >= 3, "{free:?}");
+    // One tick per iteration: after two, elapsed 2 + mean 1 > 2.5.
+    let budget = SolverSettings {
+        time_budget_ns: Some(2_500),
+        ..settings
+    };
+    let mut clock = Ticking {
+        now: 0,
+        tick: 1_000,
+    };
+    let (u, report) = solve_with(
+        &problem,
+        &input,
+        &budget,
+        &mut *ws,
+        &mut BuiltinQp,
+        &mut clock,
+        &mut controller::mpc::NoObserver,
+    )
+    .unwrap();
+    assert_eq!(report.status, SolveStatus::TimeBudget);
+    assert_eq!(report.sqp_iterations, 2);
+    assert!(u.iter().all(|x| x.is_finite()));
+}
+
+#[test]
+fn iteration_limit_returns_a_usable_command() {
+    let robot = robot();
+    let table = room_table();
+    let problem = problem(&robot, &table, MpcParams::baseline());
+    let mut ws = workspace();
+    let input = at_rest([3.0, 0.0, 0.0], [0.25, 0.1, 0.3]);
+    let one = SolverSettings {
+        max_sqp_iterations: 1,
+        warm_start: false,
+        ..SolverSettings::default()
+    };
+    let (u, report) = solve(&problem, &input, &one, &mut *ws).unwrap();
+    assert_eq!(report.status, SolveStatus::IterationLimit);
+    assert_eq!(report.sqp_iterations, 1);
+    // From rest the first step is limited by the acceleration bound.
+    let full = solve(
+        &problem,
+        &input,
+        &SolverSettings {
+            warm_start: false,
+            ..SolverSettings::default()
+        },
+        &mut *ws,
+    )
+    .unwrap();
+    assert_eq!(full.1.status, SolveStatus::Converged);
+    for i in 0..3 {
+        assert!(u[i].abs() <= robot.limits.velocity_max[i]);
+    }
+    assert!(report.cost >= full.1.cost - 1e-12);
+}
+
+#[test]
+fn warm_start_reaches_the_same_solution() {
+    let robot = robot();
+    let table = room_table();
+    let problem = problem(&robot, &table, MpcParams::baseline());
+    let mut ws = workspace();
+    let mut input = at_rest([3.0, 0.2, -0.3], [0.1, -0.05, 0.1]);
+    let settings = SolverSettings::default();
+    for _ in 0..20 {
+        let (u, _) = solve(&problem, &input, &settings, &mut *ws).unwrap();
+        input.command_before_previous = input.previous_command;
+        input.previous_command = u;
+        for i in 0..3 {
+            input.q[i] += robot.sample_time * u[i];
+        }
+    }
+    let (warm, warm_report) = solve(&problem, &input, &settings, &mut *ws).unwrap();
+    ws.forget_warm_start();
+    let cold_settings = SolverSettings {
+        warm_start: false,
+        ..settings
+    };
+    let mut cold_ws = workspace();
+    let (cold, cold_report) = solve(&problem, &input, &cold_settings, &mut *cold_ws).unwrap();
+    assert_eq!(warm_report.status, SolveStatus::Converged);
+    assert_eq!(cold_report.status, SolveStatus::Converged);
+    for i in 0..3 {
+        assert!((warm[i] - cold[i]).abs() < 1e-5, "{warm:?} vs {cold:?}");
+    }
+    assert!((warm_report.cost - cold_report.cost).abs() < 1e-8 * (1.0 + cold_report.cost));
+}
+
+#[test]
+fn qp_failure_is_a_status_not_an_error() {
+    let robot = robot();
+    let table = room_table();
+    let problem = problem(&robot, &table, MpcParams::baseline());
+    let mut ws = workspace();
+    let input = at_rest([3.0, 0.0, 0.0], [0.25, 0.1, 0.3]);
+    // Regularization zero and α = 0 far from obstacles: H is singular.
+    let params = MpcParams {
+        blending: 0.0,
+        ..MpcParams::baseline()
+    };
+    let flat = problem_with(&robot, &table, params);
+    let settings = SolverSettings {
+        regularization: 0.0,
+        warm_start: false,
+        ..SolverSettings::default()
+    };
+    let (u, report) = solve(
+        &flat,
+        &at_rest([1.0, 0.0, 0.0], [0.1, 0.0, 0.0]),
+        &settings,
+        &mut *ws,
+    )
+    .unwrap();
+    assert!(
+        matches!(report.status, SolveStatus::QpFailure(_)),
+        "{report:?}"
+    );
+    // The first QP failed: the command is the initial iterate's, the
+    // previous command (zero) held.
+    assert_eq!(report.sqp_iterations, 1);
+    assert_eq!(u, [0.0; 3]);
+    let _ = (problem, input);
+}
+
+fn problem_with<'a>(
+    robot: &'a controller::RobotModel,
+    table: &'a [u8],
+    params: MpcParams,
+) -> controller::mpc::MpcProblem<'a> {
+    mpc_support::problem(robot, table, params)
+}
