@@ -1,0 +1,102 @@
+//! `controller-node`: the MPC shared controller, served over iceoryx2.
+//!
+//! Subscribes to `<prefix>/plant/state`, solves, publishes on
+//! `<prefix>/controller/command`, and serves configurations on
+//! `<prefix>/controller/config`. See `PROTOCOL.md`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, ValueEnum};
+use shm_bridge::ServiceNames;
+use shm_bridge::control::{ControllerCore, ResolvedRate};
+use shm_bridge::nodes::{CountingAllocator, Fault, IdleStrategy, pin_to_cpu, run_controller_node};
+
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Idle {
+    /// Spin on the subscriber: lowest latency, one core busy.
+    Busy,
+    /// Spin briefly after each message, then sleep between polls.
+    SpinSleep,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Kind {
+    /// Damped least-squares resolved rate: cheap, ignores obstacles (protocol tests).
+    ResolvedRate,
+}
+
+/// Command-line options of `controller-node`.
+#[derive(Parser, Debug)]
+#[command(version, about = "MPC shared controller over iceoryx2 shared memory")]
+struct Args {
+    /// Run prefix of every service and node name.
+    #[arg(long)]
+    prefix: String,
+    /// Robot fixture (default: the embedded fixtures/robot.toml).
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Which controller to run.
+    #[arg(long, value_enum, default_value_t = Kind::ResolvedRate)]
+    controller: Kind,
+    /// How to wait for the next state.
+    #[arg(long, value_enum, default_value_t = Idle::Busy)]
+    idle: Idle,
+    /// Pin the process to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Fault injection for tests: abort the process at the n-th command.
+    #[arg(long)]
+    fault_abort_after: Option<u64>,
+    /// Fault injection for tests: stop answering (staying alive) after n commands.
+    #[arg(long)]
+    fault_stall_after: Option<u64>,
+    /// Fault injection for tests: send NaN and huge velocities.
+    #[arg(long)]
+    fault_hostile_commands: bool,
+}
+
+fn run(args: Args) -> Result<(), String> {
+    if let Some(cpu) = args.cpu {
+        pin_to_cpu(cpu)?;
+    }
+    let names = ServiceNames::new(&args.prefix).map_err(|e| e.to_string())?;
+    let robot = match &args.robot {
+        Some(path) => fixtures::load_robot(path).map_err(|e| e.to_string())?,
+        None => fixtures::default_robot(),
+    };
+    let idle = match args.idle {
+        Idle::Busy => IdleStrategy::BusyPoll,
+        Idle::SpinSleep => IdleStrategy::SpinThenSleep,
+    };
+    let fault = match (
+        args.fault_abort_after,
+        args.fault_stall_after,
+        args.fault_hostile_commands,
+    ) {
+        (Some(n), None, false) => Fault::AbortAfter(n),
+        (None, Some(n), false) => Fault::StallAfter(n),
+        (None, None, true) => Fault::HostileCommands,
+        (None, None, false) => Fault::None,
+        _ => return Err("at most one --fault-* option may be given".to_owned()),
+    };
+    match args.controller {
+        Kind::ResolvedRate => {
+            let mut core = ControllerCore::new(ResolvedRate::new(robot.model));
+            run_controller_node(&names, &mut core, idle, fault).map_err(|e| e.to_string())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("controller-node: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,292 @@
+//! The controller side of one sample: from a [`PlantState`] to a
+//! [`JointCommand`], independent of the transport.
+//!
+//! [`ControllerCore`] keeps the per-movement history (the last two commands)
+//! and the active configuration, and times the solve. `controller-node` and
+//! the in-process runner both use it, so they compute the same commands.
+
+use std::time::Instant;
+
+use controller::kinematics::ee_pose_jacobian;
+use controller::{NUM_JOINTS, RobotModel};
+use nalgebra::{Matrix3, Vector3};
+
+use crate::config::ControllerConfig;
+use crate::messages::{
+    CommandStatus, ConfigReply, ConfigRequest, FLAG_MOVEMENT_END, FLAG_MOVEMENT_START,
+    JointCommand, PlantState, RejectionCode,
+};
+
+/// What a controller needs for one sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepInput {
+    /// Measured joint positions.
+    pub q: [f64; NUM_JOINTS],
+    /// The user's reference end-effector velocity.
+    pub reference_velocity: [f64; 3],
+    /// The command sent at the previous sample (zero at a movement's start).
+    pub previous_command: [f64; NUM_JOINTS],
+    /// The command sent two samples ago (zero at a movement's start).
+    pub command_before_previous: [f64; NUM_JOINTS],
+}
+
+/// What a controller answers for one sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepOutput {
+    /// Joint velocity command.
+    pub u: [f64; NUM_JOINTS],
+    /// Outcome class.
+    pub status: CommandStatus,
+    /// SQP iterations.
+    pub sqp_iterations: u32,
+    /// QP iterations.
+    pub qp_iterations: u32,
+    /// Largest constraint violation of the solution.
+    pub max_constraint_violation: f64,
+}
+
+/// A per-sample controller the bridge can run.
+pub trait SampleController {
+    /// Makes `config` active, or rejects it with a reason naming the bad
+    /// parameter (the previous configuration then stays active).
+    fn configure(&mut self, config: &ControllerConfig) -> Result<(), String>;
+    /// The active configuration.
+    fn config(&self) -> ControllerConfig;
+    /// Forgets warm-start data: a new movement begins.
+    fn start_movement(&mut self);
+    /// Computes one command. Must not allocate.
+    fn step(&mut self, input: &StepInput) -> StepOutput;
+}
+
+/// A damped least-squares resolved-rate controller: `u = Jᵀ(JJᵀ + λ²I)⁻¹ ẋ_d`,
+/// scaled down uniformly to the joint velocity limits. It ignores obstacles.
+/// It exists to exercise the protocol cheaply and deterministically (tests,
+/// the overhead benchmark), not to control the robot.
+pub struct ResolvedRate {
+    robot: RobotModel,
+    config: ControllerConfig,
+}
+
+/// Damping λ of [`ResolvedRate`] (m/s scale), keeping `u` bounded near
+/// singular configurations.
+pub const RESOLVED_RATE_DAMPING: f64 = 0.05;
+
+impl ResolvedRate {
+    /// A resolved-rate controller for `robot`, reporting the baseline
+    /// configuration (which it does not use).
+    pub fn new(robot: RobotModel) -> Self {
+        ResolvedRate {
+            robot,
+            config: ControllerConfig::baseline(),
+        }
+    }
+}
+
+impl SampleController for ResolvedRate {
+    fn configure(&mut self, config: &ControllerConfig) -> Result<(), String> {
+        config.validate()?;
+        self.config = *config;
+        Ok(())
+    }
+
+    fn config(&self) -> ControllerConfig {
+        self.config
+    }
+
+    fn start_movement(&mut self) {}
+
+    fn step(&mut self, input: &StepInput) -> StepOutput {
+        let invalid = StepOutput {
+            u: [0.0; NUM_JOINTS],
+            status: CommandStatus::InvalidState,
+            sqp_iterations: 0,
+            qp_iterations: 0,
+            max_constraint_violation: 0.0,
+        };
+        if !input
+            .q
+            .iter()
+            .chain(&input.reference_velocity)
+            .all(|v| v.is_finite())
+        {
+            return invalid;
+        }
+        let (_, jac) = ee_pose_jacobian(&self.robot, &input.q);
+        let damping = RESOLVED_RATE_DAMPING * RESOLVED_RATE_DAMPING;
+        let Some(inverse) = (jac * jac.transpose() + Matrix3::identity() * damping).try_inverse()
+        else {
+            return invalid;
+        };
+        let u = jac.transpose() * (inverse * Vector3::from(input.reference_velocity));
+        let mut scale: f64 = 1.0;
+        for j in 0..NUM_JOINTS {
+            let bound = self.robot.limits.velocity_max[j];
+            if u[j].abs() > bound {
+                scale = scale.min(bound / u[j].abs());
+            }
+        }
+        StepOutput {
+            u: (u * scale).into(),
+            status: CommandStatus::Converged,
+            sqp_iterations: 0,
+            qp_iterations: 0,
+            max_constraint_violation: 0.0,
+        }
+    }
+}
+
+/// The transport-independent part of `controller-node`.
+pub struct ControllerCore<C: SampleController> {
+    controller: C,
+    previous: [f64; NUM_JOINTS],
+    before_previous: [f64; NUM_JOINTS],
+    in_movement: bool,
+}
+
+impl<C: SampleController> ControllerCore<C> {
+    /// Wraps a configured controller.
+    pub fn new(controller: C) -> Self {
+        ControllerCore {
+            controller,
+            previous: [0.0; NUM_JOINTS],
+            before_previous: [0.0; NUM_JOINTS],
+            in_movement: false,
+        }
+    }
+
+    /// The wrapped controller.
+    pub fn controller(&self) -> &C {
+        &self.controller
+    }
+
+    /// Whether a movement is in progress (between a state flagged
+    /// `MOVEMENT_START` and one flagged `MOVEMENT_END`).
+    pub fn in_movement(&self) -> bool {
+        self.in_movement
+    }
+
+    /// Answers a configuration request: rejected during a movement or when
+    /// invalid, with the reason; accepted otherwise.
+    pub fn handle_config(&mut self, request: &ConfigRequest) -> ConfigReply {
+        if self.in_movement {
+            return ConfigReply::rejected(
+                RejectionCode::MovementInProgress,
+                "a movement is in progress; send the configuration between movements",
+            );
+        }
+        match self.controller.configure(&ControllerConfig::from(request)) {
+            Ok(()) => ConfigReply::accepted(),
+            Err(reason) => ConfigReply::rejected(RejectionCode::InvalidParameter, &reason),
+        }
+    }
+
+    /// Computes the command for `state`, timing the controller's step alone
+    /// with the monotonic clock. Returns `None` for a state that asks for no
+    /// command (the end of a movement).
+    pub fn handle_state(&mut self, state: &PlantState) -> Option<JointCommand> {
+        if state.flags & FLAG_MOVEMENT_END != 0 {
+            self.in_movement = false;
+            return None;
+        }
+        if state.flags & FLAG_MOVEMENT_START != 0 {
+            self.previous = [0.0; NUM_JOINTS];
+            self.before_previous = [0.0; NUM_JOINTS];
+            self.controller.start_movement();
+            self.in_movement = true;
+        }
+        let input = StepInput {
+            q: state.q,
+            reference_velocity: state.reference_velocity,
+            previous_command: self.previous,
+            command_before_previous: self.before_previous,
+        };
+        let start = Instant::now();
+        let out = self.controller.step(&input);
+        let solve_time_ns = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        self.before_previous = self.previous;
+        self.previous = out.u;
+        Some(JointCommand {
+            sequence: state.sequence,
+            u: out.u,
+            solve_time_ns,
+            max_constraint_violation: out.max_constraint_violation,
+            status: out.status as u32,
+            sqp_iterations: out.sqp_iterations,
+            qp_iterations: out.qp_iterations,
+            reserved: 0,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use controller::kinematics::ee_pose_jacobian;
+
+    fn state(sequence: u64, flags: u32, reference: [f64; 3]) -> PlantState {
+        PlantState {
+            sequence,
+            time_s: 0.0,
+            q: [3.0, 0.4, -0.8],
+            q_dot: [0.0; 3],
+            reference_velocity: reference,
+            movement_id: 1,
+            flags,
+        }
+    }
+
+    #[test]
+    fn resolved_rate_tracks_a_small_reference() {
+        let robot = fixtures::default_robot().model;
+        let mut core = ControllerCore::new(ResolvedRate::new(robot.clone()));
+        let reference = [0.02, -0.01, 0.01];
+        let cmd = core
+            .handle_state(&state(5, FLAG_MOVEMENT_START, reference))
+            .unwrap();
+        assert_eq!(cmd.sequence, 5);
+        let (_, jac) = ee_pose_jacobian(&robot, &[3.0, 0.4, -0.8]);
+        let achieved = jac * Vector3::from(cmd.u);
+        // Damped least squares tracks up to the damping's small bias.
+        assert!((achieved - Vector3::from(reference)).norm() < 0.1 * 0.03);
+        assert!(core.in_movement());
+    }
+
+    #[test]
+    fn configuration_is_refused_during_a_movement_and_when_invalid() {
+        let robot = fixtures::default_robot().model;
+        let mut core = ControllerCore::new(ResolvedRate::new(robot));
+        let tuned = ConfigRequest::from(&ControllerConfig::paper_tuned());
+        assert_eq!(core.handle_config(&tuned).accepted, 1);
+        assert_eq!(core.controller().config(), ControllerConfig::paper_tuned());
+        core.handle_state(&state(0, FLAG_MOVEMENT_START, [0.0; 3]));
+        let reply = core.handle_config(&ConfigRequest::from(&ControllerConfig::baseline()));
+        assert_eq!(reply.accepted, 0);
+        assert_eq!(reply.reason_code, RejectionCode::MovementInProgress as u32);
+        assert!(
+            core.handle_state(&state(1, FLAG_MOVEMENT_END, [0.0; 3]))
+                .is_none()
+        );
+        let mut bad = tuned;
+        bad.blending = 1.5;
+        let reply = core.handle_config(&bad);
+        assert_eq!(reply.accepted, 0);
+        assert_eq!(reply.reason_code, RejectionCode::InvalidParameter as u32);
+        assert!(
+            reply.reason_text().contains("blending"),
+            "{}",
+            reply.reason_text()
+        );
+        assert_eq!(core.controller().config(), ControllerConfig::paper_tuned());
+    }
+
+    #[test]
+    fn non_finite_state_gets_the_zero_command() {
+        let robot = fixtures::default_robot().model;
+        let mut core = ControllerCore::new(ResolvedRate::new(robot));
+        let mut s = state(0, FLAG_MOVEMENT_START, [0.1, 0.0, 0.0]);
+        s.q[1] = f64::NAN;
+        let cmd = core.handle_state(&s).unwrap();
+        assert_eq!(cmd.u, [0.0; 3]);
+        assert_eq!(cmd.status, CommandStatus::InvalidState as u32);
+    }
+}

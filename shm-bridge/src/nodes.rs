@@ -1,0 +1,538 @@
+//! The main loops of `plant-node` and `controller-node`, as library
+//! functions so the binaries stay thin.
+//!
+//! # Waiting strategies
+//! iceoryx2's `WaitSet` allocates on every wake-up, so neither hot loop uses
+//! it. Both use polling:
+//! - `controller-node` with [`IdleStrategy::BusyPoll`] spins on the state
+//!   subscriber: the lowest latency, at the cost of one core. This is the mode
+//!   of the lockstep benchmarks, where each process has its own core.
+//! - [`IdleStrategy::SpinThenSleep`] spins for [`SPIN_BEFORE_SLEEP`] after
+//!   the last message, then polls every [`IDLE_SLEEP`]: for real-time mode
+//!   and shared machines, adding at most one sleep period of latency to the
+//!   first sample after an idle period.
+//! - `plant-node` busy-polls for the command while a sample is outstanding
+//!   (it is the timing reference), sleeps until the next tick in real-time
+//!   mode, and polls its movement server every [`IDLE_SLEEP`] between
+//!   movements.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+
+use crate::control::{ControllerCore, SampleController};
+use crate::messages::{JointCommand, MovementReplyByte, PlantState};
+use crate::movement::{
+    MovementOutcome, MovementReply, MovementRequest, PacingMode, decode, encode,
+};
+use crate::plant::{Advance, Plant};
+use crate::services::{
+    BridgeError, COMMAND_KEY, Ipc, Liveness, ServiceNames, command_entry_error, create_node,
+    node_liveness, open_command_board, open_config_service, open_movement_service,
+    open_state_service,
+};
+
+/// How long an idle loop spins before it starts sleeping.
+pub const SPIN_BEFORE_SLEEP: Duration = Duration::from_micros(200);
+/// Sleep between polls of an idle loop.
+pub const IDLE_SLEEP: Duration = Duration::from_micros(50);
+
+/// How `controller-node` waits for the next state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum IdleStrategy {
+    /// Spin without sleeping.
+    BusyPoll,
+    /// Spin briefly, then sleep between polls.
+    SpinThenSleep,
+}
+
+/// Deliberate misbehaviour of `controller-node`, for the fault tests.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fault {
+    /// Behave.
+    None,
+    /// Abort the process (no cleanup, like a crash) when the n-th command of
+    /// the run would be sent.
+    AbortAfter(u64),
+    /// Stop answering states after n commands, staying alive.
+    StallAfter(u64),
+    /// Replace every command by NaN and ±1e9 values.
+    HostileCommands,
+}
+
+/// Counts heap allocations when installed as the global allocator of a node
+/// binary, so that the hot loop can prove it allocates nothing.
+pub struct CountingAllocator;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+/// Allocations made so far by a process whose global allocator is
+/// [`CountingAllocator`] (always 0 otherwise).
+pub fn allocation_count() -> u64 {
+    ALLOCATIONS.load(Ordering::Relaxed)
+}
+
+// SAFETY: forwards every call unchanged to the system allocator; the counter
+// is a relaxed atomic that never allocates.
+unsafe impl std::alloc::GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: std::alloc::Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.realloc(ptr, layout, new_size) }
+    }
+}
+
+fn transfer(operation: &'static str, service: String) -> impl Fn(String) -> BridgeError {
+    move |detail| BridgeError::Transfer {
+        operation,
+        service: service.clone(),
+        detail,
+    }
+}
+
+/// Whether the node received SIGINT or SIGTERM (with signal handling on).
+fn termination_requested(node: &Node<Ipc>) -> bool {
+    node.wait(Duration::ZERO).is_err()
+}
+
+/// Runs `controller-node` until it is asked to terminate.
+///
+/// All ports are created before the loop; the loop itself receives, solves
+/// and sends, and allocates nothing (the binary checks this with
+/// [`CountingAllocator`] and prints the count per movement on stderr).
+pub fn run_controller_node<C: SampleController>(
+    names: &ServiceNames,
+    core: &mut ControllerCore<C>,
+    idle: IdleStrategy,
+    fault: Fault,
+) -> Result<(), BridgeError> {
+    let node = create_node(&names.controller_node(), true)?;
+    let states = open_state_service(&node, names)?;
+    let commands = open_command_board(&node, names, true)?;
+    let configs = open_config_service(&node, names)?;
+    let port_error = |port: &'static str, service: String| {
+        move |e: String| BridgeError::Port {
+            port,
+            service: service.clone(),
+            detail: e,
+        }
+    };
+    let subscriber = states
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("{e:?}"))
+        .map_err(port_error("subscriber", names.plant_state()))?;
+    let writer = commands
+        .writer_builder()
+        .create()
+        .map_err(|e| format!("{e:?}"))
+        .map_err(port_error("writer", names.joint_command()))?;
+    let command_entry = writer
+        .entry::<JointCommand>(&COMMAND_KEY)
+        .map_err(|e| command_entry_error(names, e))?;
+    let server = configs
+        .server_builder()
+        .create()
+        .map_err(|e| format!("{e:?}"))
+        .map_err(port_error("server", names.controller_config()))?;
+    let receive_error = transfer("receive", names.plant_state());
+    let mut sent: u64 = 0;
+    let mut idle_since = Instant::now();
+    let mut idle_polls: u32 = 0;
+    let mut movement_allocations: u64 = 0;
+    let mut movement_samples: u64 = 0;
+    loop {
+        let before = allocation_count();
+        let received = subscriber
+            .receive()
+            .map_err(|e| receive_error(format!("{e:?}")))?;
+        if let Some(sample) = received {
+            let state: PlantState = *sample;
+            drop(sample);
+            let Some(mut command) = core.handle_state(&state) else {
+                eprintln!(
+                    "controller-node: movement {} ended: {movement_samples} samples, \
+                     {movement_allocations} heap allocations in the hot path",
+                    state.movement_id
+                );
+                movement_allocations = 0;
+                movement_samples = 0;
+                continue;
+            };
+            match fault {
+                Fault::None => {}
+                Fault::AbortAfter(n) if sent >= n => std::process::abort(),
+                Fault::StallAfter(n) if sent >= n => continue,
+                Fault::HostileCommands => {
+                    let hostile = [[f64::NAN, 1e9, -1e9], [1e9, f64::INFINITY, 0.0]];
+                    command.u = hostile[(sent % 2) as usize];
+                }
+                Fault::AbortAfter(_) | Fault::StallAfter(_) => {}
+            }
+            command_entry.update_with_copy(command);
+            sent += 1;
+            movement_samples += 1;
+            movement_allocations += allocation_count() - before;
+            idle_since = Instant::now();
+            idle_polls = 0;
+            continue;
+        }
+        // Idle: configuration requests, termination, then wait.
+        if let Some(request) = server
+            .receive()
+            .map_err(|e| transfer("receive", names.controller_config())(format!("{e:?}")))?
+        {
+            let reply = core.handle_config(request.payload());
+            request
+                .send_copy(reply)
+                .map_err(|e| transfer("reply", names.controller_config())(format!("{e:?}")))?;
+        }
+        idle_polls = idle_polls.wrapping_add(1);
+        if idle_polls % 4096 == 0 && termination_requested(&node) {
+            return Ok(());
+        }
+        match idle {
+            IdleStrategy::BusyPoll => core::hint::spin_loop(),
+            IdleStrategy::SpinThenSleep => {
+                if idle_since.elapsed() > SPIN_BEFORE_SLEEP {
+                    std::thread::sleep(IDLE_SLEEP);
+                    if termination_requested(&node) {
+                        return Ok(());
+                    }
+                } else {
+                    core::hint::spin_loop();
+                }
+            }
+        }
+    }
+}
+
+/// Timing settings of `plant-node`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlantTiming {
+    /// Lockstep or real-time.
+    pub mode: PacingMode,
+    /// Real-time mode: how long after publishing a state the command may
+    /// arrive (≤ Ts).
+    pub deadline: Duration,
+    /// Longest wait for one command while the controller is alive (lockstep)
+    /// or longest run of consecutive misses (real-time) before the movement
+    /// fails as [`MovementOutcome::ControllerUnresponsive`].
+    pub unresponsive_timeout: Duration,
+    /// How often, while waiting for a command, the plant checks whether the
+    /// controller node is still alive. Death is detected within this interval
+    /// plus one node-registry scan.
+    pub liveness_interval: Duration,
+    /// Before a movement: how long to wait for the controller's ports to
+    /// appear before refusing the movement.
+    pub connect_timeout: Duration,
+}
+
+impl Default for PlantTiming {
+    fn default() -> Self {
+        PlantTiming {
+            mode: PacingMode::Lockstep,
+            deadline: Duration::from_millis(40),
+            unresponsive_timeout: Duration::from_secs(10),
+            liveness_interval: Duration::from_millis(20),
+            connect_timeout: Duration::from_secs(5),
+        }
+    }
+}
+
+/// Runs `plant-node` until it is asked to terminate: serves movement
+/// requests one at a time, playing each against the controller.
+pub fn run_plant_node(
+    names: &ServiceNames,
+    plant: &mut Plant,
+    timing: PlantTiming,
+) -> Result<(), BridgeError> {
+    let node = create_node(&names.plant_node(), true)?;
+    let states = open_state_service(&node, names)?;
+    let movements = open_movement_service(&node, names)?;
+    let port = |port: &'static str, service: String| {
+        move |e: String| BridgeError::Port {
+            port,
+            service: service.clone(),
+            detail: e,
+        }
+    };
+    let publisher = states
+        .publisher_builder()
+        .create()
+        .map_err(|e| format!("{e:?}"))
+        .map_err(port("publisher", names.plant_state()))?;
+    let server = movements
+        .server_builder()
+        .initial_max_slice_len(crate::services::MOVEMENT_REPLY_INITIAL_BYTES)
+        .allocation_strategy(AllocationStrategy::PowerOfTwo)
+        .create()
+        .map_err(|e| format!("{e:?}"))
+        .map_err(port("server", names.plant_movement()))?;
+    let links = PlantLinks {
+        node: &node,
+        names,
+        states: &states,
+        publisher: &publisher,
+    };
+    loop {
+        let Some(request) = server
+            .receive()
+            .map_err(|e| transfer("receive", names.plant_movement())(format!("{e:?}")))?
+        else {
+            if termination_requested(&node) {
+                return Ok(());
+            }
+            std::thread::sleep(IDLE_SLEEP);
+            continue;
+        };
+        let bytes: Vec<u8> = request.payload().iter().map(|b| b.0).collect();
+        let reply = match decode::<MovementRequest>(&bytes) {
+            Err(e) => MovementReply::Refused(format!(
+                "the movement request is not a postcard MovementRequest v1: {e}"
+            )),
+            Ok(request) => play(&links, plant, request, timing)?,
+        };
+        let encoded = encode(&reply)
+            .map_err(|e| transfer("encode", names.plant_movement())(e.to_string()))?;
+        let response = request
+            .loan_slice_uninit(encoded.len())
+            .map_err(|e| transfer("loan", names.plant_movement())(format!("{e:?}")))?;
+        let response = response.write_from_fn(|i| MovementReplyByte(encoded[i]));
+        response
+            .send()
+            .map_err(|e| transfer("reply", names.plant_movement())(format!("{e:?}")))?;
+    }
+}
+
+struct PlantLinks<'a> {
+    node: &'a Node<Ipc>,
+    names: &'a ServiceNames,
+    states: &'a crate::services::StateService,
+    publisher: &'a iceoryx2::port::publisher::Publisher<Ipc, PlantState, ()>,
+}
+
+/// The plant's side of the command board, open for one movement. Fields drop
+/// in order: entry, reader, board.
+struct CommandLink {
+    entry: iceoryx2::port::reader::EntryHandle<Ipc, u32, JointCommand>,
+    _reader: iceoryx2::port::reader::Reader<Ipc, u32>,
+    _board: crate::services::CommandBoard,
+}
+
+impl CommandLink {
+    /// The command answering `sequence`, if it is on the board.
+    fn poll(&self, sequence: u64) -> Option<JointCommand> {
+        let command: JointCommand = *self.entry.get();
+        (command.sequence == sequence).then_some(command)
+    }
+}
+
+impl PlantLinks<'_> {
+    fn publish(&self, state: PlantState) -> Result<(), BridgeError> {
+        self.publisher
+            .send_copy(state)
+            .map(|_| ())
+            .map_err(|e| transfer("send", self.names.plant_state())(format!("{e:?}")))
+    }
+
+    /// Waits until a live controller has subscribed to the states and
+    /// created its command board, then opens the board, so that the first
+    /// state is not lost. `None` when that does not happen within `timeout`.
+    fn connect_controller(&self, timeout: Duration) -> Result<Option<CommandLink>, BridgeError> {
+        let start = Instant::now();
+        loop {
+            if self.states.dynamic_config().number_of_subscribers() > 0
+                && node_liveness(&self.names.controller_node()) == Liveness::Alive
+                && let Ok(board) = open_command_board(self.node, self.names, false)
+                && board.dynamic_config().number_of_writers() > 0
+            {
+                let reader = board
+                    .reader_builder()
+                    .create()
+                    .map_err(|e| BridgeError::Port {
+                        port: "reader",
+                        service: self.names.joint_command(),
+                        detail: format!("{e:?}"),
+                    })?;
+                let entry = reader
+                    .entry::<JointCommand>(&COMMAND_KEY)
+                    .map_err(|e| command_entry_error(self.names, e))?;
+                self.publisher
+                    .update_connections()
+                    .map_err(|e| transfer("connect", self.names.plant_state())(format!("{e:?}")))?;
+                return Ok(Some(CommandLink {
+                    entry,
+                    _reader: reader,
+                    _board: board,
+                }));
+            }
+            if start.elapsed() > timeout {
+                return Ok(None);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
+
+fn play(
+    links: &PlantLinks<'_>,
+    plant: &mut Plant,
+    request: MovementRequest,
+    timing: PlantTiming,
+) -> Result<MovementReply, BridgeError> {
+    let Some(commands) = links.connect_controller(timing.connect_timeout)? else {
+        return Ok(MovementReply::Refused(format!(
+            "controller-node `{}` is not running: no live node with its ports on `{}` and `{}` \
+             within {:?}",
+            links.names.controller_node(),
+            links.names.plant_state(),
+            links.names.joint_command(),
+            timing.connect_timeout
+        )));
+    };
+    let mut state = match plant.begin(request.movement, timing.mode) {
+        Ok(state) => state,
+        Err(reason) => return Ok(MovementReply::Refused(reason)),
+    };
+    let ts = Duration::from_secs_f64(plant.robot().sample_time);
+    let start = Instant::now();
+    let mut tick = 0u32;
+    let mut consecutive_misses = 0u32;
+    loop {
+        if timing.mode == PacingMode::RealTime {
+            sleep_until(start + ts * tick);
+        }
+        links.publish(state)?;
+        let sent = Instant::now();
+        let mut last_liveness = sent;
+        let command = loop {
+            if let Some(command) = commands.poll(state.sequence) {
+                break Some(command);
+            }
+            let now = Instant::now();
+            if timing.mode == PacingMode::RealTime && now >= sent + timing.deadline {
+                break None;
+            }
+            if now - last_liveness >= timing.liveness_interval
+                || (timing.mode == PacingMode::Lockstep
+                    && now - sent >= timing.unresponsive_timeout)
+            {
+                last_liveness = now;
+                let at_sample = plant.current_sample().unwrap_or(0);
+                if node_liveness(&links.names.controller_node()) != Liveness::Alive {
+                    return finish_aborted(
+                        links,
+                        plant,
+                        MovementOutcome::ControllerDied { at_sample },
+                    );
+                }
+                if timing.mode == PacingMode::Lockstep && now - sent >= timing.unresponsive_timeout
+                {
+                    return finish_aborted(
+                        links,
+                        plant,
+                        MovementOutcome::ControllerUnresponsive { at_sample },
+                    );
+                }
+            }
+            core::hint::spin_loop();
+        };
+        let round_trip_ns = u64::try_from(sent.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        if command.is_none() {
+            consecutive_misses += 1;
+            let at_sample = plant.current_sample().unwrap_or(0);
+            if node_liveness(&links.names.controller_node()) != Liveness::Alive {
+                return finish_aborted(links, plant, MovementOutcome::ControllerDied { at_sample });
+            }
+            if ts * consecutive_misses >= timing.unresponsive_timeout {
+                return finish_aborted(
+                    links,
+                    plant,
+                    MovementOutcome::ControllerUnresponsive { at_sample },
+                );
+            }
+        } else {
+            consecutive_misses = 0;
+        }
+        tick += 1;
+        match plant.advance(command.as_ref(), round_trip_ns) {
+            Some(Advance::Next(next)) => state = next,
+            Some(Advance::Done { end_state, log }) => {
+                links.publish(end_state)?;
+                return Ok(MovementReply::Played(log));
+            }
+            None => {
+                return Ok(MovementReply::Refused(
+                    "internal: the plant lost its movement".to_owned(),
+                ));
+            }
+        }
+    }
+}
+
+fn finish_aborted(
+    links: &PlantLinks<'_>,
+    plant: &mut Plant,
+    outcome: MovementOutcome,
+) -> Result<MovementReply, BridgeError> {
+    match plant.abort(outcome) {
+        Some((end_state, log)) => {
+            links.publish(end_state)?;
+            Ok(MovementReply::Played(log))
+        }
+        None => Ok(MovementReply::Refused(
+            "internal: the plant lost its movement".to_owned(),
+        )),
+    }
+}
+
+/// Sleeps until shortly before `deadline`, then spins, for sub-millisecond
+/// pacing without burning a core for the whole period.
+fn sleep_until(deadline: Instant) {
+    const SPIN_MARGIN: Duration = Duration::from_micros(300);
+    let now = Instant::now();
+    if deadline > now + SPIN_MARGIN {
+        std::thread::sleep(deadline - now - SPIN_MARGIN);
+    }
+    while Instant::now() < deadline {
+        core::hint::spin_loop();
+    }
+}
+
+/// Pins the calling thread (the whole process when called from `main`
+/// before any thread starts) to CPU `cpu`, for the worst-case benchmark.
+pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
+    let available = std::thread::available_parallelism().map_or(1, usize::from);
+    if cpu >= libc::CPU_SETSIZE as usize {
+        return Err(format!("--cpu {cpu} is beyond CPU_SETSIZE"));
+    }
+    // SAFETY: `cpu_set_t` is plain data for which all-zero is the empty set;
+    // CPU_SET writes inside it for cpu < CPU_SETSIZE (checked above); and
+    // sched_setaffinity reads exactly `size_of::<cpu_set_t>()` bytes of it.
+    let result = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if result != 0 {
+        return Err(format!(
+            "cannot pin to CPU {cpu} ({available} available): {}",
+            std::io::Error::last_os_error()
+        ));
+    }
+    Ok(())
+}

@@ -1,0 +1,570 @@
+//! Service names, quality-of-service settings and the functions that open
+//! each service. Every process opens services through these functions, so
+//! names and settings have one definition (mirrored in `PROTOCOL.md`).
+
+use core::fmt::Debug;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use iceoryx2::node::{NodeState, NodeView};
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
+use iceoryx2::service::port_factory::{blackboard, publish_subscribe, request_response};
+
+use crate::messages::{
+    ConfigReply, ConfigRequest, JointCommand, MovementReplyByte, MovementRequestByte, PlantState,
+};
+
+/// The iceoryx2 service variant every process uses: inter-process, shared
+/// memory under `/dev/shm`, single-threaded ports.
+pub type Ipc = ipc::Service;
+
+/// Publish-subscribe port factory of the plant state service.
+pub type StateService = publish_subscribe::PortFactory<Ipc, PlantState, ()>;
+/// Blackboard port factory of the joint command service (key type `u32`).
+pub type CommandBoard = blackboard::PortFactory<Ipc, u32>;
+/// The blackboard key of the one [`JointCommand`] entry.
+pub const COMMAND_KEY: u32 = 0;
+/// Request-response port factory of the controller configuration service.
+pub type ConfigService = request_response::PortFactory<Ipc, ConfigRequest, (), ConfigReply, ()>;
+/// Request-response port factory of the movement service.
+pub type MovementService =
+    request_response::PortFactory<Ipc, [MovementRequestByte], (), [MovementReplyByte], ()>;
+
+/// Largest number of nodes that may open one service: the two nodes, the
+/// driver, a monitor, and room for a restarted node whose dead predecessor
+/// has not been cleaned up yet.
+pub const MAX_NODES_PER_SERVICE: usize = 8;
+/// Initial capacity of a movement request slice (bytes); grows as needed.
+pub const MOVEMENT_REQUEST_INITIAL_BYTES: usize = 4 * 1024;
+/// Initial capacity of a movement reply slice (bytes); grows as needed.
+pub const MOVEMENT_REPLY_INITIAL_BYTES: usize = 256 * 1024;
+
+/// Why a bridge process could not set up or use its shared-memory services.
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    /// The run prefix cannot form iceoryx2 names.
+    #[error("invalid run prefix `{prefix}`: {reason}")]
+    BadPrefix {
+        /// The prefix given.
+        prefix: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The iceoryx2 node could not be created.
+    #[error("cannot create iceoryx2 node `{node}`: {detail}")]
+    Node {
+        /// The node's name.
+        node: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// The service exists with another message type or layout version.
+    #[error(
+        "service `{service}` carries another message type than `{expected}`: it was created by a \
+         process built against a different protocol version ({detail})"
+    )]
+    IncompatibleType {
+        /// The service name.
+        service: String,
+        /// The type name this build uses.
+        expected: &'static str,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// Opening or creating a service failed for another reason.
+    #[error("cannot open service `{service}`: {detail}")]
+    Service {
+        /// The service name.
+        service: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// Creating a port (publisher, subscriber, client, server) failed.
+    #[error("cannot create the {port} of `{service}`: {detail}")]
+    Port {
+        /// Which port.
+        port: &'static str,
+        /// The service name.
+        service: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// Sending or receiving failed.
+    #[error("{operation} on `{service}` failed: {detail}")]
+    Transfer {
+        /// What was attempted.
+        operation: &'static str,
+        /// The service name.
+        service: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// Some dead nodes' shared-memory files could not be removed.
+    #[error(
+        "{failed} dead iceoryx2 node(s) could not be cleaned up (permissions?); remove their \
+         files by hand: `{shm}` and the node and service directories under `{root}`"
+    )]
+    StaleResources {
+        /// Number of failed cleanups.
+        failed: u64,
+        /// Glob of the shared-memory files.
+        shm: String,
+        /// iceoryx2's root directory.
+        root: String,
+    },
+}
+
+fn error_text(e: impl Debug) -> String {
+    format!("{e:?}")
+}
+
+/// The names of every service and node of one run. All share the run's
+/// prefix, so parallel runs never see each other's messages.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ServiceNames {
+    prefix: String,
+}
+
+/// Longest accepted run prefix: iceoryx2 names are bounded (255 bytes) and
+/// the longest suffix added here is 20 bytes.
+pub const MAX_PREFIX_LEN: usize = 200;
+
+impl ServiceNames {
+    /// Names under `prefix`, which must be 1..=[`MAX_PREFIX_LEN`] bytes of
+    /// ASCII letters, digits, `-`, `_`, `.` and `/`.
+    pub fn new(prefix: &str) -> Result<Self, BridgeError> {
+        let bad = |reason: &str| BridgeError::BadPrefix {
+            prefix: prefix.to_owned(),
+            reason: reason.to_owned(),
+        };
+        if prefix.is_empty() || prefix.len() > MAX_PREFIX_LEN {
+            return Err(bad("must be 1 to 200 bytes long"));
+        }
+        if !prefix
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"-_./".contains(&b))
+        {
+            return Err(bad(
+                "only ASCII letters, digits, '-', '_', '.' and '/' are allowed",
+            ));
+        }
+        Ok(ServiceNames {
+            prefix: prefix.to_owned(),
+        })
+    }
+
+    /// A prefix no other run on this machine uses: process id, wall-clock
+    /// nanoseconds and a per-process counter.
+    pub fn unique() -> Self {
+        static COUNTER: AtomicU64 = AtomicU64::new(0);
+        let nanos = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        ServiceNames {
+            prefix: format!("mpc-shm/{}-{nanos}-{n}", std::process::id()),
+        }
+    }
+
+    /// The run prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// `<prefix>/plant/state`: publish-subscribe of [`PlantState`].
+    pub fn plant_state(&self) -> String {
+        format!("{}/plant/state", self.prefix)
+    }
+
+    /// `<prefix>/controller/command`: publish-subscribe of [`JointCommand`].
+    pub fn joint_command(&self) -> String {
+        format!("{}/controller/command", self.prefix)
+    }
+
+    /// `<prefix>/controller/config`: request-response
+    /// [`ConfigRequest`] → [`ConfigReply`].
+    pub fn controller_config(&self) -> String {
+        format!("{}/controller/config", self.prefix)
+    }
+
+    /// `<prefix>/plant/movement`: request-response of postcard bytes,
+    /// `MovementRequest` → `MovementReply`.
+    pub fn plant_movement(&self) -> String {
+        format!("{}/plant/movement", self.prefix)
+    }
+
+    /// Node name of `plant-node`.
+    pub fn plant_node(&self) -> String {
+        format!("{}/plant-node", self.prefix)
+    }
+
+    /// Node name of `controller-node`.
+    pub fn controller_node(&self) -> String {
+        format!("{}/controller-node", self.prefix)
+    }
+
+    /// Node name of a driver.
+    pub fn driver_node(&self) -> String {
+        format!("{}/driver", self.prefix)
+    }
+}
+
+fn service_name(name: &str) -> Result<ServiceName, BridgeError> {
+    ServiceName::new(name).map_err(|e| BridgeError::Service {
+        service: name.to_owned(),
+        detail: error_text(e),
+    })
+}
+
+/// Creates a node named `name` and first removes the resources of every dead
+/// node (crashed runs), so that stale files never block a new run.
+///
+/// With `handle_signals`, iceoryx2 catches SIGINT and SIGTERM so the node
+/// programs can leave their loop and remove their resources; a library (the
+/// driver) leaves signals to its host program.
+pub fn create_node(name: &str, handle_signals: bool) -> Result<Node<Ipc>, BridgeError> {
+    let node_error = |detail: String| BridgeError::Node {
+        node: name.to_owned(),
+        detail,
+    };
+    // iceoryx2 warns on stderr about the missing optional config file; only
+    // errors matter here. IOX2_LOG_LEVEL still overrides.
+    set_log_level_from_env_or(LogLevel::Error);
+    let node_name = NodeName::new(name).map_err(|e| node_error(error_text(e)))?;
+    let node = NodeBuilder::new()
+        .name(&node_name)
+        .signal_handling_mode(if handle_signals {
+            SignalHandlingMode::HandleTerminationRequests
+        } else {
+            SignalHandlingMode::Disabled
+        })
+        .create::<Ipc>()
+        .map_err(|e| node_error(error_text(e)))?;
+    let state = node.try_cleanup_dead_nodes();
+    if state.failed_cleanups > 0 {
+        let config = node.config();
+        return Err(BridgeError::StaleResources {
+            failed: state.failed_cleanups,
+            shm: format!("/dev/shm/{}*", config.global.prefix),
+            root: config.global.root_path().to_string(),
+        });
+    }
+    Ok(node)
+}
+
+/// Opens (or creates) the plant state service.
+///
+/// QoS: one-sample subscriber buffer with safe overflow, so a reader always
+/// gets the newest state and a stale one is overwritten, never queued; no
+/// history (a late joiner must not act on an old state).
+pub fn open_state_service(
+    node: &Node<Ipc>,
+    names: &ServiceNames,
+) -> Result<StateService, BridgeError> {
+    let name = names.plant_state();
+    node.service_builder(&service_name(&name)?)
+        .publish_subscribe::<PlantState>()
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(1)
+        .history_size(0)
+        .subscriber_max_borrowed_samples(1)
+        .max_publishers(2)
+        .max_subscribers(4)
+        .max_nodes(MAX_NODES_PER_SERVICE)
+        .open_or_create()
+        .map_err(|e| pub_sub_error(&name, "PlantState.v1", e))
+}
+
+/// Opens (or creates) the joint command blackboard: one entry, key
+/// [`COMMAND_KEY`], holding the latest [`JointCommand`], initially
+/// [`JointCommand::NONE`].
+///
+/// A blackboard rather than publish-subscribe because in iceoryx2 0.10 every
+/// published sample's loan makes one heap allocation (a reference-counted
+/// handle), while a blackboard update is a copy into preallocated shared
+/// memory: with it the controller's loop allocates nothing. The entry has
+/// latest-value semantics, like a one-sample buffer with safe overflow; the
+/// reader tells a new command by its sequence number.
+///
+/// A writer that dies keeps the entry's producer slot, so the board must not
+/// outlive the controller that writes it: the controller creates it
+/// (`create = true`), and the plant opens it (`create = false`) for one
+/// movement at a time. When the controller dies, its dead node is cleaned up,
+/// the plant closes the board after the failed movement, the board
+/// disappears, and the restarted controller creates a fresh one.
+pub fn open_command_board(
+    node: &Node<Ipc>,
+    names: &ServiceNames,
+    create: bool,
+) -> Result<CommandBoard, BridgeError> {
+    let name = names.joint_command();
+    let service = service_name(&name)?;
+    let failed = |detail: String| BridgeError::Service {
+        service: name.clone(),
+        detail,
+    };
+    let start = std::time::Instant::now();
+    // Either side may come first: open, else create, else (lost the race) open again.
+    loop {
+        match node
+            .service_builder(&service)
+            .blackboard_opener::<u32>()
+            .max_readers(4)
+            .max_nodes(MAX_NODES_PER_SERVICE)
+            .open()
+        {
+            Ok(board) => return Ok(board),
+            Err(BlackboardOpenError::DoesNotExist) if create => {}
+            Err(BlackboardOpenError::IncompatibleKeys) => {
+                return Err(BridgeError::IncompatibleType {
+                    service: name,
+                    expected: "blackboard u32 -> JointCommand.v1",
+                    detail: "IncompatibleKeys".to_owned(),
+                });
+            }
+            Err(e) => return Err(failed(error_text(e))),
+        }
+        match node
+            .service_builder(&service)
+            .blackboard_creator::<u32>()
+            .max_readers(4)
+            .max_nodes(MAX_NODES_PER_SERVICE)
+            .add::<JointCommand>(COMMAND_KEY, JointCommand::NONE)
+            .create()
+        {
+            Ok(board) => return Ok(board),
+            Err(
+                BlackboardCreateError::AlreadyExists
+                | BlackboardCreateError::IsBeingCreatedByAnotherInstance,
+            ) if start.elapsed() < Duration::from_secs(5) => {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            Err(e) => return Err(failed(error_text(e))),
+        }
+    }
+}
+
+/// The error for a command board whose entry has another type.
+pub fn command_entry_error(names: &ServiceNames, detail: impl Debug) -> BridgeError {
+    BridgeError::IncompatibleType {
+        service: names.joint_command(),
+        expected: "JointCommand.v1",
+        detail: error_text(detail),
+    }
+}
+
+fn pub_sub_error(
+    service: &str,
+    expected: &'static str,
+    e: iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError,
+) -> BridgeError {
+    use iceoryx2::service::builder::publish_subscribe::{
+        PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+    };
+    match e {
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+            PublishSubscribeOpenError::IncompatibleTypes,
+        ) => BridgeError::IncompatibleType {
+            service: service.to_owned(),
+            expected,
+            detail: error_text(e),
+        },
+        other => BridgeError::Service {
+            service: service.to_owned(),
+            detail: error_text(other),
+        },
+    }
+}
+
+fn req_res_error(
+    service: &str,
+    expected: &'static str,
+    e: iceoryx2::service::builder::request_response::RequestResponseOpenOrCreateError,
+) -> BridgeError {
+    use iceoryx2::service::builder::request_response::{
+        RequestResponseOpenError, RequestResponseOpenOrCreateError,
+    };
+    match e {
+        RequestResponseOpenOrCreateError::RequestResponseOpenError(
+            RequestResponseOpenError::IncompatibleRequestOrResponseType,
+        ) => BridgeError::IncompatibleType {
+            service: service.to_owned(),
+            expected,
+            detail: error_text(e),
+        },
+        other => BridgeError::Service {
+            service: service.to_owned(),
+            detail: error_text(other),
+        },
+    }
+}
+
+/// Opens (or creates) the controller configuration service.
+///
+/// QoS: one active request per client, one buffered response, up to two
+/// servers (a restarted controller next to its dead predecessor) and four
+/// clients.
+pub fn open_config_service(
+    node: &Node<Ipc>,
+    names: &ServiceNames,
+) -> Result<ConfigService, BridgeError> {
+    let name = names.controller_config();
+    node.service_builder(&service_name(&name)?)
+        .request_response::<ConfigRequest, ConfigReply>()
+        .max_active_requests_per_client(1)
+        .max_response_buffer_size(1)
+        .max_servers(2)
+        .max_clients(4)
+        .max_nodes(MAX_NODES_PER_SERVICE)
+        .open_or_create()
+        .map_err(|e| req_res_error(&name, "ConfigRequest.v1 -> ConfigReply.v1", e))
+}
+
+/// Opens (or creates) the movement service; same QoS as the configuration
+/// service. Payloads are byte slices that grow as needed.
+pub fn open_movement_service(
+    node: &Node<Ipc>,
+    names: &ServiceNames,
+) -> Result<MovementService, BridgeError> {
+    let name = names.plant_movement();
+    node.service_builder(&service_name(&name)?)
+        .request_response::<[MovementRequestByte], [MovementReplyByte]>()
+        .max_active_requests_per_client(1)
+        .max_response_buffer_size(1)
+        .max_servers(2)
+        .max_clients(4)
+        .max_nodes(MAX_NODES_PER_SERVICE)
+        .open_or_create()
+        .map_err(|e| {
+            req_res_error(
+                &name,
+                "[MovementRequest.postcard.v1] -> [MovementReply.postcard.v1]",
+                e,
+            )
+        })
+}
+
+/// Liveness of the nodes with a given name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Liveness {
+    /// At least one node with the name is alive.
+    Alive,
+    /// Nodes with the name exist but all of them are dead (their process
+    /// ended without cleaning up).
+    Dead,
+    /// No node with the name exists.
+    Missing,
+}
+
+/// Whether a node named `name` is alive, from iceoryx2's node registry.
+/// Dead nodes found are cleaned up on the way. Lists a directory: call it
+/// off the hot path (after a timeout), not per sample.
+pub fn node_liveness(name: &str) -> Liveness {
+    let mut alive = false;
+    let mut dead = false;
+    let mut dead_views = Vec::new();
+    let listed = Node::<Ipc>::list(Config::global_config(), |state| {
+        match state {
+            NodeState::Alive(view) => {
+                if view
+                    .details()
+                    .as_ref()
+                    .is_some_and(|d| d.name().as_str() == name)
+                {
+                    alive = true;
+                }
+            }
+            NodeState::Dead(view) => {
+                if view
+                    .details()
+                    .as_ref()
+                    .is_some_and(|d| d.name().as_str() == name)
+                {
+                    dead = true;
+                    dead_views.push(view);
+                }
+            }
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
+        }
+        CallbackProgression::Continue
+    });
+    for view in dead_views {
+        // Best effort: another process may be removing it at the same time.
+        let _ = view.try_remove_stale_resources();
+    }
+    match (listed.is_ok(), alive, dead) {
+        (_, true, _) => Liveness::Alive,
+        (_, false, true) => Liveness::Dead,
+        _ => Liveness::Missing,
+    }
+}
+
+/// Waits up to `timeout` for a node named `name` to be alive.
+pub fn wait_for_node(name: &str, timeout: Duration) -> bool {
+    let start = std::time::Instant::now();
+    loop {
+        if node_liveness(name) == Liveness::Alive {
+            return true;
+        }
+        if start.elapsed() >= timeout {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn prefixes_are_checked() {
+        assert!(ServiceNames::new("run/1").is_ok());
+        assert!(ServiceNames::new("").is_err());
+        assert!(ServiceNames::new("a b").is_err());
+        assert!(ServiceNames::new(&"x".repeat(MAX_PREFIX_LEN + 1)).is_err());
+        let a = ServiceNames::unique();
+        let b = ServiceNames::unique();
+        assert_ne!(a, b);
+        assert!(ServiceNames::new(a.prefix()).is_ok());
+    }
+
+    #[test]
+    fn wrong_message_type_is_refused_when_opening() {
+        #[repr(C)]
+        #[derive(Debug, Clone, Copy, ZeroCopySend)]
+        #[type_name("PlantState.v0")]
+        struct OldPlantState {
+            sequence: u64,
+            q: [f64; 3],
+        }
+        let names = ServiceNames::unique();
+        let node = create_node(&names.plant_node(), false).unwrap();
+        let _old = node
+            .service_builder(&ServiceName::new(&names.plant_state()).unwrap())
+            .publish_subscribe::<OldPlantState>()
+            .create()
+            .unwrap();
+        let err = open_state_service(&node, &names).err().unwrap();
+        assert!(
+            matches!(
+                err,
+                BridgeError::IncompatibleType {
+                    expected: "PlantState.v1",
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert!(err.to_string().contains(&names.plant_state()));
+    }
+
+    #[test]
+    fn own_node_is_alive_and_unknown_name_is_missing() {
+        let names = ServiceNames::unique();
+        let _node = create_node(&names.driver_node(), false).unwrap();
+        assert_eq!(node_liveness(&names.driver_node()), Liveness::Alive);
+        assert_eq!(node_liveness(&names.plant_node()), Liveness::Missing);
+    }
+}

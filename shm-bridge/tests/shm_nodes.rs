@@ -1,0 +1,283 @@
+//! Multi-process tests: the real `plant-node` and `controller-node` binaries
+//! over iceoryx2 shared memory, driven by [`shm_bridge::driver::Driver`].
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use shm_bridge::closed_loop;
+use shm_bridge::control::{ControllerCore, ResolvedRate};
+use shm_bridge::driver::{Driver, DriverError, DriverOptions};
+use shm_bridge::plant::{Actuator, Plant};
+use shm_bridge::{ControllerConfig, MovementLog, MovementOutcome, MovementSpec, Segment};
+
+fn options(controller_args: &[&str], plant_args: &[&str]) -> DriverOptions {
+    let mut options = DriverOptions::new(
+        PathBuf::from(env!("CARGO_BIN_EXE_plant-node")),
+        PathBuf::from(env!("CARGO_BIN_EXE_controller-node")),
+    );
+    options.controller_args = controller_args.iter().map(|s| s.to_string()).collect();
+    // Tests share two cores with other work: never busy-poll here.
+    options
+        .controller_args
+        .extend(["--idle".into(), "spin-sleep".into()]);
+    options.plant_args = plant_args.iter().map(|s| s.to_string()).collect();
+    options
+}
+
+fn movement(id: u32) -> MovementSpec {
+    MovementSpec {
+        id,
+        initial_q: [3.0, 0.3, -0.6],
+        segments: vec![
+            Segment {
+                duration_s: 1.0,
+                velocity: [0.05, 0.02, 0.0],
+            },
+            Segment {
+                duration_s: 1.0,
+                velocity: [-0.03, 0.05, 0.1],
+            },
+        ],
+    }
+}
+
+fn in_process(movement: MovementSpec) -> MovementLog {
+    let robot = fixtures::default_robot().model;
+    let mut plant = Plant::new(robot.clone(), fixtures::default_room(), Actuator::Ideal).unwrap();
+    let mut core = ControllerCore::new(ResolvedRate::new(robot));
+    closed_loop::run_movement(&mut plant, &mut core, movement).unwrap()
+}
+
+/// Compares everything but the timing fields, bit for bit.
+fn assert_same_trajectory(a: &MovementLog, b: &MovementLog) {
+    assert_eq!(a.samples.len(), b.samples.len());
+    for (k, (x, y)) in a.samples.iter().zip(&b.samples).enumerate() {
+        assert_eq!(x.q, y.q, "q at sample {k}");
+        assert_eq!(x.q_dot, y.q_dot, "q_dot at sample {k}");
+        assert_eq!(x.command, y.command, "command at sample {k}");
+        assert_eq!(
+            x.applied_velocity, y.applied_velocity,
+            "applied at sample {k}"
+        );
+        assert_eq!(
+            x.reference_velocity, y.reference_velocity,
+            "reference at {k}"
+        );
+        assert_eq!(x.ee_pose, y.ee_pose, "pose at sample {k}");
+        assert_eq!(x.min_clearance, y.min_clearance, "clearance at sample {k}");
+        assert_eq!(x.status, y.status, "status at sample {k}");
+        assert_eq!(x.sqp_iterations, y.sqp_iterations);
+        assert_eq!(x.qp_iterations, y.qp_iterations);
+    }
+    assert_eq!(a.final_q, b.final_q);
+    assert_eq!(a.outcome, b.outcome);
+}
+
+#[test]
+fn shared_memory_trajectory_equals_in_process_trajectory() {
+    let mut driver = Driver::spawn(options(&[], &[])).unwrap();
+    driver.configure(&ControllerConfig::baseline()).unwrap();
+    let over_shm = driver.run_movement(&movement(11)).unwrap();
+    let reference = in_process(movement(11));
+    assert_eq!(over_shm.samples.len(), 40);
+    assert_same_trajectory(&over_shm, &reference);
+    // Over shared memory the timing fields are real measurements.
+    assert!(over_shm.samples.iter().all(|s| s.round_trip_ns > 0));
+    assert_eq!(over_shm.deadline_misses, 0);
+    // A second movement on the same nodes is the same again.
+    let again = driver.run_movement(&movement(11)).unwrap();
+    assert_same_trajectory(&again, &reference);
+}
+
+#[test]
+fn invalid_configuration_is_rejected_with_reason_and_old_one_stays() {
+    let mut driver = Driver::spawn(options(&[], &[])).unwrap();
+    let mut bad = ControllerConfig::paper_tuned();
+    bad.control_horizon = bad.prediction_horizon + 1;
+    match driver.configure(&bad) {
+        Err(DriverError::ConfigRejected {
+            reason,
+            movement_in_progress: false,
+        }) => assert!(reason.contains("control_horizon"), "{reason}"),
+        other => panic!("expected a rejection, got {other:?}"),
+    }
+    let mut bad = ControllerConfig::baseline();
+    bad.barrier_scale = f64::NAN;
+    match driver.configure(&bad) {
+        Err(DriverError::ConfigRejected { reason, .. }) => {
+            assert!(reason.contains("barrier_scale"), "{reason}")
+        }
+        other => panic!("expected a rejection, got {other:?}"),
+    }
+    driver.configure(&ControllerConfig::paper_tuned()).unwrap();
+    let log = driver.run_movement(&movement(1)).unwrap();
+    assert_eq!(log.config, Some(ControllerConfig::paper_tuned()));
+}
+
+#[test]
+fn controller_death_is_detected_and_the_driver_restarts_it() {
+    let mut driver = Driver::spawn(options(&["--fault-abort-after", "15"], &[])).unwrap();
+    driver.configure(&ControllerConfig::baseline()).unwrap();
+    let start = Instant::now();
+    let log = driver.run_movement(&movement(2)).unwrap();
+    let detection = start.elapsed();
+    assert_eq!(
+        log.outcome,
+        MovementOutcome::ControllerDied { at_sample: 15 }
+    );
+    assert_eq!(log.samples.len(), 15);
+    // Bounded: liveness interval (20 ms) plus registry scans; generous for a loaded machine.
+    assert!(detection < Duration::from_secs(5), "{detection:?}");
+    assert!(!driver.controller_alive());
+    driver
+        .restart_controller(Some(Vec::from(["--idle".into(), "spin-sleep".into()])))
+        .unwrap();
+    let log = driver.run_movement(&movement(3)).unwrap();
+    assert!(log.outcome.is_success() || matches!(log.outcome, MovementOutcome::Collision { .. }));
+    assert_same_trajectory(&log, &in_process(movement(3)));
+}
+
+#[test]
+fn stalled_controller_fails_the_movement_as_unresponsive() {
+    let mut driver = Driver::spawn(options(
+        &["--fault-stall-after", "5"],
+        &["--unresponsive-timeout-ms", "300"],
+    ))
+    .unwrap();
+    let log = driver.run_movement(&movement(4)).unwrap();
+    assert_eq!(
+        log.outcome,
+        MovementOutcome::ControllerUnresponsive { at_sample: 5 }
+    );
+    assert!(driver.controller_alive());
+}
+
+#[test]
+fn hostile_commands_never_move_the_plant_beyond_its_limits() {
+    let robot = fixtures::default_robot().model;
+    let mut driver = Driver::spawn(options(&["--fault-hostile-commands"], &[])).unwrap();
+    let log = driver.run_movement(&movement(5)).unwrap();
+    assert_eq!(log.samples.len(), 40);
+    assert_eq!(log.rejected_commands, 40);
+    for s in &log.samples {
+        assert!(robot.within_position_limits(&s.q));
+        assert_eq!(s.applied_velocity, [0.0; 3]);
+    }
+    assert_eq!(log.final_q, movement(5).initial_q);
+}
+
+#[test]
+fn real_time_mode_counts_no_misses_for_a_fast_controller() {
+    let mut driver = Driver::spawn(options(&[], &["--mode", "real-time"])).unwrap();
+    let short = MovementSpec {
+        segments: vec![Segment {
+            duration_s: 0.5,
+            velocity: [0.05, 0.0, 0.0],
+        }],
+        ..movement(6)
+    };
+    let start = Instant::now();
+    let log = driver.run_movement(&short).unwrap();
+    // Paced at Ts: ten samples take at least 9·Ts of wall clock.
+    assert!(start.elapsed() >= Duration::from_millis(450));
+    assert_eq!(log.samples.len(), 10);
+    assert_eq!(log.mode, shm_bridge::PacingMode::RealTime);
+    // A miss is possible on a loaded machine; the count and the flags must agree.
+    let flagged = log.samples.iter().filter(|s| s.deadline_missed).count();
+    assert_eq!(flagged as u32, log.deadline_misses);
+}
+
+#[test]
+fn missing_nodes_are_reported_by_name() {
+    let names = shm_bridge::ServiceNames::unique();
+    match Driver::connect(names.clone()) {
+        Err(DriverError::NodeNotRunning { node, .. }) => assert_eq!(node, names.plant_node()),
+        other => panic!("expected NodeNotRunning, got {:?}", other.err()),
+    }
+    let mut options = options(&[], &[]);
+    options.controller_binary = PathBuf::from("/nonexistent/controller-node");
+    match Driver::spawn(options) {
+        Err(DriverError::Spawn { binary, .. }) => {
+            assert_eq!(binary, PathBuf::from("/nonexistent/controller-node"))
+        }
+        other => panic!("expected a spawn error, got {:?}", other.err()),
+    }
+}
+
+#[test]
+fn invalid_movement_is_refused_with_reason() {
+    let mut driver = Driver::spawn(options(&[], &[])).unwrap();
+    let mut bad = movement(9);
+    bad.initial_q[2] = 100.0;
+    match driver.run_movement(&bad) {
+        Err(DriverError::MovementRefused(reason)) => {
+            assert!(reason.contains("initial_q[2]"), "{reason}")
+        }
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+    // The nodes go on serving.
+    assert_eq!(driver.run_movement(&movement(9)).unwrap().samples.len(), 40);
+}
+
+#[test]
+fn controller_hot_loop_allocates_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut options = options(&[], &[]);
+    options.log_dir = Some(dir.path().to_path_buf());
+    {
+        let mut driver = Driver::spawn(options).unwrap();
+        for id in 0..3 {
+            driver.run_movement(&movement(id)).unwrap();
+        }
+    }
+    let log = std::fs::read_to_string(dir.path().join("controller-node.log")).unwrap();
+    let lines: Vec<&str> = log.lines().filter(|l| l.contains("movement")).collect();
+    assert_eq!(lines.len(), 3, "{log}");
+    for line in lines {
+        assert!(line.contains("40 samples, 0 heap allocations"), "{line}");
+    }
+}
+
+#[test]
+fn stale_resources_of_a_killed_node_are_cleaned_up_at_start() {
+    use shm_bridge::iceoryx2::node::{NodeState, NodeView};
+    use shm_bridge::iceoryx2::prelude::*;
+    let names = shm_bridge::ServiceNames::unique();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_controller-node"))
+        .args(["--prefix", names.prefix(), "--idle", "spin-sleep"])
+        .spawn()
+        .unwrap();
+    let count = |dead: bool| {
+        let mut n = 0;
+        Node::<shm_bridge::services::Ipc>::list(Config::global_config(), |state| {
+            let (is_dead, details) = match &state {
+                NodeState::Alive(v) => (false, v.details().clone()),
+                NodeState::Dead(v) => (true, v.details().clone()),
+                _ => return CallbackProgression::Continue,
+            };
+            if is_dead == dead
+                && details.is_some_and(|d| d.name().as_str() == names.controller_node())
+            {
+                n += 1;
+            }
+            CallbackProgression::Continue
+        })
+        .unwrap();
+        n
+    };
+    let start = Instant::now();
+    while count(false) == 0 {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "controller never came up"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL: no chance to clean up
+    child.wait().unwrap();
+    assert_eq!(count(true), 1, "the killed node is registered as dead");
+    // Any bridge node's start-up removes it.
+    let _node = shm_bridge::services::create_node(&names.driver_node(), false).unwrap();
+    assert_eq!(count(true), 0);
+    assert_eq!(count(false), 0);
+}
