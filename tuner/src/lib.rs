@@ -3,6 +3,7 @@
 //! Movements, rollouts, metrics and Bayesian optimization arrive with the
 //! tuner issue.
 
+pub mod bo;
 pub mod metrics;
 pub mod movements;
 pub mod reference;

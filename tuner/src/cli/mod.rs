@@ -1,6 +1,7 @@
 //! Command-line parsing and dispatch. Each subcommand group has its own
 //! module with its arguments, its runner and its errors.
 
+mod bo_bench;
 mod esdf;
 
 use std::ffi::OsString;
@@ -23,6 +24,8 @@ pub enum Command {
     /// Build and inspect signed distance tables (ESDF).
     #[command(subcommand)]
     Esdf(esdf::EsdfCommand),
+    /// Benchmark the Bayesian optimizer against random search (Branin, Hartmann6).
+    BoBench(bo_bench::BoBenchArgs),
 }
 
 /// A failed subcommand: the message names the file and what is wrong.
@@ -31,6 +34,9 @@ pub enum CliError {
     /// An `esdf` subcommand failed.
     #[error(transparent)]
     Esdf(#[from] esdf::EsdfCliError),
+    /// `bo-bench` failed.
+    #[error(transparent)]
+    BoBench(#[from] bo_bench::BoBenchError),
 }
 
 /// Parses `args` (program name first), runs the subcommand and maps the
@@ -59,6 +65,7 @@ pub fn execute(cli: Cli, out: &mut dyn std::io::Write) -> Result<(), CliError> {
             Ok(())
         }
         Some(Command::Esdf(command)) => Ok(esdf::run(command, out)?),
+        Some(Command::BoBench(args)) => Ok(bo_bench::run(args, out)?),
     }
 }
 

@@ -1,0 +1,159 @@
+//! Standard test functions for the optimizer and a small harness that runs
+//! it, or random search with the same budget, on them. Used by
+//! `tuner bo-bench` and the tests.
+
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::{BoError, Evaluation, Optimizer, Settings, Space};
+
+/// Global minimum of Branin.
+pub const BRANIN_MINIMUM: f64 = 0.397_887_357_729_738;
+/// Global minimum of Hartmann6.
+pub const HARTMANN6_MINIMUM: f64 = -3.322_368_011_391_339;
+
+/// Branin–Hoo on `[-5, 10] x [0, 15]`; three global minima of 0.397887.
+pub fn branin(x: &[f64]) -> f64 {
+    use std::f64::consts::PI;
+    let (x1, x2) = (x[0], x[1]);
+    let b = 5.1 / (4.0 * PI * PI);
+    let c = 5.0 / PI;
+    let t = 1.0 / (8.0 * PI);
+    (x2 - b * x1 * x1 + c * x1 - 6.0).powi(2) + 10.0 * (1.0 - t) * x1.cos() + 10.0
+}
+
+/// Hartmann6 on `[0, 1]^6`; global minimum −3.32237.
+pub fn hartmann6(x: &[f64]) -> f64 {
+    const ALPHA: [f64; 4] = [1.0, 1.2, 3.0, 3.2];
+    const A: [[f64; 6]; 4] = [
+        [10.0, 3.0, 17.0, 3.5, 1.7, 8.0],
+        [0.05, 10.0, 17.0, 0.1, 8.0, 14.0],
+        [3.0, 3.5, 1.7, 10.0, 17.0, 8.0],
+        [17.0, 8.0, 0.05, 10.0, 0.1, 14.0],
+    ];
+    const P: [[f64; 6]; 4] = [
+        [0.1312, 0.1696, 0.5569, 0.0124, 0.8283, 0.5886],
+        [0.2329, 0.4135, 0.8307, 0.3736, 0.1004, 0.9991],
+        [0.2348, 0.1451, 0.3522, 0.2883, 0.3047, 0.6650],
+        [0.4047, 0.8828, 0.8732, 0.5743, 0.1091, 0.0381],
+    ];
+    -(0..4)
+        .map(|i| {
+            let inner: f64 = (0..6).map(|j| A[i][j] * (x[j] - P[i][j]).powi(2)).sum();
+            ALPHA[i] * (-inner).exp()
+        })
+        .sum::<f64>()
+}
+
+/// A named test problem.
+#[derive(Debug, Clone)]
+pub struct Problem {
+    /// Display name.
+    pub name: &'static str,
+    /// Search space.
+    pub space: Space,
+    /// The function.
+    pub function: fn(&[f64]) -> f64,
+    /// Known global minimum.
+    pub minimum: f64,
+}
+
+/// The Branin problem.
+pub fn branin_problem() -> Problem {
+    Problem {
+        name: "branin",
+        space: Space::builder()
+            .real("x1", -5.0, 10.0)
+            .real("x2", 0.0, 15.0)
+            .build()
+            .unwrap_or_else(|e| unreachable!("constant space is valid: {e}")),
+        function: branin,
+        minimum: BRANIN_MINIMUM,
+    }
+}
+
+/// The Hartmann6 problem.
+pub fn hartmann6_problem() -> Problem {
+    let mut builder = Space::builder();
+    for name in ["x1", "x2", "x3", "x4", "x5", "x6"] {
+        builder = builder.real(name, 0.0, 1.0);
+    }
+    Problem {
+        name: "hartmann6",
+        space: builder
+            .build()
+            .unwrap_or_else(|e| unreachable!("constant space is valid: {e}")),
+        function: hartmann6,
+        minimum: HARTMANN6_MINIMUM,
+    }
+}
+
+/// The outcome of one optimization run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunTrace {
+    /// Best value found after each evaluation.
+    pub best_so_far: Vec<f64>,
+    /// Wall time of each proposal (`ask`), seconds.
+    pub ask_seconds: Vec<f64>,
+}
+
+impl RunTrace {
+    /// The best value at the end of the run.
+    pub fn best(&self) -> f64 {
+        self.best_so_far.last().copied().unwrap_or(f64::INFINITY)
+    }
+
+    /// Number of evaluations until the best value first reached `target`.
+    pub fn evaluations_to(&self, target: f64) -> Option<usize> {
+        self.best_so_far
+            .iter()
+            .position(|b| *b <= target)
+            .map(|i| i + 1)
+    }
+}
+
+fn push_best(trace: &mut Vec<f64>, value: f64) {
+    let best = trace.last().map_or(value, |b| b.min(value));
+    trace.push(best);
+}
+
+/// Runs the optimizer for `budget` evaluations.
+pub fn run_bo(
+    problem: &Problem,
+    settings: &Settings,
+    seed: u64,
+    budget: usize,
+) -> Result<RunTrace, BoError> {
+    let mut optimizer = Optimizer::new(problem.space.clone(), settings.clone(), seed)?;
+    let mut trace = RunTrace {
+        best_so_far: Vec::with_capacity(budget),
+        ask_seconds: Vec::with_capacity(budget),
+    };
+    for _ in 0..budget {
+        let start = Instant::now();
+        let candidate = optimizer.ask()?;
+        trace.ask_seconds.push(start.elapsed().as_secs_f64());
+        let value = (problem.function)(&candidate.to_f64());
+        optimizer.tell(candidate, Evaluation::unconstrained(value))?;
+        push_best(&mut trace.best_so_far, value);
+    }
+    Ok(trace)
+}
+
+/// Uniform random search with the same budget.
+pub fn run_random(problem: &Problem, seed: u64, budget: usize) -> RunTrace {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let d = problem.space.dim();
+    let mut trace = RunTrace {
+        best_so_far: Vec::with_capacity(budget),
+        ask_seconds: Vec::new(),
+    };
+    for _ in 0..budget {
+        let u: Vec<f64> = (0..d).map(|_| rng.random::<f64>()).collect();
+        let value = (problem.function)(&problem.space.from_unit(&u));
+        push_best(&mut trace.best_so_far, value);
+    }
+    trace
+}
