@@ -73,7 +73,7 @@
 //!
 //! [`QpWorkspace`] holds every buffer in nested fixed arrays sized by `N`
 //! only (`[[f64; 3]; N]` flattened, since stable Rust cannot write
-//! `[f64; 3 * N]`). For `N = 40` it is 962 696 bytes (checked by a test
+//! `[f64; 3 * N]`). For `N = 40` it is 1 089 416 bytes (checked by a test
 //! with `core::mem::size_of`): too large for small stacks, so callers put it
 //! in a `Box` or a `static`. Matrices are stored compactly with stride n, so
 //! the solver only touches `O(n² + m n)` of it.
@@ -307,12 +307,21 @@ struct Scratch<const N: usize> {
     basis: Matrix<N>,
     /// `L⁻¹ (f + Σ_saturated λ_i a_i)`: the part of `L⁻¹ (f + Aᵀλ)` not owned by the working set.
     fixed: Vector<N>,
+    /// `M_WW = V Vᵀ` of the working set (stride n), kept next to its LDLᵀ
+    /// so products with a leaving constraint cost O(k), not O(k n).
+    gram: Matrix<N>,
+    /// `v_pᵀ fixed` per working constraint, updated whenever `fixed` changes.
+    fixed_products: Vector<N>,
     working_multipliers: Vector<N>,
     candidate: Vector<N>,
     direction: Vector<N>,
     column: Vector<N>,
     entering: Vector<N>,
     row_scale: RowVector<N>,
+    /// Scaled slack of each constraint at its last evaluation, and the drift then.
+    slack: [[f64; CONSTRAINTS_PER_STAGE]; N],
+    stamp: [[f64; CONSTRAINTS_PER_STAGE]; N],
+    previous_x: Vector<N>,
     row_first: RowIndex<N>,
     row_end: RowIndex<N>,
 }
@@ -391,12 +400,17 @@ impl<const N: usize> QpWorkspace<N> {
                 ldl_diag: [[Z; 3]; N],
                 basis: [[[[Z; 3]; N]; 3]; N],
                 fixed: [[Z; 3]; N],
+                gram: [[[[Z; 3]; N]; 3]; N],
+                fixed_products: [[Z; 3]; N],
                 working_multipliers: [[Z; 3]; N],
                 candidate: [[Z; 3]; N],
                 direction: [[Z; 3]; N],
                 column: [[Z; 3]; N],
                 entering: [[Z; 3]; N],
                 row_scale: [[Z; ROWS_PER_STAGE]; N],
+                slack: [[Z; CONSTRAINTS_PER_STAGE]; N],
+                stamp: [[Z; CONSTRAINTS_PER_STAGE]; N],
+                previous_x: [[Z; 3]; N],
                 row_first: [[0; ROWS_PER_STAGE]; N],
                 row_end: [[0; ROWS_PER_STAGE]; N],
             },
@@ -760,12 +774,18 @@ impl<const N: usize> QpWorkspace<N> {
             ldl_diag: &mut vec_flat_mut(&mut scratch.ldl_diag)[..n],
             basis: &mut matrix_flat_mut(&mut scratch.basis)[..n * n],
             fixed: &mut vec_flat_mut(&mut scratch.fixed)[..n],
+            gram: &mut matrix_flat_mut(&mut scratch.gram)[..n * n],
+            fixed_products: &mut vec_flat_mut(&mut scratch.fixed_products)[..n],
             working_multipliers: &mut vec_flat_mut(&mut scratch.working_multipliers)[..n],
             candidate: &mut vec_flat_mut(&mut scratch.candidate)[..n],
             direction: &mut vec_flat_mut(&mut scratch.direction)[..n],
             column: &mut vec_flat_mut(&mut scratch.column)[..n],
             entering: &mut vec_flat_mut(&mut scratch.entering)[..n],
             row_scale: &mut scratch.row_scale.as_flattened_mut()[..m],
+            slack: &mut scratch.slack.as_flattened_mut()[..m + n],
+            stamp: &mut scratch.stamp.as_flattened_mut()[..m + n],
+            previous_x: &mut vec_flat_mut(&mut scratch.previous_x)[..n],
+            drift: 0.0,
             row_first: &mut scratch.row_first.as_flattened_mut()[..m],
             row_end: &mut scratch.row_end.as_flattened_mut()[..m],
             x: &mut vec_flat_mut(&mut self.solution)[..n],
@@ -785,6 +805,9 @@ impl<const N: usize> QpWorkspace<N> {
             return Err(QpError::NotPositiveDefinite);
         }
         solver.prepare_rows();
+        solver.slack.fill(f64::NEG_INFINITY);
+        solver.stamp.fill(0.0);
+        solver.previous_x.fill(0.0);
         solver.fixed.copy_from_slice(solver.problem.linear);
         forward_substitution(solver.cholesky, n, solver.fixed, 0);
         if settings.warm_start {
@@ -915,12 +938,18 @@ struct Solver<'a> {
     ldl_diag: &'a mut [f64],
     basis: &'a mut [f64],
     fixed: &'a mut [f64],
+    gram: &'a mut [f64],
+    fixed_products: &'a mut [f64],
     working_multipliers: &'a mut [f64],
     candidate: &'a mut [f64],
     direction: &'a mut [f64],
     column: &'a mut [f64],
     entering: &'a mut [f64],
     row_scale: &'a mut [f64],
+    slack: &'a mut [f64],
+    stamp: &'a mut [f64],
+    previous_x: &'a mut [f64],
+    drift: f64,
     row_first: &'a mut [u32],
     row_end: &'a mut [u32],
     x: &'a mut [f64],
@@ -1005,20 +1034,28 @@ impl Solver<'_> {
     fn try_append(&mut self, c: usize, side: Side, multiplier: f64) -> bool {
         let (n, k) = (self.problem.n, self.working_len);
         let norm_sq = self.entering_products();
-        if k >= n
-            || !ldl_append(
-                self.ldl,
-                self.ldl_diag,
-                n,
-                k,
-                self.column,
-                norm_sq,
-                DEPENDENCY_TOLERANCE,
-            )
-        {
+        if k >= n {
+            return false;
+        }
+        // Row and column k of the Gram matrix, before ldl_append overwrites `column`.
+        for p in 0..k {
+            self.gram[k * n + p] = self.column[p];
+            self.gram[p * n + k] = self.column[p];
+        }
+        self.gram[k * n + k] = norm_sq;
+        if !ldl_append(
+            self.ldl,
+            self.ldl_diag,
+            n,
+            k,
+            self.column,
+            norm_sq,
+            DEPENDENCY_TOLERANCE,
+        ) {
             return false;
         }
         self.basis[k * n..(k + 1) * n].copy_from_slice(self.entering);
+        self.fixed_products[k] = dot(self.entering, self.fixed);
         self.working[k] = c as u32;
         self.working_multipliers[k] = multiplier;
         self.states[c] = ConstraintState::Working(side);
@@ -1167,6 +1204,7 @@ impl Solver<'_> {
             ConstraintState::Working(side) => side,
             _ => Side::Upper,
         };
+        self.forget_slack(c);
         match exit {
             Exit::ToZero => {
                 self.states[c] = ConstraintState::Inactive;
@@ -1177,12 +1215,20 @@ impl Solver<'_> {
                 self.states[c] = ConstraintState::Saturated(side);
                 self.multipliers[c] = value;
                 axpy(value, &self.basis[p * n..(p + 1) * n], self.fixed);
+                for q in 0..k {
+                    self.fixed_products[q] += value * self.gram[q * n + p];
+                }
             }
         }
         ldl_remove(self.ldl, self.ldl_diag, n, k, p, self.direction);
         self.working.copy_within(p + 1..k, p);
         self.working_multipliers.copy_within(p + 1..k, p);
+        self.fixed_products.copy_within(p + 1..k, p);
         self.basis.copy_within((p + 1) * n..k * n, p * n);
+        for q in 0..k {
+            self.gram.copy_within(q * n + p + 1..q * n + k, q * n + p);
+        }
+        self.gram.copy_within((p + 1) * n..k * n, p * n);
         self.working_len = k - 1;
     }
 
@@ -1208,6 +1254,7 @@ impl Solver<'_> {
             }
             self.compute_primal();
             self.refine_primal();
+            self.track_drift();
             let Some((c, side, saturated)) = self.most_violated() else {
                 return QpStatus::Optimal;
             };
@@ -1233,7 +1280,7 @@ impl Solver<'_> {
                 _ => Side::Upper,
             };
             let limit = self.problem.limit(c, side);
-            self.candidate[p] = -(dot(&self.basis[p * n..(p + 1) * n], self.fixed) + limit);
+            self.candidate[p] = -(self.fixed_products[p] + limit);
         }
         ldl_solve(self.ldl, self.ldl_diag, n, k, self.candidate);
         for p in 0..k {
@@ -1271,49 +1318,88 @@ impl Solver<'_> {
     /// an inactive row or bound outside its limits, or a saturated soft row
     /// that is now strictly inside its violated limit. Returns it with the
     /// side and whether it was saturated.
-    fn most_violated(&self) -> Option<(usize, Side, bool)> {
+    ///
+    /// Constraints are checked lazily: each remembers its scaled slack at
+    /// its last evaluation and the total movement of x (`drift`, in ‖·‖₂)
+    /// at that time. A scaled value moves at most as far as x does, so a
+    /// constraint whose old slack exceeds the movement since cannot be the
+    /// most violated one and is skipped; in free space most rows are.
+    fn most_violated(&mut self) -> Option<(usize, Side, bool)> {
+        let (n, m) = (self.problem.n, self.problem.m);
+        let drift = self.drift;
         let mut best = self.tolerance;
         let mut found = None;
-        for c in 0..self.states.len() {
+        let rows = self.problem.rows;
+        for c in 0..m + n {
             let state = self.states[c];
             if let ConstraintState::Working(_) = state {
                 continue;
             }
-            let value = self.constraint_value(c);
-            let scale = self.scale(c);
-            let lower = self.problem.limit(c, Side::Lower);
-            let upper = self.problem.limit(c, Side::Upper);
-            match state {
-                ConstraintState::Inactive => {
-                    let above = (value - upper) * scale;
-                    let below = (lower - value) * scale;
-                    if above > best {
-                        best = above;
-                        found = Some((c, Side::Upper, false));
-                    }
-                    if below > best {
-                        best = below;
-                        found = Some((c, Side::Lower, false));
+            if drift - self.stamp[c] - self.slack[c] <= best {
+                continue;
+            }
+            let (value, lower, upper, scale) = if c < m {
+                let (first, end) = (self.row_first[c] as usize, self.row_end[c] as usize);
+                let value = dot(&rows[c * n + first..c * n + end], &self.x[first..end]);
+                (
+                    value,
+                    self.problem.row_lower[c],
+                    self.problem.row_upper[c],
+                    self.row_scale[c],
+                )
+            } else {
+                let k = c - m;
+                (
+                    self.x[k],
+                    self.problem.lower_bounds[k],
+                    self.problem.upper_bounds[k],
+                    1.0,
+                )
+            };
+            let (excess, side, saturated) = match state {
+                ConstraintState::Saturated(Side::Upper) => (upper - value, Side::Upper, true),
+                ConstraintState::Saturated(Side::Lower) => (value - lower, Side::Lower, true),
+                _ => {
+                    let (above, below) = (value - upper, lower - value);
+                    if above >= below {
+                        (above, Side::Upper, false)
+                    } else {
+                        (below, Side::Lower, false)
                     }
                 }
-                ConstraintState::Saturated(Side::Upper) => {
-                    let inside = (upper - value) * scale;
-                    if inside > best {
-                        best = inside;
-                        found = Some((c, Side::Upper, true));
-                    }
-                }
-                ConstraintState::Saturated(Side::Lower) => {
-                    let inside = (value - lower) * scale;
-                    if inside > best {
-                        best = inside;
-                        found = Some((c, Side::Lower, true));
-                    }
-                }
-                ConstraintState::Working(_) => {}
+            };
+            let excess = excess * scale;
+            // NaN cannot occur (finite data, finite x), but must not stick as a slack.
+            self.slack[c] = if excess.is_nan() {
+                f64::NEG_INFINITY
+            } else {
+                -excess
+            };
+            self.stamp[c] = drift;
+            if excess > best {
+                best = excess;
+                found = Some((c, side, saturated));
             }
         }
         found
+    }
+
+    /// Marks constraint c for evaluation at the next check (its state changed).
+    fn forget_slack(&mut self, c: usize) {
+        if let Some(slack) = self.slack.get_mut(c) {
+            *slack = f64::NEG_INFINITY;
+        }
+    }
+
+    /// Adds the movement of x since the last call to `drift`.
+    fn track_drift(&mut self) {
+        let mut moved = 0.0;
+        for (previous, current) in self.previous_x.iter_mut().zip(self.x.iter()) {
+            let delta = current - *previous;
+            moved += delta * delta;
+            *previous = *current;
+        }
+        self.drift += libm::sqrt(moved);
     }
 
     /// Brings violated constraint c into the iteration. A newly violated
@@ -1331,7 +1417,7 @@ impl Solver<'_> {
         self.transform_into_entering(c);
         if saturated {
             // Its ±ρ a_c leaves the fixed part and is carried by `multiplier`.
-            axpy(-multiplier, self.entering, self.fixed);
+            self.shift_fixed_by_entering(-multiplier);
             self.states[c] = ConstraintState::Inactive;
             self.multipliers[c] = 0.0;
         }
@@ -1417,14 +1503,24 @@ impl Solver<'_> {
     fn park(&mut self, c: usize, side: Side, multiplier: f64) {
         let weight = self.problem.weight(c);
         if multiplier != 0.0 {
-            axpy(multiplier, self.entering, self.fixed);
+            self.shift_fixed_by_entering(multiplier);
         }
         self.multipliers[c] = multiplier;
+        self.forget_slack(c);
         self.states[c] = if weight > 0.0 && (side.sign() * multiplier) >= weight {
             ConstraintState::Saturated(side)
         } else {
             ConstraintState::Inactive
         };
+    }
+
+    /// `fixed += amount · entering`, keeping `fixed_products` in step.
+    fn shift_fixed_by_entering(&mut self, amount: f64) {
+        self.entering_products();
+        for p in 0..self.working_len {
+            self.fixed_products[p] += amount * self.column[p];
+        }
+        axpy(amount, self.entering, self.fixed);
     }
 
     /// Writes the working multipliers back per constraint and counts the

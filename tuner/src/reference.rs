@@ -34,14 +34,21 @@ pub struct ClarabelQp {
     /// [`QpSettings::max_iterations`] counts active-set changes, a different
     /// unit, so it is not used).
     pub max_iterations: u32,
+    /// Whether a solution clarabel reports only to reduced accuracy
+    /// (`AlmostSolved`) counts as optimal; if not, it is reported as
+    /// `IterationLimit`. Cross-checks turn this off.
+    pub accept_reduced_accuracy: bool,
 }
 
 impl Default for ClarabelQp {
-    /// Tight tolerances (1e-10) for cross-checking, 500 iterations.
+    /// Tolerance 1e-12, 500 iterations, reduced accuracy accepted. Tight on purpose: L1 penalties
+    /// with ρ‖a‖ ~ 1e6 give objectives of 1e7 at x of order 1, where a
+    /// relative gap of 1e-10 still leaves errors of 1e-4 in x.
     fn default() -> Self {
         Self {
-            tolerance: 1e-10,
+            tolerance: 1e-12,
             max_iterations: 500,
+            accept_reduced_accuracy: true,
         }
     }
 }
@@ -147,7 +154,8 @@ impl ConicForm {
 impl<const N: usize> QpBackend<N> for ClarabelQp {
     /// Solves with clarabel and stores x and the multipliers in `qp`.
     ///
-    /// The status maps as: solved (also to reduced accuracy) → `Optimal`,
+    /// The status maps as: solved (to reduced accuracy only if
+    /// [`accept_reduced_accuracy`](Self::accept_reduced_accuracy)) → `Optimal`,
     /// primal infeasible → `Infeasible`, H failing the controller's Cholesky
     /// test or invalid data → `NotConvex` (checked first, as clarabel would
     /// accept a semidefinite H), anything else → `IterationLimit`. Unless
@@ -194,7 +202,8 @@ impl<const N: usize> QpBackend<N> for ClarabelQp {
         solver.solve();
         let solution = &solver.solution;
         let status = match solution.status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => QpStatus::Optimal,
+            SolverStatus::Solved => QpStatus::Optimal,
+            SolverStatus::AlmostSolved if self.accept_reduced_accuracy => QpStatus::Optimal,
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
                 QpStatus::Infeasible
             }

@@ -178,33 +178,66 @@ fn objective_slope(qp: &Workspace) -> f64 {
     gradient + curvature + penalty
 }
 
-/// Solves the QP in `qp` with both backends (the reference on a copy made
-/// by `fill`) and compares status, objective and x.
+/// How one cross-check went.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Outcome {
+    /// Both solvers agree on this status (and, if optimal, on the solution).
+    Agreed(QpStatus),
+    /// Clarabel reached only reduced accuracy (`AlmostSolved`); the
+    /// built-in solution passed its KKT check and is no worse than
+    /// clarabel's, but x was not compared.
+    ReferenceInaccurate,
+}
+
+/// Solves the QP that `fill` writes with both backends and compares
+/// status, x (‖Δx‖∞ ≤ 1e-5) and objective, and checks the KKT conditions of
+/// both solutions (the reference's loosely: its multipliers must follow the
+/// controller's convention, since the SQP reads them).
 fn compare(
     label: &str,
     fill: &dyn Fn(&mut Workspace),
     ours: &mut Workspace,
     reference: &mut Workspace,
-) -> QpStatus {
+) -> Outcome {
     fill(ours);
     fill(reference);
     let report = BuiltinQp.solve(ours, &cold());
-    let reference_report = ClarabelQp::default().solve(reference, &cold());
-    assert_eq!(
-        report.status, reference_report.status,
-        "{label}: status (reference {reference_report:?})"
-    );
+    let mut strict = ClarabelQp {
+        accept_reduced_accuracy: false,
+        ..ClarabelQp::default()
+    };
+    let reference_report = strict.solve(reference, &cold());
     assert!(
         ours.solution().iter().all(|v| v.is_finite()),
         "{label}: non-finite x"
     );
+    if report.status == QpStatus::Optimal {
+        if let Err(message) = check_kkt(ours, 1e-8) {
+            panic!("{label}: built-in solution fails KKT: {message}");
+        }
+    }
+    if report.status == QpStatus::Optimal && reference_report.status == QpStatus::IterationLimit {
+        let relaxed = ClarabelQp::default().solve(reference, &cold());
+        assert_eq!(
+            relaxed.status,
+            QpStatus::Optimal,
+            "{label}: clarabel failed"
+        );
+        let (a, b) = (ours.objective(), reference.objective());
+        let scale = objective_scale(ours).max(a.abs()).max(b.abs());
+        assert!(
+            a <= b + 1e-6 * scale + 1e-9,
+            "{label}: objective {a} above clarabel's reduced-accuracy {b}"
+        );
+        return Outcome::ReferenceInaccurate;
+    }
+    assert_eq!(
+        report.status, reference_report.status,
+        "{label}: status (reference {reference_report:?})"
+    );
     if report.status != QpStatus::Optimal {
-        return report.status;
+        return Outcome::Agreed(report.status);
     }
-    if let Err(message) = check_kkt(ours, 1e-8) {
-        panic!("{label}: built-in solution fails KKT: {message}");
-    }
-    // The reference's multipliers must follow the same convention (the SQP reads them).
     if let Err(message) = check_kkt(reference, 1e-5) {
         panic!("{label}: reference solution fails KKT: {message}");
     }
@@ -228,13 +261,36 @@ fn compare(
         (a - b).abs() <= 1e-6 * scale + 1e-9 + explained,
         "{label}: objective {a} vs reference {b} (scale {scale}, explained by ‖Δx‖ {explained})"
     );
-    report.status
+    Outcome::Agreed(QpStatus::Optimal)
+}
+
+/// Asserts that every outcome is optimal (the instances are feasible by
+/// construction) and that clarabel was accurate on at least 90 % of them.
+fn assert_all_optimal(what: &str, outcomes: &[Outcome]) {
+    let agreed = outcomes
+        .iter()
+        .filter(|o| **o == Outcome::Agreed(QpStatus::Optimal))
+        .count();
+    let inaccurate = outcomes
+        .iter()
+        .filter(|o| **o == Outcome::ReferenceInaccurate)
+        .count();
+    println!(
+        "{what}: {agreed} of {} compared in full, {inaccurate} with clarabel at reduced accuracy",
+        outcomes.len()
+    );
+    assert_eq!(agreed + inaccurate, outcomes.len(), "{what}: {outcomes:?}");
+    assert!(
+        inaccurate * 10 <= outcomes.len(),
+        "{what}: clarabel inaccurate on {inaccurate}"
+    );
 }
 
 #[test]
 fn random_dense_qps_match_clarabel() {
     with_large_stack(|| {
         let (mut ours, mut reference) = (workspace(), workspace());
+        let mut outcomes = Vec::new();
         for seed in 0..340u64 {
             let mut sizes = ChaCha8Rng::seed_from_u64(1000 + seed);
             let (n, m) = if seed < 300 {
@@ -247,13 +303,9 @@ fn random_dense_qps_match_clarabel() {
                 random_qp(qp, &mut ChaCha8Rng::seed_from_u64(seed), n, m).unwrap();
             };
             let label = format!("random seed {seed} n {n} m {m}");
-            // Feasible by construction.
-            assert_eq!(
-                compare(&label, &fill, &mut ours, &mut reference),
-                QpStatus::Optimal,
-                "{label}"
-            );
+            outcomes.push(compare(&label, &fill, &mut ours, &mut reference));
         }
+        assert_all_optimal("random dense", &outcomes);
     });
 }
 
@@ -262,25 +314,24 @@ fn mpc_shaped_qps_match_clarabel() {
     with_large_stack(|| {
         let (mut ours, mut reference) = (workspace(), workspace());
         let mut active = Vec::new();
+        let mut outcomes = Vec::new();
         for seed in 0..200u64 {
             let mut sizes = ChaCha8Rng::seed_from_u64(5000 + seed);
             let control_horizon = sizes.random_range(2..=13);
-            let shape = MpcShape {
-                control_horizon,
-                prediction_horizon: sizes.random_range(control_horizon..=N),
-                sample_time: 0.05,
-                ee_rows: sizes.random_bool(0.5),
-                l1_weight: [1e2, 1e3, 1e4][sizes.random_range(0..3)],
+            let prediction_horizon = sizes.random_range(control_horizon..=N);
+            let ee_rows = sizes.random_bool(0.5);
+            let l1_weight = [1e2, 1e3, 1e4][sizes.random_range(0..3)];
+            // One in four in free space, the rest with tight limits.
+            let shape = if seed % 4 == 3 {
+                MpcShape::free(control_horizon, prediction_horizon, ee_rows, l1_weight)
+            } else {
+                MpcShape::tight(control_horizon, prediction_horizon, ee_rows, l1_weight)
             };
             let fill = |qp: &mut Workspace| {
                 mpc_shaped_qp(qp, &mut ChaCha8Rng::seed_from_u64(seed), &shape).unwrap();
             };
             let label = format!("mpc seed {seed} {shape:?}");
-            assert_eq!(
-                compare(&label, &fill, &mut ours, &mut reference),
-                QpStatus::Optimal,
-                "{label}"
-            );
+            outcomes.push(compare(&label, &fill, &mut ours, &mut reference));
             active.push(
                 ours.row_multipliers()
                     .iter()
@@ -289,6 +340,13 @@ fn mpc_shaped_qps_match_clarabel() {
                     .count(),
             );
         }
+        assert_all_optimal("MPC-shaped", &outcomes);
+        active.sort_unstable();
+        println!(
+            "MPC-shaped: active constraints median {}, max {}",
+            active[active.len() / 2],
+            active[active.len() - 1]
+        );
     });
 }
 
@@ -311,12 +369,13 @@ fn contradictory_hard_rows_are_infeasible_for_both() {
                 qp.set_row_limits(m - 1, f64::NEG_INFINITY, 1.0, Softness::Hard)
                     .unwrap();
             };
-            compare(
+            let outcome = compare(
                 &format!("infeasible seed {seed}"),
                 &fill,
                 &mut ours,
                 &mut reference,
             );
+            assert_eq!(outcome, Outcome::Agreed(QpStatus::Infeasible));
             assert_eq!(ours.solve(&cold()).status, QpStatus::Infeasible);
         }
     });
@@ -352,13 +411,7 @@ fn warm_start_matches_cold_start_in_no_more_iterations() {
         let (mut warm_total, mut cold_total) = (0u32, 0u32);
         let mut fewer = 0;
         for seed in 0..60u64 {
-            let shape = MpcShape {
-                control_horizon: 5 + (seed as usize % 9),
-                prediction_horizon: 40,
-                sample_time: 0.05,
-                ee_rows: seed % 2 == 0,
-                l1_weight: 1e3,
-            };
+            let shape = MpcShape::tight(5 + (seed as usize % 9), 40, seed % 2 == 0, 1e3);
             let fill = |qp: &mut Workspace, perturbed: bool| {
                 mpc_shaped_qp(qp, &mut ChaCha8Rng::seed_from_u64(seed), &shape).unwrap();
                 if perturbed {

@@ -65,9 +65,30 @@ pub(crate) fn backward_substitution_transposed(l: &[f64], n: usize, y: &mut [f64
 }
 
 /// Inner product of two slices over their common length.
+///
+/// Four independent partial sums: a single running sum makes every add wait
+/// for the previous one, which for the short vectors here (n ≤ 120) costs
+/// more than the multiplications.
 #[inline]
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let len = a.len().min(b.len());
+    let (a, b) = (&a[..len], &b[..len]);
+    let mut chunks_a = a.chunks_exact(4);
+    let mut chunks_b = b.chunks_exact(4);
+    let mut sums = [0.0; 4];
+    for (x, y) in (&mut chunks_a).zip(&mut chunks_b) {
+        sums[0] += x[0] * y[0];
+        sums[1] += x[1] * y[1];
+        sums[2] += x[2] * y[2];
+        sums[3] += x[3] * y[3];
+    }
+    let tail: f64 = chunks_a
+        .remainder()
+        .iter()
+        .zip(chunks_b.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    (sums[0] + sums[2]) + (sums[1] + sums[3]) + tail
 }
 
 /// `y += alpha * x` over the common length.

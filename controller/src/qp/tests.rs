@@ -35,7 +35,7 @@ fn assert_close(actual: &[f64], expected: &[f64], tolerance: f64) {
 #[test]
 fn workspace_size_for_forty_stages_matches_the_docs() {
     // The module documentation quotes this number; keep both in sync.
-    assert_eq!(core::mem::size_of::<QpWorkspace<40>>(), 962_696);
+    assert_eq!(core::mem::size_of::<QpWorkspace<40>>(), 1_089_416);
 }
 
 #[test]

@@ -117,6 +117,49 @@ pub struct MpcShape {
     pub ee_rows: bool,
     /// L1 weight ρ of the soft rows.
     pub l1_weight: f64,
+    /// Hard rows get limits up to this far (as a distance in x) on each side
+    /// of the random feasible point: small values pin many rows active.
+    pub hard_margin: f64,
+    /// Soft rows get limit intervals of half-width up to this (distance in
+    /// x), centred up to 0.1 from the point: small values make many of them
+    /// violated.
+    pub soft_margin: f64,
+}
+
+impl MpcShape {
+    /// A tight case as near obstacles: hard margins 0.02, soft margins 0.1,
+    /// so many acceleration rows are active and many soft rows violated.
+    pub fn tight(
+        control_horizon: usize,
+        prediction_horizon: usize,
+        ee_rows: bool,
+        l1_weight: f64,
+    ) -> Self {
+        Self {
+            control_horizon,
+            prediction_horizon,
+            sample_time: 0.05,
+            ee_rows,
+            l1_weight,
+            hard_margin: 0.02,
+            soft_margin: 0.1,
+        }
+    }
+
+    /// A free-space case: hard and soft margins 20, so mostly velocity
+    /// bounds and a few rows are active.
+    pub fn free(
+        control_horizon: usize,
+        prediction_horizon: usize,
+        ee_rows: bool,
+        l1_weight: f64,
+    ) -> Self {
+        Self {
+            hard_margin: 20.0,
+            soft_margin: 20.0,
+            ..Self::tight(control_horizon, prediction_horizon, ee_rows, l1_weight)
+        }
+    }
 }
 
 impl MpcShape {
@@ -132,7 +175,7 @@ impl MpcShape {
 /// position rows `q_k = q_0 + T Σ_{j<k} u_j` over the prediction horizon
 /// (hard), acceleration rows `(u_k − u_{k−1}) / T` (hard), jerk rows (soft),
 /// end-effector velocity rows `J_k u_k` (soft), velocity bounds (hard). H is
-/// a tracking term `Σ J_kᵀ Q J_k` plus a small regularization, f pulls
+/// a tracking term `Σ J_kᵀ J_k` plus 0.1 I (an input weight), f pulls
 /// towards a random reference; limits are tight enough that many rows are
 /// active. Feasible by construction (the hard rows contain a random point).
 pub fn mpc_shaped_qp<const N: usize>(
@@ -160,7 +203,7 @@ pub fn mpc_shaped_qp<const N: usize>(
             }
         }
         for i in 0..n {
-            h[i * n + i] += 1e-2;
+            h[i * n + i] += 0.1;
         }
     }
     for (k, jk) in jacobians.iter().enumerate() {
@@ -180,6 +223,7 @@ pub fn mpc_shaped_qp<const N: usize>(
         lb.fill(-velocity_limit);
         ub.fill(velocity_limit);
     }
+    let (hard_margin, soft_margin) = (shape.hard_margin.max(1e-12), shape.soft_margin.max(1e-12));
     let mut row = 0;
     // Known terms (inputs before the horizon) only shift a row's limits, so rows are
     // built from their variable part and limits placed around the random point.
@@ -189,16 +233,17 @@ pub fn mpc_shaped_qp<const N: usize>(
             a[j] += v;
         }
         let value: f64 = coefficients.iter().map(|&(j, v)| v * point[j]).sum();
+        // Margins are distances in x, so rows of every scale are alike.
+        let norm = coefficients.iter().map(|&(_, v)| v * v).sum::<f64>().sqrt();
         let (lower, upper) = match softness {
             Softness::Hard => {
-                // Tight two-sided limits around the point (so active rows are likely).
-                let slack_low = rng.random_range(0.0..0.05);
-                let slack_high = rng.random_range(0.0..0.05);
+                let slack_low = rng.random_range(0.0..hard_margin) * norm;
+                let slack_high = rng.random_range(0.0..hard_margin) * norm;
                 (value - slack_low, value + slack_high)
             }
             Softness::Soft { .. } => {
-                let half = rng.random_range(0.0..0.2);
-                let centre = value + rng.random_range(-0.3..0.3);
+                let half = rng.random_range(0.0..soft_margin) * norm;
+                let centre = value + rng.random_range(-0.1..0.1) * norm;
                 (centre - half, centre + half)
             }
         };

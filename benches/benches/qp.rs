@@ -1,0 +1,123 @@
+//! QP solver benchmarks on MPC-shaped problems with n = 39 variables
+//! (control horizon 13) and 192 rows (prediction horizon 25: 75 position,
+//! 39 acceleration, 39 jerk and 39 end-effector velocity rows) plus 39
+//! velocity bounds: the built-in dual active-set solver (cold and warm
+//! started) against the clarabel reference backend.
+//!
+//! Run with `cargo bench -p benches --bench qp`. Each group reports time per
+//! QP (`Throughput::Elements`), over a set of seeded problems, in two
+//! regimes: `tight` (limits as near obstacles, many rows active or violated)
+//! and `free` (a few active constraints).
+
+use std::hint::black_box;
+
+use controller::qp::{BuiltinQp, QpBackend, QpSettings, QpWorkspace};
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tuner::reference::ClarabelQp;
+use tuner::reference::problems::{MpcShape, mpc_shaped_qp};
+
+/// Capacity of the controller's workspace (prediction horizon up to 40).
+const N: usize = 40;
+/// Problems per regime; every measurement solves all of them once.
+const PROBLEMS: usize = 16;
+
+type Workspace = QpWorkspace<N>;
+
+/// Copies the problem data of `source` into `target` (same dimensions keep
+/// `target`'s working set, as in the SQP).
+fn copy_problem(source: &Workspace, target: &mut Workspace) {
+    let (n, m) = (source.variables(), source.rows());
+    target.reset(n, m).expect("same capacity");
+    target.hessian_mut().copy_from_slice(source.hessian());
+    target.linear_mut().copy_from_slice(source.linear());
+    let (lb, ub) = source.bounds();
+    let (target_lb, target_ub) = target.bounds_mut();
+    target_lb.copy_from_slice(lb);
+    target_ub.copy_from_slice(ub);
+    for i in 0..m {
+        let (a, lower, upper, softness) = source.row(i);
+        target.row_mut(i).copy_from_slice(a);
+        target
+            .set_row_limits(i, lower, upper, softness)
+            .expect("valid source");
+    }
+}
+
+/// The problems of one regime: `(original, perturbed)` pairs, the
+/// perturbed one with f scaled by 1 + 1e-3 as a next SQP iterate might.
+fn problems(free: bool) -> Vec<(Box<Workspace>, Box<Workspace>)> {
+    (0..PROBLEMS as u64)
+        .map(|seed| {
+            let shape = if free {
+                MpcShape::free(13, 25, true, 1e3)
+            } else {
+                MpcShape::tight(13, 25, true, 1e3)
+            };
+            let mut original = Box::new(Workspace::new());
+            mpc_shaped_qp(&mut original, &mut ChaCha8Rng::seed_from_u64(seed), &shape)
+                .expect("shape fits the capacity");
+            let mut perturbed = Box::new(Workspace::new());
+            copy_problem(&original, &mut perturbed);
+            for v in perturbed.linear_mut() {
+                *v *= 1.0 + 1e-3;
+            }
+            (original, perturbed)
+        })
+        .collect()
+}
+
+fn qp_solvers(c: &mut Criterion) {
+    let cold = QpSettings {
+        warm_start: false,
+        ..QpSettings::default()
+    };
+    let warm = QpSettings::default();
+    for (regime, free) in [("tight", false), ("free", true)] {
+        let mut set = problems(free);
+        let mut group = c.benchmark_group(format!("qp_n39_m192_{regime}"));
+        group.throughput(Throughput::Elements(PROBLEMS as u64));
+        group.bench_function(BenchmarkId::new("builtin", "cold"), |b| {
+            b.iter(|| {
+                for (qp, _) in set.iter_mut() {
+                    black_box(BuiltinQp.solve(qp, &cold));
+                }
+            })
+        });
+        // Alternates the two variants in one workspace, so each solve
+        // warm-starts from the other's working set; includes copying the data.
+        let mut scratch: Vec<Box<Workspace>> =
+            (0..PROBLEMS).map(|_| Box::new(Workspace::new())).collect();
+        let mut flip = false;
+        group.bench_function(BenchmarkId::new("builtin", "warm_with_copy"), |b| {
+            b.iter(|| {
+                flip = !flip;
+                for ((original, perturbed), qp) in set.iter().zip(scratch.iter_mut()) {
+                    copy_problem(if flip { perturbed } else { original }, qp);
+                    black_box(BuiltinQp.solve(qp, &warm));
+                }
+            })
+        });
+        group.bench_function(BenchmarkId::new("copy_only", "data"), |b| {
+            b.iter(|| {
+                for ((original, _), qp) in set.iter().zip(scratch.iter_mut()) {
+                    copy_problem(original, qp);
+                    black_box(qp.rows());
+                }
+            })
+        });
+        group.sample_size(20);
+        group.bench_function(BenchmarkId::new("clarabel", "cold"), |b| {
+            b.iter(|| {
+                for (qp, _) in set.iter_mut() {
+                    black_box(ClarabelQp::default().solve(qp, &cold));
+                }
+            })
+        });
+        group.finish();
+    }
+}
+
+criterion_group!(benches, qp_solvers);
+criterion_main!(benches);
