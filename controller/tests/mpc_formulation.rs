@@ -120,10 +120,11 @@ fn diagnostics_reject_bad_iterates() {
 
 #[test]
 fn workspace_size_is_documented() {
-    let bytes = std::mem::size_of::<controller::mpc::MpcWorkspace<40>>();
+    let total = std::mem::size_of::<controller::mpc::MpcWorkspace<40>>();
+    let own = total - std::mem::size_of::<controller::qp::QpWorkspace<40>>();
     let docs = include_str!("../src/mpc/mod.rs");
     assert!(
-        docs.contains(&format!("it takes {bytes} bytes")),
-        "update the module docs: MpcWorkspace<40> is {bytes} bytes"
+        docs.contains(&format!("its own storage takes {own} bytes")),
+        "update the module docs: MpcWorkspace<40> has {own} bytes besides the QP ({total} in all)"
     );
 }

@@ -72,17 +72,22 @@
 //! iterate found (the merit decreases monotonically) and its `u_0`.
 //!
 //! # Memory
-//! [`MpcWorkspace<N>`] holds all storage, allocated once by the caller (box
-//! it, or put it in a static): for `N = 40` it takes 977104 bytes (about
-//! 0.95 MiB, nearly all of it the QP's dense `120 × 120` matrices and
-//! `480 × 120` rows), checked with `size_of` by the test
-//! `workspace_size_is_documented`. Size it with the largest horizon used.
+//! [`MpcWorkspace<N>`] holds all storage, allocated once by the caller (on
+//! the heap with [`MpcWorkspace::init_in_place`], or in a static). Nearly
+//! all of it is the [`QpWorkspace<N>`] with its dense `3N × 3N` matrices and
+//! `12N × 3N` rows (about 1.1 MB for `N = 40`, see [`crate::qp`]); for
+//! `N = 40` its own storage takes 14408 bytes on top (stage Jacobians,
+//! barrier curvature blocks, iterates and the warm start), checked with
+//! `size_of` by the test `workspace_size_is_documented`. Size it with the
+//! largest horizon used.
 
 mod formulation;
 mod params;
 mod sqp;
 
 pub use params::{DEFAULT_BLENDING, MpcParams, ParamsError};
+
+use core::mem::MaybeUninit;
 
 use crate::esdf::EsdfView;
 use crate::qp::{BuiltinQp, QpBackend, QpError, QpReport, QpStatus, QpWorkspace};
@@ -125,8 +130,16 @@ pub struct SolverSettings {
     pub max_qp_iterations: u32,
     /// Optimality tolerance of each QP solve.
     pub qp_tolerance: f64,
-    /// KKT residual at which the SQP has converged.
+    /// KKT residual at which the SQP has converged. It has also converged
+    /// when the KKT residual is below 10 × `tolerance` and the iterate can no
+    /// longer move: the QP step is below
+    /// [`step_tolerance`](Self::step_tolerance), or no step along it
+    /// decreases the merit in floating point. With a stiff Hessian (steep
+    /// barrier, long held input) or multipliers at ρ, the QP's rounding keeps
+    /// the measured stationarity above a tight tolerance at that point.
     pub tolerance: f64,
+    /// Largest QP step component (m/s, rad/s) that counts as no step.
+    pub step_tolerance: f64,
     /// Wall-time budget of one solve in nanoseconds, measured with the
     /// caller's [`Clock`]; `None` for no budget.
     pub time_budget_ns: Option<u64>,
@@ -141,16 +154,18 @@ pub struct SolverSettings {
 }
 
 impl Default for SolverSettings {
-    /// 30 SQP iterations, 200 QP iterations, QP tolerance 1e-10, KKT
-    /// tolerance 1e-6, no time budget, ρ = 1e4, regularization 1e-8 (small
+    /// 30 SQP iterations, 500 QP iterations (a cold start adds about one
+    /// active constraint per iteration, and up to 3·N_c may be active), QP tolerance 1e-10, KKT
+    /// tolerance 1e-6, step tolerance 1e-8, no time budget, ρ = 1e4, regularization 1e-8 (small
     /// against the Hessian's scale ~Q·|J_e|², so it slows convergence
     /// negligibly), 30 line-search halvings, warm start on.
     fn default() -> Self {
         SolverSettings {
             max_sqp_iterations: 30,
-            max_qp_iterations: 200,
+            max_qp_iterations: 500,
             qp_tolerance: 1e-10,
             tolerance: 1e-6,
+            step_tolerance: 1e-8,
             time_budget_ns: None,
             soft_penalty: 1e4,
             regularization: 1e-8,
@@ -175,6 +190,9 @@ impl SolverSettings {
         if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
             return bad("tolerance");
         }
+        if !(self.step_tolerance.is_finite() && self.step_tolerance >= 0.0) {
+            return bad("step_tolerance");
+        }
         if !(self.soft_penalty.is_finite() && self.soft_penalty > 0.0) {
             return bad("soft_penalty");
         }
@@ -191,7 +209,8 @@ impl SolverSettings {
 /// How a solve ended. Every status comes with a usable command.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SolveStatus {
-    /// The KKT residual reached the tolerance.
+    /// The KKT residual reached the tolerance (or the step vanished with the
+    /// residual within 10 × the tolerance, see [`SolverSettings::tolerance`]).
     Converged,
     /// The SQP iteration cap was reached first.
     IterationLimit,
@@ -359,8 +378,14 @@ pub struct MpcWorkspace<const N: usize> {
 }
 
 impl<const N: usize> MpcWorkspace<N> {
+    /// A pristine workspace in static memory, the source of
+    /// [`init_in_place`](Self::init_in_place).
+    const PRISTINE: Self = Self::new();
+
     /// A zeroed workspace without warm start. `const`, so that it can be a
-    /// `static`.
+    /// `static`. As a value it passes through the stack, which a 1 MB
+    /// workspace may overflow (`Box::new(MpcWorkspace::<40>::new())` does on
+    /// a 2 MB thread); on the heap use [`init_in_place`](Self::init_in_place).
     pub const fn new() -> Self {
         MpcWorkspace {
             qp: QpWorkspace::new(),
@@ -370,6 +395,32 @@ impl<const N: usize> MpcWorkspace<N> {
             warm: [[0.0; 3]; N],
             warm_len: 0,
             scratch: [[0.0; 3]; N],
+        }
+    }
+
+    /// Initializes `slot` as [`new`](Self::new) would, copying from static
+    /// memory, so that no workspace-sized temporary lands on the stack. With
+    /// `std`:
+    ///
+    /// ```
+    /// use controller::mpc::MpcWorkspace;
+    /// let mut slot = Box::<MpcWorkspace<40>>::new_uninit();
+    /// MpcWorkspace::init_in_place(&mut slot);
+    /// // SAFETY: `init_in_place` initialized every byte.
+    /// let workspace: Box<MpcWorkspace<40>> = unsafe { slot.assume_init() };
+    /// assert!(workspace.last_solution().is_empty());
+    /// ```
+    pub fn init_in_place(slot: &mut MaybeUninit<Self>) -> &mut Self {
+        // A reference to an associated constant is promoted to a `'static`
+        // in read-only memory.
+        let pristine: &'static Self = &Self::PRISTINE;
+        // SAFETY: `pristine` is a valid, initialized `Self` that does not
+        // overlap `slot`; the type has no `Drop` and no interior mutability,
+        // so a bitwise copy is a second valid value, after which `slot` is
+        // initialized.
+        unsafe {
+            core::ptr::copy_nonoverlapping(pristine, slot.as_mut_ptr(), 1);
+            slot.assume_init_mut()
         }
     }
 

@@ -17,6 +17,10 @@ use super::{
 /// Sufficient-decrease fraction of the Armijo test on the merit function.
 const ARMIJO_FRACTION: f64 = 1e-4;
 
+/// With a negligible QP step, the KKT residual may exceed the tolerance by
+/// this factor and still count as converged (see [`SolverSettings::tolerance`]).
+pub(super) const STALLED_KKT_FACTOR: f64 = 10.0;
+
 impl<const N: usize> QpSink for QpWorkspace<N> {
     fn hessian_mut(&mut self) -> &mut [f64] {
         QpWorkspace::hessian_mut(self)
@@ -337,12 +341,17 @@ pub(super) fn solve<const N: usize>(
             break;
         }
         report.kkt_residual = kkt_residual(qp, scratch.as_flattened_mut());
-        if report.kkt_residual <= settings.tolerance {
+        let d = qp.solution();
+        let step_norm = d.iter().fold(0.0f64, |acc, x| acc.max(x.abs()));
+        // Either criterion of SolverSettings::tolerance.
+        if report.kkt_residual <= settings.tolerance
+            || (step_norm <= settings.step_tolerance
+                && report.kkt_residual <= STALLED_KKT_FACTOR * settings.tolerance)
+        {
             report.status = SolveStatus::Converged;
             break;
         }
         let predicted = predicted_decrease(qp).max(0.0);
-        let d = qp.solution();
         let mut step = 1.0;
         let mut accepted = false;
         for _ in 0..settings.max_line_search_steps {
@@ -364,8 +373,16 @@ pub(super) fn solve<const N: usize>(
             }
             step *= 0.5;
         }
-        if !accepted {
-            report.status = SolveStatus::LineSearchFailure;
+        // A step that rounding undid (or that the projection took back) is
+        // no progress either: stop instead of repeating it. At the limit of
+        // floating point with a residual close to the tolerance that is
+        // convergence.
+        if !accepted || trial == u {
+            report.status = if report.kkt_residual <= STALLED_KKT_FACTOR * settings.tolerance {
+                SolveStatus::Converged
+            } else {
+                SolveStatus::LineSearchFailure
+            };
             break;
         }
         u.copy_from_slice(trial);

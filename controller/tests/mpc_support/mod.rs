@@ -97,9 +97,13 @@ pub fn problem<'a>(robot: &'a RobotModel, table: &'a [u8], params: MpcParams) ->
     }
 }
 
-/// A fresh workspace on the heap.
+/// A fresh workspace on the heap, built in place (as a value it would not
+/// fit on a test thread's stack).
 pub fn workspace() -> Box<MpcWorkspace<N>> {
-    Box::new(MpcWorkspace::new())
+    let mut slot = Box::<MpcWorkspace<N>>::new_uninit();
+    MpcWorkspace::init_in_place(&mut slot);
+    // SAFETY: `init_in_place` initialized every byte.
+    unsafe { slot.assume_init() }
 }
 
 /// An input at rest at `q` with reference `reference`.
