@@ -39,6 +39,12 @@ pub struct BoBenchArgs {
     /// Evaluations per Hartmann6 run (target: at most -3.2).
     #[arg(long, default_value_t = 60)]
     pub hartmann6_budget: usize,
+    /// Initial design size, instead of the default `2d + 1` (at least 5).
+    #[arg(long, value_name = "N")]
+    pub initial_points: Option<usize>,
+    /// Acquisition candidates per proposal, instead of the default.
+    #[arg(long, value_name = "N")]
+    pub candidates: Option<usize>,
     /// Print a JSON report instead of tables.
     #[arg(long)]
     pub json: bool,
@@ -180,7 +186,13 @@ fn run_problem(
     rule: String,
     args: &BoBenchArgs,
 ) -> Result<ProblemReport, BoBenchError> {
-    let settings = Settings::default();
+    let mut settings = Settings {
+        initial_points: args.initial_points,
+        ..Settings::default()
+    };
+    if let Some(candidates) = args.candidates {
+        settings.candidates = candidates;
+    }
     let mut runs = Vec::new();
     for seed in args.first_seed..args.first_seed.saturating_add(args.seeds) {
         let bo = run_bo(problem, &settings, seed, budget)?;
@@ -234,18 +246,27 @@ fn write_table(report: &ProblemReport, out: &mut dyn Write) -> std::io::Result<(
 
 /// Runs the benchmark and writes the report to `out`.
 pub fn run(args: BoBenchArgs, out: &mut dyn Write) -> Result<(), BoBenchError> {
-    if args.seeds == 0 {
-        return Err(BoBenchError::Argument(
-            "--seeds must be at least 1".to_owned(),
-        ));
+    // Caps keep a typo from starting a run that never ends.
+    const MAX_SEEDS: u64 = 1000;
+    const MAX_BUDGET: usize = 5000;
+    if !(1..=MAX_SEEDS).contains(&args.seeds) {
+        return Err(BoBenchError::Argument(format!(
+            "--seeds must be at least 1 and at most {MAX_SEEDS}, got {}",
+            args.seeds
+        )));
+    }
+    for (flag, budget) in [
+        ("--branin-budget", args.branin_budget),
+        ("--hartmann6-budget", args.hartmann6_budget),
+    ] {
+        if !(1..=MAX_BUDGET).contains(&budget) {
+            return Err(BoBenchError::Argument(format!(
+                "{flag} must be at least 1 and at most {MAX_BUDGET}, got {budget}"
+            )));
+        }
     }
     let mut reports = Vec::new();
     if matches!(args.problem, ProblemChoice::All | ProblemChoice::Branin) {
-        if args.branin_budget == 0 {
-            return Err(BoBenchError::Argument(
-                "--branin-budget must be at least 1".to_owned(),
-            ));
-        }
         let p = branin_problem();
         let target = p.minimum * 1.01;
         reports.push(run_problem(
@@ -257,11 +278,6 @@ pub fn run(args: BoBenchArgs, out: &mut dyn Write) -> Result<(), BoBenchError> {
         )?);
     }
     if matches!(args.problem, ProblemChoice::All | ProblemChoice::Hartmann6) {
-        if args.hartmann6_budget == 0 {
-            return Err(BoBenchError::Argument(
-                "--hartmann6-budget must be at least 1".to_owned(),
-            ));
-        }
         let p = hartmann6_problem();
         reports.push(run_problem(
             &p,
