@@ -10,6 +10,8 @@
 //! It never allocates and never needs `std`; tests run on the host.
 #![no_std]
 
+#[cfg(feature = "capi")]
+pub mod capi;
 pub mod esdf;
 pub mod kinematics;
 pub mod mpc;
