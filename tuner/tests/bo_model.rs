@@ -221,6 +221,47 @@ fn map_fit_finds_the_irrelevant_dimension() {
 }
 
 #[test]
+fn the_noise_level_is_learned() {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let x = random_points(&mut rng, 40, 1);
+    let noise_sd = 0.2;
+    let y: Vec<f64> = x
+        .iter()
+        .map(|p| {
+            let gaussian: f64 = (0..12).map(|_| rng.random::<f64>()).sum::<f64>() - 6.0;
+            (4.0 * p[0]).sin() + noise_sd * gaussian
+        })
+        .collect();
+    let m = y.iter().sum::<f64>() / y.len() as f64;
+    let sd = (y.iter().map(|v| (v - m).powi(2)).sum::<f64>() / y.len() as f64).sqrt();
+    let y: Vec<f64> = y.iter().map(|v| (v - m) / sd).collect();
+    let budget = FitBudget {
+        random_starts: 2,
+        iterations: 80,
+    };
+    let (_, hyper) =
+        fit_hyperparameters(&x, &y, &Priors::default(), None, budget, &mut rng).unwrap();
+    let learned = hyper.noise_variance();
+    let truth = (noise_sd / sd).powi(2);
+    assert!(
+        learned > truth / 3.0 && learned < truth * 3.0,
+        "learned {learned} vs {truth}"
+    );
+}
+
+#[test]
+fn benchmark_functions_take_their_known_minima() {
+    use tuner::bo::bench_functions::*;
+    let pi = std::f64::consts::PI;
+    for x in [[-pi, 12.275], [pi, 2.275], [9.42478, 2.475]] {
+        assert!((branin(&x) - BRANIN_MINIMUM).abs() < 1e-5, "{x:?}");
+    }
+    let x_star = [0.20169, 0.150011, 0.476874, 0.275332, 0.311652, 0.6573];
+    assert!((hartmann6(&x_star) - HARTMANN6_MINIMUM).abs() < 1e-4);
+    assert!(branin(&[1.0]).is_nan() && hartmann6(&[0.5; 5]).is_nan());
+}
+
+#[test]
 fn log_ei_agrees_with_direct_ei_where_both_are_accurate() {
     for i in 0..=200 {
         let z = -6.0 + 0.06 * i as f64;

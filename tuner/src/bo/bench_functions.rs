@@ -15,16 +15,20 @@ pub const BRANIN_MINIMUM: f64 = 0.397_887_357_729_738;
 pub const HARTMANN6_MINIMUM: f64 = -3.322_368_011_391_339;
 
 /// Branin–Hoo on `[-5, 10] x [0, 15]`; three global minima of 0.397887.
+/// NaN unless `x` has two entries.
 pub fn branin(x: &[f64]) -> f64 {
     use std::f64::consts::PI;
-    let (x1, x2) = (x[0], x[1]);
+    let &[x1, x2] = x else {
+        return f64::NAN;
+    };
     let b = 5.1 / (4.0 * PI * PI);
     let c = 5.0 / PI;
     let t = 1.0 / (8.0 * PI);
     (x2 - b * x1 * x1 + c * x1 - 6.0).powi(2) + 10.0 * (1.0 - t) * x1.cos() + 10.0
 }
 
-/// Hartmann6 on `[0, 1]^6`; global minimum −3.32237.
+/// Hartmann6 on `[0, 1]^6`; global minimum −3.32237. NaN unless `x` has
+/// six entries.
 pub fn hartmann6(x: &[f64]) -> f64 {
     const ALPHA: [f64; 4] = [1.0, 1.2, 3.0, 3.2];
     const A: [[f64; 6]; 4] = [
@@ -39,6 +43,9 @@ pub fn hartmann6(x: &[f64]) -> f64 {
         [0.2348, 0.1451, 0.3522, 0.2883, 0.3047, 0.6650],
         [0.4047, 0.8828, 0.8732, 0.5743, 0.1091, 0.0381],
     ];
+    let Ok(x) = <&[f64; 6]>::try_from(x) else {
+        return f64::NAN;
+    };
     -(0..4)
         .map(|i| {
             let inner: f64 = (0..6).map(|j| A[i][j] * (x[j] - P[i][j]).powi(2)).sum();

@@ -113,7 +113,8 @@ impl Priors {
     /// [`Hyperparameters::to_vec`] order, for `d` input dimensions.
     fn log_space(&self, d: usize) -> Vec<(f64, f64, f64, f64)> {
         let ls_median = (self.lengthscale_median * (d as f64).sqrt())
-            .clamp(self.lengthscale_bounds.0, self.lengthscale_bounds.1);
+            .max(self.lengthscale_bounds.0)
+            .min(self.lengthscale_bounds.1);
         let mut out = vec![
             (
                 ls_median.ln(),
@@ -143,7 +144,7 @@ impl Priors {
         let v: Vec<f64> = self
             .log_space(d)
             .iter()
-            .map(|(mean, _, lo, hi)| mean.clamp(*lo, *hi))
+            .map(|(mean, _, lo, hi)| mean.max(*lo).min(*hi))
             .collect();
         Hyperparameters {
             log_lengthscales: v[..d].to_vec(),
@@ -157,7 +158,7 @@ impl Priors {
         let v: Vec<f64> = self
             .log_space(d)
             .iter()
-            .map(|(mean, sd, lo, hi)| (mean + sd * standard_normal(rng)).clamp(*lo, *hi))
+            .map(|(mean, sd, lo, hi)| (mean + sd * standard_normal(rng)).max(*lo).min(*hi))
             .collect();
         Hyperparameters {
             log_lengthscales: v[..d].to_vec(),
@@ -391,4 +392,35 @@ pub fn fit_hyperparameters(
         .unwrap_or_else(|| priors.mode(d));
     let gp = GaussianProcess::fit(inputs, targets, &hyper)?;
     Ok((gp, hyper))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lbfgs_solves_rosenbrock() {
+        let mut rosenbrock = |x: &[f64]| {
+            let (a, b) = (x[0], x[1]);
+            let value = (1.0 - a).powi(2) + 100.0 * (b - a * a).powi(2);
+            let gradient = vec![
+                -2.0 * (1.0 - a) - 400.0 * a * (b - a * a),
+                200.0 * (b - a * a),
+            ];
+            Some((value, gradient))
+        };
+        let (x, value) = lbfgs_minimize(&mut rosenbrock, &[-1.2, 1.0], 500).unwrap();
+        assert!(value < 1e-10, "value {value} at {x:?}");
+        assert!((x[0] - 1.0).abs() < 1e-4 && (x[1] - 1.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn lbfgs_backs_off_where_the_objective_is_undefined() {
+        // Defined only for x > 0; minimum at x = 1 of x - ln x.
+        let mut f = |x: &[f64]| (x[0] > 0.0).then(|| (x[0] - x[0].ln(), vec![1.0 - 1.0 / x[0]]));
+        let (x, _) = lbfgs_minimize(&mut f, &[8.0], 200).unwrap();
+        assert!((x[0] - 1.0).abs() < 1e-5, "{x:?}");
+        let mut undefined = |_: &[f64]| None;
+        assert!(lbfgs_minimize(&mut undefined, &[0.0], 10).is_none());
+    }
 }

@@ -384,12 +384,12 @@ impl Space {
                     0.0
                 };
                 match p.kind {
-                    ParameterKind::Real => {
-                        (p.lower + u * (p.upper - p.lower)).clamp(p.lower, p.upper)
-                    }
-                    ParameterKind::LogReal => {
-                        (p.lower * ((p.upper / p.lower).ln() * u).exp()).clamp(p.lower, p.upper)
-                    }
+                    ParameterKind::Real => (p.lower + u * (p.upper - p.lower))
+                        .max(p.lower)
+                        .min(p.upper),
+                    ParameterKind::LogReal => (p.lower * ((p.upper / p.lower).ln() * u).exp())
+                        .max(p.lower)
+                        .min(p.upper),
                     ParameterKind::Integer => {
                         let cells = p.upper - p.lower + 1.0;
                         (p.lower + (u * cells).floor()).min(p.upper)
