@@ -51,11 +51,21 @@
 //! sequence of nearby QPs); and its iterates stay dual feasible, so the
 //! exact L1 penalty costs nothing but a box on the multipliers.
 //!
-//! Linear algebra: `H = L Lᵀ` once per solve; each working constraint keeps
-//! `v_i = L⁻¹ a_i` (computed once, when it enters), and the working-set
-//! matrix `M = V Vᵀ = A_W H⁻¹ A_Wᵀ` is kept as an LDLᵀ factorization updated
-//! by row appends and by deletions with a rank-one update, `O(n²)` per
-//! change. A constraint whose `v` is (numerically) in the span of the working
+//! Linear algebra: `H = L Lᵀ` once per solve (stored as the row-major upper
+//! factor `Lᵀ`, so all triangular loops are contiguous); each working
+//! constraint keeps `v_i = L⁻¹ a_i` (computed once, when it enters), and the
+//! working-set matrix `M = V Vᵀ = A_W H⁻¹ A_Wᵀ` is kept both explicitly and
+//! as an LDLᵀ factorization updated by row appends and by deletions with a
+//! rank-one update, `O(k²)` per change (k working constraints). Saturated
+//! soft rows only enter through `L⁻¹ (f + Σ ±ρ_i a_i)`, updated in `O(k)`
+//! when one saturates. Two further measures keep iterations cheap and
+//! accurate: violations are checked lazily (a constraint whose slack at its
+//! last evaluation exceeds how far x has moved since cannot be violated and
+//! is skipped), and x is refined on the working set after each update
+//! (forming x cancels terms of size ρ‖a‖, up to 1e7 in the MPC, so the
+//! working rows' residuals are removed by one more solve with M).
+//!
+//! A constraint whose `v` is (numerically) in the span of the working
 //! set is never appended: the solver takes a dual ray step instead, which
 //! keeps x fixed and moves multipliers until one leaves (Goldfarb–Idnani's
 //! partial step); if no multiplier can block, the hard constraints are
@@ -204,7 +214,8 @@ pub enum QpError {
         /// Offending row.
         row: usize,
     },
-    /// A NaN anywhere, or an infinite entry of H, f or a row.
+    /// A NaN anywhere, an infinite entry of H, f or a row, or a row whose
+    /// squared norm overflows.
     NonFiniteData,
     /// A slice passed to [`QpWorkspace::store_solution`] has the wrong length.
     LengthMismatch,
@@ -608,12 +619,27 @@ impl<const N: usize> QpWorkspace<N> {
     }
 
     /// Checks the data the `*_mut` accessors can write: H, f and the rows
-    /// finite, bounds not NaN and not inverted.
+    /// finite (rows also with a finite squared norm, so entries beyond
+    /// ~1e154 count as non-finite), bounds not NaN and not inverted.
     pub fn validate(&self) -> Result<(), QpError> {
+        self.validate_except_rows()?;
+        let problem = self.problem();
+        let n = problem.n;
+        for i in 0..problem.m {
+            let row = &problem.rows[i * n..(i + 1) * n];
+            if !dot(row, row).is_finite() {
+                return Err(QpError::NonFiniteData);
+            }
+        }
+        Ok(())
+    }
+
+    /// [`validate`](Self::validate) without the rows, which the solver checks
+    /// while it computes their norms.
+    fn validate_except_rows(&self) -> Result<(), QpError> {
         let problem = self.problem();
         let all_finite = |values: &[f64]| values.iter().all(|v| v.is_finite());
-        if !all_finite(problem.hessian) || !all_finite(problem.linear) || !all_finite(problem.rows)
-        {
+        if !all_finite(problem.hessian) || !all_finite(problem.linear) {
             return Err(QpError::NonFiniteData);
         }
         for (variable, (&lb, &ub)) in problem
@@ -671,7 +697,9 @@ impl<const N: usize> QpWorkspace<N> {
     /// positive definite, [`QpError::NotPositiveDefinite`]) as an error.
     /// After an error x and the multipliers are zero and the objective `+inf`.
     pub fn try_solve(&mut self, settings: &QpSettings) -> Result<QpReport, QpError> {
-        let outcome = self.validate().and_then(|()| self.run(settings));
+        let outcome = self
+            .validate_except_rows()
+            .and_then(|()| self.run(settings));
         match outcome {
             Ok(report) => {
                 self.last_error = None;
@@ -804,16 +832,20 @@ impl<const N: usize> QpWorkspace<N> {
         if !cholesky(solver.problem.hessian, solver.cholesky, n) {
             return Err(QpError::NotPositiveDefinite);
         }
-        solver.prepare_rows();
+        solver.prepare_rows()?;
         solver.slack.fill(f64::NEG_INFINITY);
         solver.stamp.fill(0.0);
         solver.previous_x.fill(0.0);
+        // fixed = L⁻¹ (f + Σ_saturated λ_i a_i): summed in x, then one solve.
         solver.fixed.copy_from_slice(solver.problem.linear);
-        forward_substitution(solver.cholesky, n, solver.fixed, 0);
         if settings.warm_start {
-            solver.warm_start(self.working_len);
+            solver.warm_start_saturated();
         } else {
             solver.cold_start();
+        }
+        forward_substitution(solver.cholesky, n, solver.fixed, 0);
+        if settings.warm_start {
+            solver.warm_start_working(self.working_len);
         }
         let status = solver.iterate();
         if status != QpStatus::Optimal {
@@ -975,21 +1007,28 @@ enum AddOutcome {
 impl Solver<'_> {
     /// Row norms (for scale-free violations) and nonzero ranges (rows of the
     /// condensed MPC are sparse: differences touch two stages).
-    fn prepare_rows(&mut self) {
+    ///
+    /// This is also where rows are validated: a NaN, an infinity or an
+    /// overflowing entry makes the squared norm non-finite.
+    fn prepare_rows(&mut self) -> Result<(), QpError> {
         let n = self.problem.n;
         for i in 0..self.problem.m {
             let row = self.problem.row(i);
+            let norm_squared = dot(row, row);
+            if !norm_squared.is_finite() {
+                return Err(QpError::NonFiniteData);
+            }
             let first = row.iter().position(|&v| v != 0.0).unwrap_or(n);
             let end = row.iter().rposition(|&v| v != 0.0).map_or(first, |p| p + 1);
-            let norm = libm::sqrt(dot(&row[first..end], &row[first..end]));
-            self.row_scale[i] = if norm > 0.0 && norm.is_finite() {
-                1.0 / norm
+            self.row_scale[i] = if norm_squared > 0.0 {
+                1.0 / libm::sqrt(norm_squared)
             } else {
                 1.0
             };
             self.row_first[i] = first as u32;
             self.row_end[i] = end as u32;
         }
+        Ok(())
     }
 
     /// `a_cᵀ x` for the current x.
@@ -1074,17 +1113,23 @@ impl Solver<'_> {
     /// their old multipliers clipped to the allowed range, dropping any that
     /// became dependent or lost their limit. Every such start is dual
     /// feasible, which is all the iteration needs.
-    fn warm_start(&mut self, previous_len: usize) {
+    ///
+    /// This first part restores the saturated soft rows, adding `±ρ a_i` to
+    /// `fixed` while it still holds f (in x, before the one solve with L).
+    fn warm_start_saturated(&mut self) {
+        let n = self.problem.n;
         let total = self.states.len();
         for c in 0..total {
             match self.states[c] {
                 ConstraintState::Saturated(side) => {
                     let weight = self.problem.weight(c);
-                    if weight > 0.0 && self.problem.limit(c, side).is_finite() {
+                    if c < self.problem.m && weight > 0.0 && self.problem.limit(c, side).is_finite()
+                    {
                         let value = side.sign() * weight;
                         self.multipliers[c] = value;
-                        self.transform_into_entering(c);
-                        axpy(value, self.entering, self.fixed);
+                        let (first, end) = (self.row_first[c] as usize, self.row_end[c] as usize);
+                        let row = &self.problem.rows[c * n..(c + 1) * n];
+                        axpy(value, &row[first..end], &mut self.fixed[first..end]);
                     } else {
                         self.states[c] = ConstraintState::Inactive;
                         self.multipliers[c] = 0.0;
@@ -1094,6 +1139,11 @@ impl Solver<'_> {
                 ConstraintState::Inactive => self.multipliers[c] = 0.0,
             }
         }
+    }
+
+    /// Second part of the warm start, after `fixed` is formed: the previous
+    /// working constraints, in their old order.
+    fn warm_start_working(&mut self, previous_len: usize) {
         self.working_len = 0;
         for t in 0..previous_len.min(self.working.len()) {
             let c = self.working[t] as usize;
@@ -1119,6 +1169,14 @@ impl Solver<'_> {
         }
         // Anything still marked working was not in the list (cannot happen
         // when the list is maintained, but a stale state must not survive).
+        let marked = self
+            .states
+            .iter()
+            .filter(|state| matches!(state, ConstraintState::Working(_)))
+            .count();
+        if marked == self.working_len {
+            return;
+        }
         for (c, state) in self.states.iter_mut().enumerate() {
             if let ConstraintState::Working(_) = state {
                 let listed = self.working[..self.working_len]

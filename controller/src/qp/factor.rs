@@ -11,56 +11,67 @@
 /// factored into a matrix with entries of 1e8 and more.
 const CHOLESKY_RELATIVE_PIVOT: f64 = 1e-14;
 
-/// Cholesky factor `H = L Lᵀ` of the symmetric part of `h` (`n × n`,
-/// row-major, stride `n`), written to the lower triangle of `l` (stride `n`;
-/// the strict upper triangle is zeroed).
+/// Cholesky factorization `H = Uᵀ U` of the symmetric part of `h` (`n × n`,
+/// row-major, stride `n`), with the upper-triangular `U = Lᵀ` written to `u`
+/// (stride `n`; the strict lower triangle is zeroed).
 ///
-/// Only the symmetric part matters for `½ xᵀ H x`, so `(h_ij + h_ji) / 2` is
-/// factored; that keeps an asymmetric input from silently meaning something
-/// else than the objective it defines. Returns `false` if a pivot is not
-/// positive (relative to its diagonal entry) or not finite.
-pub(crate) fn cholesky(h: &[f64], l: &mut [f64], n: usize) -> bool {
+/// Storing `U` row-major makes every inner loop of the factorization and of
+/// both substitutions run over contiguous memory (right-looking updates are
+/// row `axpy`s). Only the symmetric part matters for `½ xᵀ H x`, so
+/// `(h_ij + h_ji) / 2` is factored; that keeps an asymmetric input from
+/// silently meaning something else than the objective it defines. Returns
+/// `false` if a pivot is not positive (relative to its diagonal entry) or
+/// not finite.
+pub(crate) fn cholesky(h: &[f64], u: &mut [f64], n: usize) -> bool {
     for i in 0..n {
-        for j in 0..=i {
-            let mut sum = 0.5 * (h[i * n + j] + h[j * n + i]);
-            let (row_j, row_i) = (&l[j * n..j * n + j], &l[i * n..i * n + j]);
-            sum -= dot(row_i, row_j);
-            if i == j {
-                let diagonal = h[i * n + i];
-                if !(sum.is_finite() && sum > CHOLESKY_RELATIVE_PIVOT * diagonal) {
-                    return false;
-                }
-                l[i * n + i] = libm::sqrt(sum);
-            } else {
-                l[i * n + j] = sum / l[j * n + j];
-            }
+        u[i * n..i * n + i].fill(0.0);
+        for j in i..n {
+            u[i * n + j] = 0.5 * (h[i * n + j] + h[j * n + i]);
         }
-        l[i * n + i + 1..(i + 1) * n].fill(0.0);
+    }
+    for k in 0..n {
+        let (done, rest) = u.split_at_mut((k + 1) * n);
+        let row_k = &mut done[k * n..(k + 1) * n];
+        let pivot = row_k[k];
+        if !(pivot.is_finite() && pivot > CHOLESKY_RELATIVE_PIVOT * h[k * n + k]) {
+            return false;
+        }
+        let root = libm::sqrt(pivot);
+        row_k[k] = root;
+        let inverse = 1.0 / root;
+        for v in &mut row_k[k + 1..] {
+            *v *= inverse;
+        }
+        // Trailing update A[i][i..] −= U[k][i] · U[k][i..] for the rows below.
+        for (t, row_i) in rest.chunks_exact_mut(n).enumerate() {
+            let i = k + 1 + t;
+            axpy(-row_k[i], &row_k[i..], &mut row_i[i..]);
+        }
     }
     true
 }
 
-/// Solves `L y = b` in place (`b` becomes `y`) for the lower-triangular `l`
-/// (stride `n`), knowing that `b[..start]` is zero, which skips the leading
-/// part for sparse rows and unit vectors.
-pub(crate) fn forward_substitution(l: &[f64], n: usize, b: &mut [f64], start: usize) {
-    for i in start..n {
-        let row = &l[i * n..i * n + i];
-        let sum = b[i] - dot(&row[start..], &b[start..i]);
-        b[i] = sum / l[i * n + i];
+/// Solves `Uᵀ y = b` in place (`b` becomes `y`, i.e. `y = L⁻¹ b`) for the
+/// factor of [`cholesky`], knowing that `b[..start]` is zero, which skips
+/// the leading part for sparse rows and unit vectors.
+pub(crate) fn forward_substitution(u: &[f64], n: usize, b: &mut [f64], start: usize) {
+    for k in start..n {
+        let row = &u[k * n..(k + 1) * n];
+        let yk = b[k] / row[k];
+        b[k] = yk;
+        if yk != 0.0 {
+            axpy(-yk, &row[k + 1..], &mut b[k + 1..n]);
+        }
     }
 }
 
-/// Solves `Lᵀ x = y` in place (`y` becomes `x`) for the lower-triangular `l`
-/// (stride `n`), sweeping rows of `L` so memory access stays contiguous.
-pub(crate) fn backward_substitution_transposed(l: &[f64], n: usize, y: &mut [f64]) {
+/// Solves `U x = y` in place (`y` becomes `x`, i.e. `x = L⁻ᵀ y`) for the
+/// factor of [`cholesky`].
+pub(crate) fn backward_substitution_transposed(u: &[f64], n: usize, y: &mut [f64]) {
     for i in (0..n).rev() {
-        let xi = y[i] / l[i * n + i];
+        let row = &u[i * n..(i + 1) * n];
+        let xi = (y[i] - dot(&row[i + 1..], &y[i + 1..n])) / row[i];
         y[i] = xi;
-        let row = &l[i * n..i * n + i];
-        for (yk, lik) in y[..i].iter_mut().zip(row) {
-            *yk -= lik * xi;
-        }
     }
 }
 
@@ -92,9 +103,27 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// `y += alpha * x` over the common length.
+///
+/// Unrolled by four like [`dot`]: most calls here are on vectors of ten to
+/// forty entries, where a generic loop spends more on its set-up and tail
+/// than on the arithmetic.
 #[inline]
 pub(crate) fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
-    for (yi, xi) in y.iter_mut().zip(x) {
+    let len = x.len().min(y.len());
+    let (x, y) = (&x[..len], &mut y[..len]);
+    let mut chunks_y = y.chunks_exact_mut(4);
+    let mut chunks_x = x.chunks_exact(4);
+    for (yc, xc) in (&mut chunks_y).zip(&mut chunks_x) {
+        yc[0] += alpha * xc[0];
+        yc[1] += alpha * xc[1];
+        yc[2] += alpha * xc[2];
+        yc[3] += alpha * xc[3];
+    }
+    for (yi, xi) in chunks_y
+        .into_remainder()
+        .iter_mut()
+        .zip(chunks_x.remainder())
+    {
         *yi += alpha * xi;
     }
 }
@@ -241,8 +270,12 @@ mod tests {
         assert!(cholesky(&h, &mut l, n));
         for i in 0..n {
             for j in 0..n {
-                let llt: f64 = (0..n).map(|t| l[i * n + t] * l[j * n + t]).sum();
-                assert!((llt - h[i * n + j]).abs() < 1e-12, "({i},{j})");
+                // H = Uᵀ U with U upper triangular.
+                let utu: f64 = (0..n).map(|t| l[t * n + i] * l[t * n + j]).sum();
+                assert!((utu - h[i * n + j]).abs() < 1e-12, "({i},{j})");
+                if j < i {
+                    assert_eq!(l[i * n + j], 0.0);
+                }
             }
         }
         // H x = b via the two substitutions.
