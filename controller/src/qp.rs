@@ -877,7 +877,13 @@ impl<const N: usize> QpWorkspace<N> {
         {
             return Err(QpError::NumericalFailure);
         }
-        self.objective = self.problem().objective(self.solution());
+        let ranges = (
+            &self.scratch.row_first.as_flattened()[..m],
+            &self.scratch.row_end.as_flattened()[..m],
+        );
+        self.objective = self
+            .problem()
+            .objective_on_ranges(self.solution(), Some(ranges));
         Ok(QpReport {
             status,
             iterations,
@@ -942,6 +948,12 @@ impl Problem<'_> {
 
     /// `½ xᵀ H x + fᵀ x + Σ_soft ρ_i · violation_i`.
     fn objective(&self, x: &[f64]) -> f64 {
+        self.objective_on_ranges(x, None)
+    }
+
+    /// [`objective`](Self::objective), evaluating rows only over their
+    /// nonzero ranges `first[i]..end[i]` when given.
+    fn objective_on_ranges(&self, x: &[f64], ranges: Option<(&[u32], &[u32])>) -> f64 {
         let n = self.n;
         let mut quadratic = 0.0;
         for i in 0..n {
@@ -951,7 +963,11 @@ impl Problem<'_> {
         for i in 0..self.m {
             let weight = self.row_weight[i];
             if weight > 0.0 {
-                let value = dot(self.row(i), x);
+                let (first, end) = match ranges {
+                    Some((first, end)) => (first[i] as usize, end[i] as usize),
+                    None => (0, self.n),
+                };
+                let value = dot(&self.row(i)[first..end], &x[first..end]);
                 let violation = (value - self.row_upper[i])
                     .max(self.row_lower[i] - value)
                     .max(0.0);
@@ -1014,12 +1030,13 @@ impl Solver<'_> {
         let n = self.problem.n;
         for i in 0..self.problem.m {
             let row = self.problem.row(i);
-            let norm_squared = dot(row, row);
+            // NaN compares unequal to zero, so it lands inside the range.
+            let first = row.iter().position(|&v| v != 0.0).unwrap_or(n);
+            let end = row.iter().rposition(|&v| v != 0.0).map_or(first, |p| p + 1);
+            let norm_squared = dot(&row[first..end], &row[first..end]);
             if !norm_squared.is_finite() {
                 return Err(QpError::NonFiniteData);
             }
-            let first = row.iter().position(|&v| v != 0.0).unwrap_or(n);
-            let end = row.iter().rposition(|&v| v != 0.0).map_or(first, |p| p + 1);
             self.row_scale[i] = if norm_squared > 0.0 {
                 1.0 / libm::sqrt(norm_squared)
             } else {
