@@ -7,20 +7,29 @@
 mod mpc_support;
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use controller::mpc::{MpcParams, SolverSettings, solve};
 use mpc_support::*;
 
 struct Counting;
 
-static COUNTING: AtomicBool = AtomicBool::new(false);
+thread_local! {
+    // Per thread, so that the test harness's own threads do not count.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+fn counting() -> bool {
+    // `try_with`: during thread teardown the flag may be gone already.
+    COUNTING.try_with(Cell::get).unwrap_or(false)
+}
 
 // SAFETY: forwards every call unchanged to `System`.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::SeqCst) {
+        if counting() {
             ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
         }
         // SAFETY: same contract as the caller's.
@@ -31,7 +40,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::SeqCst) {
+        if counting() {
             ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
         }
         // SAFETY: same contract as the caller's.
@@ -42,7 +51,6 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-// The only test in this binary, so no other thread allocates while counting.
 #[test]
 fn solving_does_not_allocate() {
     let robot = robot();
@@ -53,7 +61,7 @@ fn solving_does_not_allocate() {
     for params in [MpcParams::baseline(), MpcParams::paper_tuned()] {
         let problem = problem(&robot, &table, params);
         let mut input = at_rest([3.0, 0.0, 0.0], [0.25, 0.05, 0.1]);
-        COUNTING.store(true, Ordering::SeqCst);
+        COUNTING.set(true);
         for _ in 0..30 {
             let result = solve(&problem, &input, &settings, &mut *ws);
             if let Ok((u, _)) = result {
@@ -69,7 +77,7 @@ fn solving_does_not_allocate() {
         let mut bad = input;
         bad.q[0] = f64::NAN;
         results.push(solve(&problem, &bad, &settings, &mut *ws).is_err());
-        COUNTING.store(false, Ordering::SeqCst);
+        COUNTING.set(false);
     }
     assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0);
     assert!(results.iter().all(|ok| *ok));

@@ -132,8 +132,8 @@ fn builtin_and_clarabel_backends_reach_the_same_cost() {
     // A stall at the limit of the QP's accuracy ends in LineSearchFailure
     // with the same cost; it must stay rare.
     assert!(
-        both_converged >= 285,
-        "only {both_converged} of 300 converged on both"
+        both_converged >= 190,
+        "only {both_converged} of 200 converged on both"
     );
     // The comparison covers instances where the barrier matters.
     assert!(

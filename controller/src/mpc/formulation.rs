@@ -174,11 +174,19 @@ pub(crate) fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
     f64::min(f64::max(x, lo), hi)
 }
 
+/// `ln(2⁵³)`: where `exp(−z)` drops below the unit roundoff.
+const BARRIER_CUTOFF: f64 = 36.736_800_569_677_1;
+
 /// The sigmoid barrier `c1 / (1 + exp(c2·(sd − c3)))` and its first and
 /// second derivative in `sd`. Written with `exp` of a non-positive argument
 /// only, so that no intermediate overflows for any finite `sd`.
 pub(crate) fn sigmoid_barrier(sd: f64, c1: f64, c2: f64, c3: f64) -> (f64, f64, f64) {
     let z = c2 * (sd - c3);
+    // Beyond the cutoff the term is below c1·2⁻⁵³, under the resolution of
+    // one barrier term: skip the exponential (most spheres, most of the time).
+    if z > BARRIER_CUTOFF {
+        return (0.0, 0.0, 0.0);
+    }
     // p = 1 / (1 + e^z) and 1 − p, each from e^{-|z|} ∈ (0, 1].
     let e = libm::exp(-libm::fabs(z));
     let (p, one_minus_p) = if z > 0.0 {
@@ -317,7 +325,7 @@ pub(crate) fn evaluate<const N: usize>(
                 let (sd, sd_gradient) = setup.esdf.distance_gradient(&centre);
                 let (value, slope, bend) = sigmoid_barrier(sd, c1, c2, sphere.radius);
                 barrier += value;
-                if derivatives {
+                if derivatives && (slope != 0.0 || bend != 0.0) {
                     let jacobian = frames.point_jacobian(sphere.link.index(), centre.xy());
                     let g = jacobian.transpose() * sd_gradient.xy();
                     gradient += g * slope;
@@ -799,6 +807,14 @@ mod tests {
         }
         assert_eq!(sigmoid_barrier(-1e6, 5.0, 20.0, 0.4).0, 5.0);
         assert_eq!(sigmoid_barrier(1e6, 5.0, 20.0, 0.4).0, 0.0);
+        // The cutoff drops only what is below c1's resolution.
+        let just_inside = 0.4 + (BARRIER_CUTOFF - 1e-9) / 20.0;
+        let v = sigmoid_barrier(just_inside, 5.0, 20.0, 0.4).0;
+        assert!(v > 0.0 && v < 5.0 * f64::EPSILON);
+        assert_eq!(
+            sigmoid_barrier(just_inside + 1e-6, 5.0, 20.0, 0.4),
+            (0.0, 0.0, 0.0)
+        );
     }
 
     #[test]

@@ -71,13 +71,18 @@
 //! far (measured with a caller's [`Clock`]). It always returns the best
 //! iterate found (the merit decreases monotonically) and its `u_0`.
 //!
+//! After a step the KKT residual is first measured at the new iterate with
+//! the multipliers of the QP that led there (moved by the step length), as
+//! acados does: the QP rows of the new iterate are needed anyway, and when
+//! that test passes the confirming QP solve is saved.
+//!
 //! # Memory
 //! [`MpcWorkspace<N>`] holds all storage, allocated once by the caller (on
 //! the heap with [`MpcWorkspace::init_in_place`], or in a static). Nearly
 //! all of it is the [`QpWorkspace<N>`] with its dense `3N × 3N` matrices and
 //! `12N × 3N` rows (about 1.1 MB for `N = 40`, see [`crate::qp`]); for
-//! `N = 40` its own storage takes 14408 bytes on top (stage Jacobians,
-//! barrier curvature blocks, iterates and the warm start), checked with
+//! `N = 40` its own storage takes 19208 bytes on top (stage Jacobians,
+//! barrier curvature blocks, iterates, multipliers and the warm start), checked with
 //! `size_of` by the test `workspace_size_is_documented`. Size it with the
 //! largest horizon used.
 
@@ -90,7 +95,7 @@ pub use params::{DEFAULT_BLENDING, MpcParams, ParamsError};
 use core::mem::MaybeUninit;
 
 use crate::esdf::EsdfView;
-use crate::qp::{BuiltinQp, QpBackend, QpError, QpReport, QpStatus, QpWorkspace};
+use crate::qp::{BuiltinQp, QpBackend, QpError, QpReport, QpStatus, QpWorkspace, ROWS_PER_STAGE};
 use crate::robot::{RobotError, RobotModel};
 
 use formulation::Stages;
@@ -234,8 +239,9 @@ pub struct SolveReport {
     pub qp_iterations: u32,
     /// NLP cost at the returned iterate.
     pub cost: f64,
-    /// KKT residual at the last iterate a QP was solved at (the returned
-    /// iterate when `status` is `Converged`; `inf` if never measured).
+    /// KKT residual at the returned iterate, with the multipliers of the
+    /// QP solved there or, after a step, of the QP that led there (`inf`
+    /// if the first QP failed).
     pub kkt_residual: f64,
     /// Largest constraint violation at the returned iterate, soft
     /// constraints included, in natural units (m, rad, m/s, rad/s).
@@ -348,7 +354,10 @@ impl Clock for NoClock {
 /// Sees every QP of a solve, for tests and diagnostics. Both methods do
 /// nothing by default, so an unused observer costs nothing.
 pub trait SqpObserver<const N: usize> {
-    /// Called after the QP of SQP iteration `iteration` is built.
+    /// Called after the QP of SQP iteration `iteration` is built, just
+    /// before it is solved. (The last QP of a solve may only be built, to
+    /// measure the KKT residual with the previous multipliers; it is not
+    /// reported.)
     fn qp_built(&mut self, iteration: u32, qp: &QpWorkspace<N>) {
         let _ = (iteration, qp);
     }
@@ -375,6 +384,8 @@ pub struct MpcWorkspace<const N: usize> {
     /// `N_c` of the stored warm start, 0 for none.
     warm_len: usize,
     scratch: [[f64; 3]; N],
+    saved_row_multipliers: [[f64; ROWS_PER_STAGE]; N],
+    saved_bound_multipliers: [[f64; 3]; N],
 }
 
 impl<const N: usize> MpcWorkspace<N> {
@@ -395,6 +406,8 @@ impl<const N: usize> MpcWorkspace<N> {
             warm: [[0.0; 3]; N],
             warm_len: 0,
             scratch: [[0.0; 3]; N],
+            saved_row_multipliers: [[0.0; ROWS_PER_STAGE]; N],
+            saved_bound_multipliers: [[0.0; 3]; N],
         }
     }
 

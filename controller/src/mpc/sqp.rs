@@ -166,8 +166,8 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// KKT residual of the NLP at the point the QP was built at, with the QP's
-/// multipliers: the largest of
+/// KKT residual of the NLP at the point the QP was built at, with the given
+/// multipliers (the QP's, or those of the previous QP): the largest of
 /// - stationarity `‖∇f + Σ_i y_i·a_i + z‖_∞` (exact cost gradient, rows are
 ///   the exact constraint gradients at this point),
 /// - violation of hard rows and bounds (soft rows may be violated: that is
@@ -175,7 +175,12 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 /// - complementarity: a multiplier times the distance to the side it claims
 ///   is active, and `(ρ − |y|)·violation` for violated soft rows, whose
 ///   multiplier must sit at the penalty weight.
-fn kkt_residual<const N: usize>(qp: &QpWorkspace<N>, scratch: &mut [f64]) -> f64 {
+fn kkt_residual<const N: usize>(
+    qp: &QpWorkspace<N>,
+    row_multipliers: &[f64],
+    bound_multipliers: &[f64],
+    scratch: &mut [f64],
+) -> f64 {
     let n = qp.variables();
     let Some(stationarity) = scratch.get_mut(..n) else {
         return f64::INFINITY;
@@ -185,7 +190,7 @@ fn kkt_residual<const N: usize>(qp: &QpWorkspace<N>, scratch: &mut [f64]) -> f64
     }
     let (lb, ub) = qp.bounds();
     let mut worst = 0.0f64;
-    let z = qp.bound_multipliers();
+    let z = bound_multipliers;
     for (s, ((&zj, &l), &u)) in stationarity.iter_mut().zip(z.iter().zip(lb).zip(ub)) {
         *s += zj;
         worst = worst.max(l).max(-u);
@@ -195,11 +200,16 @@ fn kkt_residual<const N: usize>(qp: &QpWorkspace<N>, scratch: &mut [f64]) -> f64
             -zj * (-l).max(0.0)
         });
     }
-    let y = qp.row_multipliers();
-    for (i, &yi) in y.iter().enumerate().take(qp.rows()) {
+    if row_multipliers.len() < qp.rows() || z.len() < n {
+        return f64::INFINITY;
+    }
+    for (i, &yi) in row_multipliers.iter().enumerate().take(qp.rows()) {
         let (a, lower, upper, weight) = row_data(qp, i);
-        for (s, aij) in stationarity.iter_mut().zip(a) {
-            *s += yi * aij;
+        // Most rows are inactive; their term is zero.
+        if yi != 0.0 {
+            for (s, aij) in stationarity.iter_mut().zip(a) {
+                *s += yi * aij;
+            }
         }
         let violation = lower.max(-upper).max(0.0);
         let side = if yi > 0.0 {
@@ -285,6 +295,8 @@ pub(super) fn solve<const N: usize>(
         warm,
         warm_len,
         scratch,
+        saved_row_multipliers,
+        saved_bound_multipliers,
     } = workspace;
     let (Some(u), Some(trial), Some(warm)) = (
         iterate.get_mut(..nc),
@@ -329,8 +341,43 @@ pub(super) fn solve<const N: usize>(
         command_clamped: false,
     };
     let n = setup.variables();
-    for iteration in 0..settings.max_sqp_iterations {
+    let m = setup.rows();
+    // Multipliers of the last QP, carried to the next iterate: with them the
+    // KKT test at that iterate needs only the QP's data, not its solution,
+    // so the final, confirming QP solve is saved.
+    let saved_rows = saved_row_multipliers.as_flattened_mut();
+    let saved_bounds = saved_bound_multipliers.as_flattened_mut();
+    let (Some(saved_rows), Some(saved_bounds)) =
+        (saved_rows.get_mut(..m), saved_bounds.get_mut(..n))
+    else {
+        return Err(SolveError::QpSetup(crate::qp::QpError::LengthMismatch));
+    };
+    saved_rows.fill(0.0);
+    saved_bounds.fill(0.0);
+    let mut have_multipliers = false;
+    loop {
         build_qp(&setup, u, stages, qp)?;
+        if have_multipliers {
+            report.kkt_residual =
+                kkt_residual(qp, saved_rows, saved_bounds, scratch.as_flattened_mut());
+            if report.kkt_residual <= settings.tolerance {
+                report.status = SolveStatus::Converged;
+                break;
+            }
+        }
+        let iteration = report.sqp_iterations;
+        if iteration >= settings.max_sqp_iterations {
+            report.status = SolveStatus::IterationLimit;
+            break;
+        }
+        if let (Some(budget), true) = (settings.time_budget_ns, iteration > 0) {
+            let elapsed = clock.now_ns().saturating_sub(start);
+            let mean = elapsed / u64::from(iteration);
+            if elapsed.saturating_add(mean) > budget {
+                report.status = SolveStatus::TimeBudget;
+                break;
+            }
+        }
         observer.qp_built(iteration, qp);
         let qp_report: QpReport = backend.solve(qp, &qp_settings);
         report.sqp_iterations = iteration + 1;
@@ -340,7 +387,12 @@ pub(super) fn solve<const N: usize>(
             report.status = SolveStatus::QpFailure(qp_report.status);
             break;
         }
-        report.kkt_residual = kkt_residual(qp, scratch.as_flattened_mut());
+        report.kkt_residual = kkt_residual(
+            qp,
+            qp.row_multipliers(),
+            qp.bound_multipliers(),
+            scratch.as_flattened_mut(),
+        );
         let d = qp.solution();
         let step_norm = d.iter().fold(0.0f64, |acc, x| acc.max(x.abs()));
         // Either criterion of SolverSettings::tolerance.
@@ -386,14 +438,14 @@ pub(super) fn solve<const N: usize>(
             break;
         }
         u.copy_from_slice(trial);
-        if let Some(budget) = settings.time_budget_ns {
-            let elapsed = clock.now_ns().saturating_sub(start);
-            let mean = elapsed / u64::from(iteration + 1);
-            if elapsed.saturating_add(mean) > budget {
-                report.status = SolveStatus::TimeBudget;
-                break;
-            }
+        // Multipliers move with the primal step: y ← y + t·(y_QP − y).
+        for (saved, fresh) in saved_rows.iter_mut().zip(qp.row_multipliers()) {
+            *saved += step * (fresh - *saved);
         }
+        for (saved, fresh) in saved_bounds.iter_mut().zip(qp.bound_multipliers()) {
+            *saved += step * (fresh - *saved);
+        }
+        have_multipliers = true;
     }
     report.cost = eval.cost;
     report.max_constraint_violation = eval.max_violation;
