@@ -561,6 +561,9 @@ fn warm_start_reaches_the_same_solution() {
         }
     }
     let (warm, warm_report) = solve(&problem, &input, &settings, &mut *ws).unwrap();
+    assert_eq!(ws.last_solution().len(), 13);
+    ws.reset();
+    assert!(ws.last_solution().is_empty());
     ws.forget_warm_start();
     let cold_settings = SolverSettings {
         warm_start: false,

@@ -437,6 +437,16 @@ impl<const N: usize> MpcWorkspace<N> {
         }
     }
 
+    /// Returns the workspace to the state [`new`](Self::new) gives (no warm
+    /// start, no QP working set), in place, without a stack temporary.
+    pub fn reset(&mut self) {
+        let pristine: &'static Self = &Self::PRISTINE;
+        // SAFETY: both are valid values of a type without `Drop` or interior
+        // mutability, and a `&mut` cannot alias the static; overwriting one
+        // bitwise with the other leaves a valid value.
+        unsafe { core::ptr::copy_nonoverlapping(pristine, self, 1) }
+    }
+
     /// Forgets the warm start, e.g. after the robot was moved by hand.
     pub fn forget_warm_start(&mut self) {
         self.warm_len = 0;
