@@ -24,6 +24,44 @@
 //! # Ok::<(), tuner::bo::BoError>(())
 //! ```
 //!
+//! A tuning run with integer horizons, a known constraint, black-box
+//! constraints, failed evaluations and a resume:
+//!
+//! ```
+//! use tuner::bo::{Evaluation, History, Optimizer, Settings, Space};
+//!
+//! let space = Space::builder()
+//!     .integer("Np", 5, 40)
+//!     .integer("Nc", 1, 20)
+//!     .log_real("Q", 0.01, 100.0)
+//!     .at_least("Np", "Nc") // never proposed, never evaluated
+//!     .build()?;
+//! // Constraint 0: clearance deficit r_cs - d_ob; constraint 1: failed movements.
+//! let settings = Settings { black_box_constraints: 2, candidates: 300, ..Settings::default() };
+//! let mut optimizer = Optimizer::new(space, settings, 42)?;
+//! let baseline = optimizer.candidate(&[25.0, 13.0, 1.0])?;
+//! optimizer.tell(baseline, Evaluation::new(0.42, vec![-0.1, 0.0]))?;
+//! for _ in 0..6 {
+//!     let candidate = optimizer.ask()?;
+//!     let (np, nc) = (candidate.integer(0).unwrap(), candidate.integer(1).unwrap());
+//!     assert!(np >= nc);
+//!     let q = candidate.to_f64()[2];
+//!     let evaluation = if q > 50.0 {
+//!         // The rollout collided: no objective, a positive constraint value.
+//!         Evaluation::failed(vec![0.3, 1.0])
+//!     } else {
+//!         Evaluation::new((q.ln() - 0.5).powi(2) + 0.01 * np as f64, vec![-0.05, 0.0])
+//!     };
+//!     optimizer.tell(candidate, evaluation)?;
+//! }
+//! // Save, reload, continue: the next proposal is the one the first
+//! // optimizer would have made.
+//! let json = serde_json::to_string(&optimizer.history()).unwrap();
+//! let mut resumed = Optimizer::from_history(serde_json::from_str::<History>(&json).unwrap())?;
+//! assert_eq!(resumed.ask()?, optimizer.ask()?);
+//! # Ok::<(), tuner::bo::BoError>(())
+//! ```
+//!
 //! # Conventions
 //!
 //! - An [`Evaluation`] holds the objective (`None` when the evaluation
