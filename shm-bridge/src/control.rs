@@ -8,10 +8,15 @@
 use std::time::Instant;
 
 use controller::kinematics::ee_pose_jacobian;
-use controller::{NUM_JOINTS, RobotModel};
+use controller::mpc::{
+    Clock, MpcInput, MpcParams, MpcProblem, MpcWorkspace, NoObserver, SolveError, SolveStatus,
+    SolverSettings, safe_command, solve_with,
+};
+use controller::qp::BuiltinQp;
+use controller::{EsdfView, NUM_JOINTS, RobotModel};
 use nalgebra::{Matrix3, Vector3};
 
-use crate::config::ControllerConfig;
+use crate::config::{ControllerConfig, HORIZON_CAPACITY};
 use crate::messages::{
     CommandStatus, ConfigReply, ConfigRequest, FLAG_MOVEMENT_END, FLAG_MOVEMENT_START,
     JointCommand, PlantState, RejectionCode,
@@ -131,6 +136,166 @@ impl SampleController for ResolvedRate {
             sqp_iterations: 0,
             qp_iterations: 0,
             max_constraint_violation: 0.0,
+        }
+    }
+}
+
+/// A monotonic clock for the solver's time budget, from [`Instant`].
+pub struct MonotonicClock {
+    origin: Instant,
+}
+
+impl MonotonicClock {
+    /// A clock whose origin is now.
+    pub fn new() -> Self {
+        MonotonicClock {
+            origin: Instant::now(),
+        }
+    }
+}
+
+impl Default for MonotonicClock {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Clock for MonotonicClock {
+    fn now_ns(&mut self) -> u64 {
+        u64::try_from(self.origin.elapsed().as_nanos()).unwrap_or(u64::MAX)
+    }
+}
+
+/// A heap-allocated workspace, built on a helper thread with a large stack:
+/// without optimization the ~1 MiB value passes through the stack on its way
+/// into the box, which overflows a 2 MiB test or worker thread.
+fn boxed_workspace() -> Result<Box<MpcWorkspace<HORIZON_CAPACITY>>, String> {
+    std::thread::Builder::new()
+        .name("mpc-workspace".to_owned())
+        .stack_size(64 << 20)
+        .spawn(|| Box::new(MpcWorkspace::new()))
+        .map_err(|e| format!("cannot start the workspace thread: {e}"))?
+        .join()
+        .map_err(|_| "building the MPC workspace failed".to_owned())
+}
+
+/// The paper's MPC shared controller (`controller::mpc`) with the built-in
+/// QP solver, for horizons up to [`HORIZON_CAPACITY`].
+pub struct MpcController<'a> {
+    robot: RobotModel,
+    esdf: EsdfView<'a>,
+    params: MpcParams,
+    settings: SolverSettings,
+    clock: MonotonicClock,
+    workspace: Box<MpcWorkspace<HORIZON_CAPACITY>>,
+}
+
+impl<'a> MpcController<'a> {
+    /// A controller with the baseline ξ. Fails, naming the problem, when the
+    /// robot model or the solver settings are unusable.
+    pub fn new(
+        robot: RobotModel,
+        esdf: EsdfView<'a>,
+        settings: SolverSettings,
+    ) -> Result<Self, String> {
+        robot.validate().map_err(|e| format!("robot model: {e}"))?;
+        let mut controller = MpcController {
+            robot,
+            esdf,
+            params: MpcParams::baseline(),
+            settings,
+            clock: MonotonicClock::new(),
+            workspace: boxed_workspace()?,
+        };
+        // The solver checks its settings on every call; one probe solve at
+        // the middle of the joint ranges surfaces a bad setting here rather
+        // than at the first sample. Other probe errors (say, that pose is in
+        // collision) say nothing about the settings and are ignored.
+        let l = controller.robot.limits;
+        let probe = MpcInput {
+            q: core::array::from_fn(|j| 0.5 * (l.position_min[j] + l.position_max[j])),
+            reference_velocity: [0.0; 3],
+            previous_command: [0.0; 3],
+            command_before_previous: [0.0; 3],
+        };
+        let problem = MpcProblem {
+            robot: &controller.robot,
+            esdf: controller.esdf,
+            params: controller.params,
+        };
+        let result = solve_with(
+            &problem,
+            &probe,
+            &controller.settings,
+            &mut *controller.workspace,
+            &mut BuiltinQp,
+            &mut controller.clock,
+            &mut NoObserver,
+        );
+        if let Err(e @ SolveError::InvalidSettings { .. }) = result {
+            return Err(e.to_string());
+        }
+        controller.workspace.forget_warm_start();
+        Ok(controller)
+    }
+}
+
+impl SampleController for MpcController<'_> {
+    fn configure(&mut self, config: &ControllerConfig) -> Result<(), String> {
+        self.params = config.validate()?;
+        self.workspace.forget_warm_start();
+        Ok(())
+    }
+
+    fn config(&self) -> ControllerConfig {
+        ControllerConfig::from_params(&self.params)
+    }
+
+    fn start_movement(&mut self) {
+        self.workspace.forget_warm_start();
+    }
+
+    fn step(&mut self, input: &StepInput) -> StepOutput {
+        let problem = MpcProblem {
+            robot: &self.robot,
+            esdf: self.esdf,
+            params: self.params,
+        };
+        let mpc_input = MpcInput {
+            q: input.q,
+            reference_velocity: input.reference_velocity,
+            previous_command: input.previous_command,
+            command_before_previous: input.command_before_previous,
+        };
+        match solve_with(
+            &problem,
+            &mpc_input,
+            &self.settings,
+            &mut *self.workspace,
+            &mut BuiltinQp,
+            &mut self.clock,
+            &mut NoObserver,
+        ) {
+            Ok((u, report)) => StepOutput {
+                u,
+                status: match report.status {
+                    SolveStatus::Converged => CommandStatus::Converged,
+                    SolveStatus::IterationLimit => CommandStatus::IterationLimit,
+                    SolveStatus::TimeBudget => CommandStatus::TimeBudget,
+                    SolveStatus::QpFailure(_) => CommandStatus::SolverFailed,
+                    SolveStatus::LineSearchFailure => CommandStatus::LineSearchFailure,
+                },
+                sqp_iterations: report.sqp_iterations,
+                qp_iterations: report.qp_iterations,
+                max_constraint_violation: report.max_constraint_violation,
+            },
+            Err(_) => StepOutput {
+                u: safe_command(&self.robot, &input.previous_command),
+                status: CommandStatus::InvalidState,
+                sqp_iterations: 0,
+                qp_iterations: 0,
+                max_constraint_violation: 0.0,
+            },
         }
     }
 }

@@ -200,6 +200,8 @@ fn spawn_node(
     command
         .arg("--prefix")
         .arg(prefix)
+        .arg("--parent-pid")
+        .arg(std::process::id().to_string())
         .args(args)
         .stdin(Stdio::null());
     if let Some(path) = log {

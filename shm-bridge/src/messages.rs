@@ -57,18 +57,25 @@ pub struct PlantState {
 pub enum CommandStatus {
     /// The solver converged; `u` is its first input.
     Converged = 0,
-    /// The solver stopped at an iteration bound; `u` is its best feasible
-    /// iterate, still inside the hard limits.
+    /// The solver stopped at its SQP iteration cap; `u` is its best iterate,
+    /// inside the hard limits.
     IterationLimit = 1,
-    /// The solver reported a failure; `u` is the controller's documented safe
-    /// command.
+    /// A QP subproblem failed; `u` is the best iterate so far, inside the
+    /// hard limits.
     SolverFailed = 2,
-    /// The state was invalid (non-finite, outside the limits) and `u` is the
-    /// safe command.
+    /// The controller refused the state (non-finite, outside the limits, a
+    /// sphere inside an obstacle or outside the ESDF) and `u` is its
+    /// documented safe command: the previous command slowed by one
+    /// acceleration step.
     InvalidState = 3,
     /// No controller is configured (should not happen: the node starts with
     /// the baseline). `u` is zero.
     NotConfigured = 4,
+    /// The solver stopped because one more iteration would exceed its time
+    /// budget; `u` is its best iterate.
+    TimeBudget = 5,
+    /// The line search found no decrease; `u` is the best iterate.
+    LineSearchFailure = 6,
 }
 
 impl CommandStatus {
@@ -80,6 +87,8 @@ impl CommandStatus {
             2 => CommandStatus::SolverFailed,
             3 => CommandStatus::InvalidState,
             4 => CommandStatus::NotConfigured,
+            5 => CommandStatus::TimeBudget,
+            6 => CommandStatus::LineSearchFailure,
             _ => return None,
         })
     }
@@ -349,6 +358,8 @@ mod tests {
             CommandStatus::SolverFailed,
             CommandStatus::InvalidState,
             CommandStatus::NotConfigured,
+            CommandStatus::TimeBudget,
+            CommandStatus::LineSearchFailure,
         ] {
             assert_eq!(CommandStatus::from_code(status as u32), Some(status));
         }

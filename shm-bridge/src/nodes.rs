@@ -536,3 +536,35 @@ pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
     }
     Ok(())
 }
+
+/// Makes the kernel send SIGTERM to this process when its parent exits, so
+/// that nodes started by a driver never outlive it (a crashed test or tuner
+/// would otherwise leave them spinning). `parent` is the pid the driver
+/// passed; if the parent is already gone the process exits at once.
+pub fn exit_with_parent(parent: u32) -> Result<(), String> {
+    // SAFETY: prctl(PR_SET_PDEATHSIG) takes a signal number and no pointers;
+    // getppid has no preconditions.
+    let (result, current) = unsafe {
+        (
+            libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                libc::SIGTERM as libc::c_ulong,
+                0,
+                0,
+                0,
+            ),
+            libc::getppid(),
+        )
+    };
+    if result != 0 {
+        return Err(format!(
+            "cannot request a parent-death signal: {}",
+            std::io::Error::last_os_error()
+        ));
+    }
+    if current as u32 != parent {
+        // The parent died before the request took effect.
+        std::process::exit(1);
+    }
+    Ok(())
+}

@@ -468,7 +468,7 @@ mod tests {
         let hostile = [
             [f64::NAN, 0.0, 0.0],
             [f64::INFINITY, 1e300, -1e300],
-            [1e9, -1e9, 1e9],
+            [1e9, 1e9, 1e9],
             [0.0, f64::NEG_INFINITY, f64::NAN],
             [-1e9, 1e9, -1e9],
         ];

@@ -100,7 +100,8 @@ pub enum BridgeError {
         /// iceoryx2's error.
         detail: String,
     },
-    /// Some dead nodes' shared-memory files could not be removed.
+    /// Some dead nodes' shared-memory files could not be removed (reported
+    /// as a warning by [`create_node`]).
     #[error(
         "{failed} dead iceoryx2 node(s) could not be cleaned up (permissions?); remove their \
          files by hand: `{shm}` and the node and service directories under `{root}`"
@@ -217,8 +218,9 @@ fn service_name(name: &str) -> Result<ServiceName, BridgeError> {
     })
 }
 
-/// Creates a node named `name` and first removes the resources of every dead
-/// node (crashed runs), so that stale files never block a new run.
+/// Creates a node named `name` and removes the resources of every dead node
+/// (crashed runs), so that stale files never pile up; what cannot be removed
+/// is named in a warning on stderr.
 ///
 /// With `handle_signals`, iceoryx2 catches SIGINT and SIGTERM so the node
 /// programs can leave their loop and remove their resources; a library (the
@@ -241,14 +243,22 @@ pub fn create_node(name: &str, handle_signals: bool) -> Result<Node<Ipc>, Bridge
         })
         .create::<Ipc>()
         .map_err(|e| node_error(error_text(e)))?;
-    let state = node.try_cleanup_dead_nodes();
+    let mut state = node.try_cleanup_dead_nodes();
     if state.failed_cleanups > 0 {
+        // Another process may be removing the same dead node right now
+        // (parallel runs start together); give it a moment.
+        state = node.blocking_cleanup_dead_nodes(Duration::from_millis(200));
+    }
+    if state.failed_cleanups > 0 {
+        // Not fatal: this run's names are its own, so stale files of other
+        // runs cannot disturb it. Say exactly what is left behind.
         let config = node.config();
-        return Err(BridgeError::StaleResources {
+        let warning = BridgeError::StaleResources {
             failed: state.failed_cleanups,
             shm: format!("/dev/shm/{}*", config.global.prefix),
             root: config.global.root_path().to_string(),
-        });
+        };
+        eprintln!("{name}: warning: {warning}");
     }
     Ok(node)
 }

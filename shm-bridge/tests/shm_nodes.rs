@@ -5,12 +5,19 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use shm_bridge::closed_loop;
-use shm_bridge::control::{ControllerCore, ResolvedRate};
+use shm_bridge::control::{ControllerCore, MpcController, ResolvedRate};
 use shm_bridge::driver::{Driver, DriverError, DriverOptions};
 use shm_bridge::plant::{Actuator, Plant};
 use shm_bridge::{ControllerConfig, MovementLog, MovementOutcome, MovementSpec, Segment};
 
+/// Options for the cheap resolved-rate controller, enough for protocol tests.
 fn options(controller_args: &[&str], plant_args: &[&str]) -> DriverOptions {
+    let mut args = vec!["--controller", "resolved-rate"];
+    args.extend_from_slice(controller_args);
+    options_for(&args, plant_args)
+}
+
+fn options_for(controller_args: &[&str], plant_args: &[&str]) -> DriverOptions {
     let mut options = DriverOptions::new(
         PathBuf::from(env!("CARGO_BIN_EXE_plant-node")),
         PathBuf::from(env!("CARGO_BIN_EXE_controller-node")),
@@ -73,6 +80,43 @@ fn assert_same_trajectory(a: &MovementLog, b: &MovementLog) {
     assert_eq!(a.outcome, b.outcome);
 }
 
+fn in_process_mpc(movement: MovementSpec, config: &ControllerConfig) -> MovementLog {
+    let robot = fixtures::default_robot().model;
+    let mut plant = Plant::new(robot.clone(), fixtures::default_room(), Actuator::Ideal).unwrap();
+    let mpc = MpcController::new(
+        robot,
+        fixtures::default_esdf(),
+        controller::mpc::SolverSettings::default(),
+    )
+    .unwrap();
+    let mut core = ControllerCore::new(mpc);
+    let reply = core.handle_config(&shm_bridge::messages::ConfigRequest::from(config));
+    assert_eq!(reply.accepted, 1, "{}", reply.reason_text());
+    closed_loop::run_movement(&mut plant, &mut core, movement).unwrap()
+}
+
+#[test]
+fn mpc_over_shared_memory_equals_mpc_in_process() {
+    let mut driver = Driver::spawn(options_for(&["--controller", "mpc"], &[])).unwrap();
+    for config in [
+        ControllerConfig::baseline(),
+        ControllerConfig::paper_tuned(),
+    ] {
+        driver.configure(&config).unwrap();
+        let over_shm = driver.run_movement(&movement(21)).unwrap();
+        let reference = in_process_mpc(movement(21), &config);
+        assert_same_trajectory(&over_shm, &reference);
+        assert_eq!(over_shm.config, Some(config));
+        // The MPC really solved: iterations and a real solve time in every command.
+        assert!(
+            over_shm
+                .samples
+                .iter()
+                .all(|s| s.sqp_iterations >= 1 && s.solve_time_ns > 0)
+        );
+    }
+}
+
 #[test]
 fn shared_memory_trajectory_equals_in_process_trajectory() {
     let mut driver = Driver::spawn(options(&[], &[])).unwrap();
@@ -129,8 +173,13 @@ fn controller_death_is_detected_and_the_driver_restarts_it() {
     // Bounded: liveness interval (20 ms) plus registry scans; generous for a loaded machine.
     assert!(detection < Duration::from_secs(5), "{detection:?}");
     assert!(!driver.controller_alive());
+    // Same controller, without the fault.
     driver
-        .restart_controller(Some(Vec::from(["--idle".into(), "spin-sleep".into()])))
+        .restart_controller(Some(
+            ["--controller", "resolved-rate", "--idle", "spin-sleep"]
+                .map(String::from)
+                .to_vec(),
+        ))
         .unwrap();
     let log = driver.run_movement(&movement(3)).unwrap();
     assert!(log.outcome.is_success() || matches!(log.outcome, MovementOutcome::Collision { .. }));

@@ -8,9 +8,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, ValueEnum};
+use controller::mpc::SolverSettings;
 use shm_bridge::ServiceNames;
-use shm_bridge::control::{ControllerCore, ResolvedRate};
-use shm_bridge::nodes::{CountingAllocator, Fault, IdleStrategy, pin_to_cpu, run_controller_node};
+use shm_bridge::control::{ControllerCore, MpcController, ResolvedRate};
+use shm_bridge::nodes::{
+    CountingAllocator, Fault, IdleStrategy, exit_with_parent, pin_to_cpu, run_controller_node,
+};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -25,6 +28,8 @@ enum Idle {
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum Kind {
+    /// The paper's MPC shared controller (SQP with the built-in QP solver).
+    Mpc,
     /// Damped least-squares resolved rate: cheap, ignores obstacles (protocol tests).
     ResolvedRate,
 }
@@ -39,15 +44,27 @@ struct Args {
     /// Robot fixture (default: the embedded fixtures/robot.toml).
     #[arg(long)]
     robot: Option<PathBuf>,
+    /// ESDF table of the room (default: the embedded fixtures/room.esdf).
+    #[arg(long)]
+    esdf: Option<PathBuf>,
     /// Which controller to run.
-    #[arg(long, value_enum, default_value_t = Kind::ResolvedRate)]
+    #[arg(long, value_enum, default_value_t = Kind::Mpc)]
     controller: Kind,
+    /// Wall-time budget of one solve (µs); none by default.
+    #[arg(long)]
+    time_budget_us: Option<u64>,
+    /// SQP iteration cap (default: the solver's).
+    #[arg(long)]
+    max_sqp_iterations: Option<u32>,
     /// How to wait for the next state.
     #[arg(long, value_enum, default_value_t = Idle::Busy)]
     idle: Idle,
     /// Pin the process to this CPU.
     #[arg(long)]
     cpu: Option<usize>,
+    /// Exit when the process with this pid (the driver that started it) exits.
+    #[arg(long)]
+    parent_pid: Option<u32>,
     /// Fault injection for tests: abort the process at the n-th command.
     #[arg(long)]
     fault_abort_after: Option<u64>,
@@ -60,6 +77,9 @@ struct Args {
 }
 
 fn run(args: Args) -> Result<(), String> {
+    if let Some(parent) = args.parent_pid {
+        exit_with_parent(parent)?;
+    }
     if let Some(cpu) = args.cpu {
         pin_to_cpu(cpu)?;
     }
@@ -84,6 +104,35 @@ fn run(args: Args) -> Result<(), String> {
         _ => return Err("at most one --fault-* option may be given".to_owned()),
     };
     match args.controller {
+        Kind::Mpc => {
+            let table: &'static [u8] = match &args.esdf {
+                // Read once and kept for the life of the process: the view borrows it.
+                Some(path) => Box::leak(
+                    std::fs::read(path)
+                        .map_err(|e| format!("cannot read ESDF table {}: {e}", path.display()))?
+                        .into_boxed_slice(),
+                ),
+                None => fixtures::DEFAULT_ESDF_TABLE,
+            };
+            let esdf = controller::EsdfView::from_bytes(table).map_err(|e| {
+                format!(
+                    "ESDF table {}: {e}",
+                    args.esdf
+                        .as_ref()
+                        .map_or("(embedded)".to_owned(), |p| p.display().to_string())
+                )
+            })?;
+            let mut settings = SolverSettings {
+                time_budget_ns: args.time_budget_us.map(|us| us.saturating_mul(1000)),
+                ..SolverSettings::default()
+            };
+            if let Some(n) = args.max_sqp_iterations {
+                settings.max_sqp_iterations = n;
+            }
+            let mpc = MpcController::new(robot.model, esdf, settings)?;
+            let mut core = ControllerCore::new(mpc);
+            run_controller_node(&names, &mut core, idle, fault).map_err(|e| e.to_string())
+        }
         Kind::ResolvedRate => {
             let mut core = ControllerCore::new(ResolvedRate::new(robot.model));
             run_controller_node(&names, &mut core, idle, fault).map_err(|e| e.to_string())

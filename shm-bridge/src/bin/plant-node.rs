@@ -12,7 +12,7 @@ use std::time::Duration;
 use clap::{Parser, ValueEnum};
 use shm_bridge::ServiceNames;
 use shm_bridge::movement::PacingMode;
-use shm_bridge::nodes::{PlantTiming, pin_to_cpu, run_plant_node};
+use shm_bridge::nodes::{PlantTiming, exit_with_parent, pin_to_cpu, run_plant_node};
 use shm_bridge::plant::{Actuator, Plant};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -57,6 +57,9 @@ struct Args {
     /// Pin the process to this CPU.
     #[arg(long)]
     cpu: Option<usize>,
+    /// Exit when the process with this pid (the driver that started it) exits.
+    #[arg(long)]
+    parent_pid: Option<u32>,
 }
 
 fn millis(name: &str, value: f64) -> Result<Duration, String> {
@@ -68,6 +71,9 @@ fn millis(name: &str, value: f64) -> Result<Duration, String> {
 }
 
 fn run(args: Args) -> Result<(), String> {
+    if let Some(parent) = args.parent_pid {
+        exit_with_parent(parent)?;
+    }
     if let Some(cpu) = args.cpu {
         pin_to_cpu(cpu)?;
     }
