@@ -100,19 +100,17 @@ pub enum BridgeError {
         /// iceoryx2's error.
         detail: String,
     },
-    /// Some dead nodes' shared-memory files could not be removed (reported
-    /// as a warning by [`create_node`]).
+    /// Some dead nodes' resources could not be removed (reported as a
+    /// warning by [`create_node`]).
     #[error(
-        "{failed} dead iceoryx2 node(s) could not be cleaned up (permissions?); remove their \
-         files by hand: `{shm}` and the node and service directories under `{root}`"
+        "{failed} dead iceoryx2 node(s) could not be cleaned up (permissions, or files missing \
+         from an interrupted start); when no iceoryx2 process runs, remove by hand: {paths}"
     )]
     StaleResources {
         /// Number of failed cleanups.
         failed: u64,
-        /// Glob of the shared-memory files.
-        shm: String,
-        /// iceoryx2's root directory.
-        root: String,
+        /// The paths to remove.
+        paths: String,
     },
 }
 
@@ -211,6 +209,33 @@ impl ServiceNames {
     }
 }
 
+/// Names the files of every dead node that is still registered.
+fn stale_resources(node: &Node<Ipc>, failed: u64) -> BridgeError {
+    let config = node.config();
+    let root = config.global.root_path().to_string();
+    let prefix = config.global.prefix.to_string();
+    let nodes_dir = config.global.node_dir().to_string();
+    let mut paths = Vec::new();
+    let _ = Node::<Ipc>::list(config, |state| {
+        if let NodeState::Dead(view) = state {
+            let id = view.id().value();
+            paths.push(format!(
+                "`{nodes_dir}/{id}/`, `{nodes_dir}/{prefix}{id}.node_monitor*`"
+            ));
+        }
+        CallbackProgression::Continue
+    });
+    if paths.is_empty() {
+        paths.push(format!(
+            "`/dev/shm/{prefix}*` and the directories under `{root}`"
+        ));
+    }
+    BridgeError::StaleResources {
+        failed,
+        paths: paths.join("; "),
+    }
+}
+
 fn service_name(name: &str) -> Result<ServiceName, BridgeError> {
     ServiceName::new(name).map_err(|e| BridgeError::Service {
         service: name.to_owned(),
@@ -252,13 +277,10 @@ pub fn create_node(name: &str, handle_signals: bool) -> Result<Node<Ipc>, Bridge
     if state.failed_cleanups > 0 {
         // Not fatal: this run's names are its own, so stale files of other
         // runs cannot disturb it. Say exactly what is left behind.
-        let config = node.config();
-        let warning = BridgeError::StaleResources {
-            failed: state.failed_cleanups,
-            shm: format!("/dev/shm/{}*", config.global.prefix),
-            root: config.global.root_path().to_string(),
-        };
-        eprintln!("{name}: warning: {warning}");
+        eprintln!(
+            "{name}: warning: {}",
+            stale_resources(&node, state.failed_cleanups)
+        );
     }
     Ok(node)
 }

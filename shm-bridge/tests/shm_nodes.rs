@@ -216,7 +216,7 @@ fn hostile_commands_never_move_the_plant_beyond_its_limits() {
 }
 
 #[test]
-fn real_time_mode_counts_no_misses_for_a_fast_controller() {
+fn real_time_mode_paces_at_ts_and_counts_misses_consistently() {
     let mut driver = Driver::spawn(options(&[], &["--mode", "real-time"])).unwrap();
     let short = MovementSpec {
         segments: vec![Segment {
@@ -329,4 +329,40 @@ fn stale_resources_of_a_killed_node_are_cleaned_up_at_start() {
     let _node = shm_bridge::services::create_node(&names.driver_node(), false).unwrap();
     assert_eq!(count(true), 0);
     assert_eq!(count(false), 0);
+}
+
+#[test]
+fn a_dead_controller_is_named_when_a_movement_is_requested() {
+    let mut driver = Driver::spawn(options(&[], &["--liveness-ms", "5"])).unwrap();
+    let pid = driver.controller_pid().unwrap();
+    // SAFETY: signals a child process this test started.
+    unsafe {
+        libc::kill(pid as libc::pid_t, libc::SIGKILL);
+    }
+    match driver.run_movement(&movement(12)) {
+        Err(DriverError::MovementRefused(reason)) => {
+            assert!(
+                reason.contains(&driver.names().controller_node()),
+                "{reason}"
+            )
+        }
+        other => panic!("expected a refusal naming the controller, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_misconfigured_node_is_reported_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut options = options_for(&["--esdf", "/nonexistent/room.esdf"], &[]);
+    options.log_dir = Some(dir.path().to_path_buf());
+    let controller = options.names.controller_node();
+    match Driver::spawn(options) {
+        Err(DriverError::NodeNotRunning { node, detail }) => {
+            assert_eq!(node, controller);
+            assert!(detail.contains("exited"), "{detail}");
+        }
+        other => panic!("expected NodeNotRunning, got {:?}", other.err()),
+    }
+    let log = std::fs::read_to_string(dir.path().join("controller-node.log")).unwrap();
+    assert!(log.contains("/nonexistent/room.esdf"), "{log}");
 }
