@@ -6,4 +6,7 @@
 pub mod bo;
 pub mod metrics;
 pub mod movements;
+pub mod objective;
 pub mod reference;
+pub mod rollout;
+pub mod tuning;

@@ -3,6 +3,8 @@
 
 mod bo_bench;
 mod esdf;
+mod evaluate;
+mod tune;
 
 use std::ffi::OsString;
 use std::process::ExitCode;
@@ -26,6 +28,10 @@ pub enum Command {
     Esdf(esdf::EsdfCommand),
     /// Benchmark the Bayesian optimizer against random search (Branin, Hartmann6).
     BoBench(bo_bench::BoBenchArgs),
+    /// Tune ξ with Bayesian optimization over shared-memory rollouts (Algorithm 1).
+    Tune(tune::TuneArgs),
+    /// Run one ξ on a movement set and print its metrics and J.
+    Evaluate(evaluate::EvaluateArgs),
 }
 
 /// A failed subcommand: the message names the file and what is wrong.
@@ -37,6 +43,9 @@ pub enum CliError {
     /// `bo-bench` failed.
     #[error(transparent)]
     BoBench(#[from] bo_bench::BoBenchError),
+    /// `tune` or `evaluate` failed.
+    #[error(transparent)]
+    Tune(#[from] tuner::tuning::TuneError),
 }
 
 /// Parses `args` (program name first), runs the subcommand and maps the
@@ -66,6 +75,8 @@ pub fn execute(cli: Cli, out: &mut dyn std::io::Write) -> Result<(), CliError> {
         }
         Some(Command::Esdf(command)) => Ok(esdf::run(command, out)?),
         Some(Command::BoBench(args)) => Ok(bo_bench::run(args, out)?),
+        Some(Command::Tune(args)) => Ok(tune::run(args, out)?),
+        Some(Command::Evaluate(args)) => Ok(evaluate::run(args, out)?),
     }
 }
 

@@ -1,0 +1,353 @@
+//! `tuner evaluate`: one ξ on a movement set, with its metrics and J. Also
+//! the fixture and movement-set arguments that `tuner tune` shares.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use clap::Args;
+use serde::Serialize;
+use tuner::metrics::Metrics;
+use tuner::movements::{GeneratorSettings, MovementError};
+use tuner::objective::{Assessment, CONSTRAINT_NAMES, METRIC_NAMES, MovementSummary, Scales};
+use tuner::rollout::{Rollout, RolloutOptions, write_logs};
+use tuner::tuning::{
+    PARAM_NAMES, TuneError, evaluate_config, param_index, validate_xi, xi_from_config,
+};
+
+/// Fixtures, movement set and node options shared by `tune` and `evaluate`.
+#[derive(Debug, Args)]
+pub struct SetupArgs {
+    /// Movement set file (TOML, see `tuner/src/movements.rs`); default: a
+    /// generated set (40 movements of 20 s, seed 1).
+    #[arg(long, value_name = "FILE")]
+    pub movements: Option<PathBuf>,
+    /// Movements in the generated set.
+    #[arg(long, value_name = "N", default_value_t = 40)]
+    pub movement_count: usize,
+    /// Duration of each generated movement (s).
+    #[arg(long, value_name = "S", default_value_t = 20.0)]
+    pub movement_duration: f64,
+    /// Seed of the generated movement set.
+    #[arg(long, value_name = "SEED", default_value_t = 1)]
+    pub movement_seed: u64,
+    /// Robot fixture (default: the embedded fixtures/robot.toml).
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<PathBuf>,
+    /// Room fixture (default: the embedded fixtures/room.toml); its ESDF
+    /// table is built for the controller.
+    #[arg(long, value_name = "FILE")]
+    pub room: Option<PathBuf>,
+    /// Parallel plant/controller node pairs. More than 1 is faster where
+    /// cores are free but distorts the computation-time metric t_C.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub workers: usize,
+    /// Do not pin the controller and plant nodes to CPUs 0 and 1.
+    #[arg(long)]
+    pub no_pin: bool,
+    /// How the controller node waits for states: spin-sleep or busy.
+    #[arg(long, value_name = "MODE", default_value = "spin-sleep")]
+    pub controller_idle: String,
+    /// Directory of the plant-node and controller-node programs (default:
+    /// next to this program, or MPC_SHM_BIN_DIR).
+    #[arg(long, value_name = "DIR")]
+    pub node_dir: Option<PathBuf>,
+}
+
+/// The loaded fixtures and movements.
+pub struct Setup {
+    /// The robot.
+    pub robot: fixtures::RobotSpec,
+    /// The movement set.
+    pub movements: Vec<shm_bridge::MovementSpec>,
+    /// Rollout options.
+    pub rollout: RolloutOptions,
+}
+
+/// Loads the fixtures and the movement set; builds the room's ESDF into
+/// `esdf_dir` when a room file is given.
+pub fn load_setup(args: &SetupArgs, esdf_dir: &Path) -> Result<Setup, TuneError> {
+    let file_error = |path: &Path, e: &dyn std::fmt::Display| TuneError::File {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    };
+    let robot = match &args.robot {
+        Some(path) => fixtures::load_robot(path).map_err(|e| file_error(path, &e))?,
+        None => fixtures::default_robot(),
+    };
+    let room = match &args.room {
+        Some(path) => fixtures::load_room(path).map_err(|e| file_error(path, &e))?,
+        None => fixtures::default_room(),
+    };
+    let movements = match &args.movements {
+        Some(path) => tuner::movements::load(path, &robot, &room)?,
+        None => {
+            let settings = GeneratorSettings {
+                count: args.movement_count,
+                duration_s: args.movement_duration,
+                seed: args.movement_seed,
+                ..GeneratorSettings::default()
+            };
+            tuner::movements::generate(&robot, &room, &settings)?
+        }
+    };
+    if movements.is_empty() {
+        return Err(TuneError::Movements(MovementError::Invalid {
+            path: "movements".into(),
+            problem: "the set has no movements".into(),
+        }));
+    }
+    let esdf = match &args.room {
+        Some(path) => {
+            let built =
+                fixtures::esdf_build::build_room_esdf(&room).map_err(|e| file_error(path, &e))?;
+            let bytes = built.table_bytes().map_err(|e| file_error(path, &e))?;
+            std::fs::create_dir_all(esdf_dir).map_err(|e| file_error(esdf_dir, &e))?;
+            let table = esdf_dir.join("room.esdf");
+            fixtures::esdf_build::write_table_atomic(&table, &bytes)
+                .map_err(|e| file_error(&table, &e))?;
+            Some(table)
+        }
+        None => None,
+    };
+    let rollout = RolloutOptions {
+        robot: args.robot.clone(),
+        room: args.room.clone(),
+        esdf,
+        workers: args.workers,
+        pin: !args.no_pin,
+        binary_dir: args.node_dir.clone(),
+        controller_idle: args.controller_idle.clone(),
+        ..RolloutOptions::default()
+    };
+    Ok(Setup {
+        robot,
+        movements,
+        rollout,
+    })
+}
+
+/// Arguments of `tuner evaluate`.
+#[derive(Debug, Args)]
+pub struct EvaluateArgs {
+    /// ξ as `Np,Nc,Qx,Qy,Qtheta,c1,c2`; default: the paper's baseline.
+    /// Single components can be overridden with the named options.
+    #[arg(long, value_name = "LIST", allow_hyphen_values = true)]
+    pub params: Option<String>,
+    /// Named components, e.g. `--set Np=21 --set c1=7.3` (names: Np, Nc,
+    /// Qx, Qy, Qtheta, c1, c2).
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    pub set: Vec<String>,
+    /// N_p.
+    #[arg(long)]
+    pub np: Option<f64>,
+    /// N_c.
+    #[arg(long)]
+    pub nc: Option<f64>,
+    /// Q_x.
+    #[arg(long)]
+    pub qx: Option<f64>,
+    /// Q_y.
+    #[arg(long)]
+    pub qy: Option<f64>,
+    /// Q_θ.
+    #[arg(long)]
+    pub qtheta: Option<f64>,
+    /// c_1.
+    #[arg(long)]
+    pub c1: Option<f64>,
+    /// c_2.
+    #[arg(long)]
+    pub c2: Option<f64>,
+    /// Normalize J with these scales (a `result.json` of `tuner tune`);
+    /// default: scales from this ξ's own rollout, so J ≈ 1.
+    #[arg(long, value_name = "FILE")]
+    pub scales_from: Option<PathBuf>,
+    /// Write each movement's log as CSV into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub logs: Option<PathBuf>,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Fixtures, movements and nodes.
+    #[command(flatten)]
+    pub setup: SetupArgs,
+}
+
+/// Parses ξ from the list and the named overrides.
+pub fn parse_xi(args: &EvaluateArgs) -> Result<[f64; 7], TuneError> {
+    let mut xi = xi_from_config(&shm_bridge::ControllerConfig::baseline());
+    let number = |name: &str, text: &str| -> Result<f64, TuneError> {
+        text.trim()
+            .parse::<f64>()
+            .map_err(|_| TuneError::InvalidXi(format!("{name} = {text:?} is not a number")))
+    };
+    if let Some(list) = &args.params {
+        let parts: Vec<&str> = list.split(',').collect();
+        if parts.len() != 7 {
+            return Err(TuneError::InvalidXi(format!(
+                "--params needs 7 comma-separated values ({}), got {}",
+                PARAM_NAMES.join(","),
+                parts.len()
+            )));
+        }
+        for (i, part) in parts.iter().enumerate() {
+            xi[i] = number(PARAM_NAMES[i], part)?;
+        }
+    }
+    for assignment in &args.set {
+        let (name, value) = assignment.split_once('=').ok_or_else(|| {
+            TuneError::InvalidXi(format!("--set {assignment:?}: expected NAME=VALUE"))
+        })?;
+        let i = param_index(name.trim())?;
+        xi[i] = number(PARAM_NAMES[i], value)?;
+    }
+    let named = [
+        args.np,
+        args.nc,
+        args.qx,
+        args.qy,
+        args.qtheta,
+        args.c1,
+        args.c2,
+    ];
+    for (i, v) in named.iter().enumerate() {
+        if let Some(v) = v {
+            xi[i] = *v;
+        }
+    }
+    Ok(xi)
+}
+
+/// The report of `tuner evaluate`.
+#[derive(Debug, Serialize)]
+pub struct EvaluateReport {
+    /// ξ.
+    pub xi: [f64; 7],
+    /// Parameter names.
+    pub parameter_names: [&'static str; 7],
+    /// J, constraints, mean metrics.
+    pub assessment: Assessment,
+    /// Whether the scales came from this ξ's rollout.
+    pub self_scaled: bool,
+    /// The scales.
+    pub scales: Scales,
+    /// Per movement.
+    pub movements: Vec<MovementSummary>,
+    /// Wall time of the rollout (s).
+    pub rollout_s: f64,
+}
+
+fn scales_from(path: &Path) -> Result<Scales, TuneError> {
+    let text = std::fs::read_to_string(path).map_err(|e| TuneError::File {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    })?;
+    let result: tuner::tuning::TuneResult =
+        serde_json::from_str(&text).map_err(|e| TuneError::File {
+            path: path.to_path_buf(),
+            detail: format!("not a tuner result.json: {e}"),
+        })?;
+    Ok(result.scales)
+}
+
+/// Runs `tuner evaluate`.
+pub fn run(args: EvaluateArgs, out: &mut dyn Write) -> Result<(), TuneError> {
+    let xi = parse_xi(&args)?;
+    let config = validate_xi(&xi)?;
+    let scales = args.scales_from.as_deref().map(scales_from).transpose()?;
+    let esdf_dir = std::env::temp_dir().join(format!("tuner-evaluate-{}", std::process::id()));
+    let setup = load_setup(&args.setup, &esdf_dir)?;
+    let movements = Arc::new(setup.movements);
+    let started = std::time::Instant::now();
+    let mut rollout = Rollout::spawn(&setup.rollout)?;
+    let (logs, summaries, scales_used, assessment) =
+        evaluate_config(&mut rollout, &config, &movements, &setup.robot, scales)?;
+    let rollout_s = started.elapsed().as_secs_f64();
+    drop(rollout);
+    let _ = std::fs::remove_dir_all(&esdf_dir);
+    if let Some(dir) = &args.logs {
+        write_logs(dir, &logs)?;
+    }
+    let report = EvaluateReport {
+        xi,
+        parameter_names: PARAM_NAMES,
+        assessment,
+        self_scaled: scales.is_none(),
+        scales: scales_used,
+        movements: summaries,
+        rollout_s,
+    };
+    let io = |e: std::io::Error| TuneError::File {
+        path: PathBuf::from("<stdout>"),
+        detail: e.to_string(),
+    };
+    if args.json {
+        let text = serde_json::to_string_pretty(&report).map_err(|e| TuneError::File {
+            path: PathBuf::from("<stdout>"),
+            detail: e.to_string(),
+        })?;
+        writeln!(out, "{text}").map_err(io)?;
+    } else {
+        write_table(out, &report).map_err(io)?;
+    }
+    Ok(())
+}
+
+/// Prints the metrics, costs and constraints of one assessment.
+pub fn write_table(out: &mut dyn Write, report: &EvaluateReport) -> std::io::Result<()> {
+    let xi: Vec<String> = PARAM_NAMES
+        .iter()
+        .zip(report.xi)
+        .map(|(n, v)| format!("{n}={v}"))
+        .collect();
+    writeln!(out, "xi: {}", xi.join(" "))?;
+    let a = &report.assessment;
+    writeln!(
+        out,
+        "movements: {} played, {} succeeded, rollout {:.1} s",
+        a.movements, a.succeeded, report.rollout_s
+    )?;
+    if let Some(m) = &a.mean_metrics {
+        let values = metric_row(m);
+        writeln!(
+            out,
+            "{:<6} {:>12} {:>12} {:>10}",
+            "metric", "mean", "scale", "w*cost"
+        )?;
+        for h in 0..6 {
+            let cost = a
+                .weighted_costs
+                .map_or("-".to_owned(), |c| format!("{:.4}", c[h]));
+            writeln!(
+                out,
+                "{:<6} {:>12.5e} {:>12.5e} {:>10}",
+                METRIC_NAMES[h], values[h], report.scales.values[h], cost
+            )?;
+        }
+    }
+    match a.objective {
+        Some(j) => writeln!(
+            out,
+            "J = {j:.5}{}",
+            if report.self_scaled {
+                " (scales from this ξ)"
+            } else {
+                ""
+            }
+        )?,
+        None => writeln!(out, "J = none (a movement has no metrics)")?,
+    }
+    for (name, value) in CONSTRAINT_NAMES.iter().zip(a.constraints) {
+        writeln!(
+            out,
+            "constraint {name} = {value:.5} ({})",
+            if value <= 0.0 { "ok" } else { "violated" }
+        )?;
+    }
+    writeln!(out, "feasible: {}", a.is_feasible())
+}
+
+fn metric_row(m: &Metrics) -> [f64; 6] {
+    tuner::objective::metric_values(m)
+}

@@ -1,0 +1,262 @@
+//! `tuner tune`: the tuning run of the paper's Algorithm 1 (see
+//! [`tuner::tuning`]), with a progress bar.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use clap::Args;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use tuner::bo::Settings;
+use tuner::tuning::{
+    DEFAULT_SEED, EvaluationLine, PARAM_NAMES, Progress, SearchBounds, TuneConfig, TuneError,
+    TuneResult, history_path, xi_from_config,
+};
+
+use super::evaluate::{SetupArgs, load_setup};
+
+/// Arguments of `tuner tune`.
+#[derive(Debug, Args)]
+pub struct TuneArgs {
+    /// BO iterations after the baseline (default 50; on --resume, the
+    /// run's own unless given).
+    #[arg(long, value_name = "N")]
+    pub budget: Option<usize>,
+    /// Seed of the optimizer.
+    #[arg(long, default_value_t = DEFAULT_SEED)]
+    pub seed: u64,
+    /// Output folder (default: results/tune-<UTC timestamp>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Continue the run in --out (default: the newest results/tune-*),
+    /// without repeating or losing an evaluation.
+    #[arg(long)]
+    pub resume: bool,
+    /// Search bound of one parameter, `NAME=LOWER:UPPER` (repeatable);
+    /// defaults Np=5:40 Nc=1:40 (and Nc ≤ Np) Qx,Qy,Qtheta=0.1:10 c1=1:20
+    /// c2=5:50.
+    #[arg(long = "bound", value_name = "NAME=LO:HI")]
+    pub bounds: Vec<String>,
+    /// Initial ξ `Np,Nc,Qx,Qy,Qtheta,c1,c2` (default: the paper's
+    /// baseline 25,13,1,1,1,5,20); it sets the objective's scales.
+    #[arg(long, value_name = "LIST")]
+    pub initial: Option<String>,
+    /// Size of the optimizer's initial space-filling design (default 2d+1 = 15).
+    #[arg(long, value_name = "N")]
+    pub initial_points: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Fixtures, movements and nodes.
+    #[command(flatten)]
+    pub setup: SetupArgs,
+}
+
+/// `results/tune-YYYYmmddTHHMMSSZ` (UTC, from the system clock).
+fn default_out() -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    PathBuf::from(format!(
+        "results/tune-{year:04}{month:02}{day:02}T{:02}{:02}{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    ))
+}
+
+fn newest_run() -> Result<PathBuf, TuneError> {
+    let dir = PathBuf::from("results");
+    let mut runs: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map_err(|e| TuneError::File {
+            path: dir.clone(),
+            detail: format!("{e} (no run to resume; pass --out)"),
+        })?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("tune-"))
+                && history_path(p).is_file()
+        })
+        .collect();
+    runs.sort();
+    runs.pop().ok_or(TuneError::File {
+        path: dir,
+        detail: "no results/tune-* folder with a history.jsonl to resume; pass --out".into(),
+    })
+}
+
+fn parse_bound(text: &str, bounds: &mut SearchBounds) -> Result<(), TuneError> {
+    let bad = || TuneError::Bounds(format!("--bound {text:?}: expected NAME=LOWER:UPPER"));
+    let (name, range) = text.split_once('=').ok_or_else(bad)?;
+    let (lo, hi) = range.split_once(':').ok_or_else(bad)?;
+    let lo: f64 = lo.trim().parse().map_err(|_| bad())?;
+    let hi: f64 = hi.trim().parse().map_err(|_| bad())?;
+    bounds.set(name.trim(), lo, hi)
+}
+
+fn parse_list(text: &str) -> Result<[f64; 7], TuneError> {
+    let parts: Vec<&str> = text.split(',').collect();
+    if parts.len() != 7 {
+        return Err(TuneError::InvalidXi(format!(
+            "--initial needs 7 comma-separated values ({}), got {}",
+            PARAM_NAMES.join(","),
+            parts.len()
+        )));
+    }
+    let mut xi = [0.0; 7];
+    for (i, p) in parts.iter().enumerate() {
+        xi[i] = p.trim().parse().map_err(|_| {
+            TuneError::InvalidXi(format!("{} = {p:?} is not a number", PARAM_NAMES[i]))
+        })?;
+    }
+    Ok(xi)
+}
+
+/// Progress bar on stderr: iteration, best J, ETA.
+struct Bar {
+    bar: Option<ProgressBar>,
+}
+
+impl Progress for Bar {
+    fn start(&mut self, done: usize, total: usize, note: Option<&str>) {
+        if let Some(note) = note {
+            eprintln!("resume: {note}");
+        }
+        if done > 0 {
+            eprintln!(
+                "resume: {done} evaluations recovered, {} to go",
+                total - done
+            );
+        }
+        if let Some(bar) = &self.bar {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+            bar.reset_eta();
+            bar.set_message("best J: -");
+        }
+    }
+
+    fn evaluated(&mut self, done: usize, line: &EvaluationLine, best: Option<f64>) {
+        if let Some(bar) = &self.bar {
+            bar.set_position(done as u64);
+            let last = line
+                .assessment
+                .objective
+                .map_or("-".to_owned(), |j| format!("{j:.4}"));
+            let best = best.map_or("-".to_owned(), |j| format!("{j:.4}"));
+            bar.set_message(format!("best J: {best} (last {last})"));
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some(bar) = &self.bar {
+            bar.finish();
+        }
+    }
+}
+
+/// Runs `tuner tune`.
+pub fn run(args: TuneArgs, out: &mut dyn Write) -> Result<(), TuneError> {
+    if args.budget == Some(0) {
+        return Err(TuneError::Setting {
+            name: "--budget",
+            reason: "must be at least 1 iteration".into(),
+        });
+    }
+    let out_dir = match (&args.out, args.resume) {
+        (Some(dir), _) => dir.clone(),
+        (None, true) => newest_run()?,
+        (None, false) => default_out(),
+    };
+    let mut bounds = SearchBounds::default();
+    for b in &args.bounds {
+        parse_bound(b, &mut bounds)?;
+    }
+    bounds.space()?;
+    let initial_xi = match &args.initial {
+        Some(list) => parse_list(list)?,
+        None => xi_from_config(&shm_bridge::ControllerConfig::baseline()),
+    };
+    let mut setup_args = args.setup;
+    if args.resume {
+        // The run's own movements and fixtures.
+        setup_args.movements = Some(out_dir.join("movements.toml"));
+        let header = tuner::tuning::read_history(&history_path(&out_dir))?.header;
+        setup_args.robot = setup_args.robot.or(header.robot);
+        setup_args.room = setup_args.room.or(header.room);
+    }
+    let setup = load_setup(&setup_args, &out_dir)?;
+    let settings = Settings {
+        initial_points: args.initial_points,
+        ..Settings::default()
+    };
+    let config = TuneConfig {
+        out: out_dir.clone(),
+        resume: args.resume,
+        budget: args.budget,
+        seed: args.seed,
+        movements: setup.movements,
+        robot_path: setup_args.robot.clone(),
+        room_path: setup_args.room.clone(),
+        robot: setup.robot,
+        bounds,
+        initial_xi,
+        rollout: setup.rollout,
+        settings,
+    };
+    let bar = (!args.quiet).then(|| {
+        let bar = ProgressBar::with_draw_target(Some(1), ProgressDrawTarget::stderr());
+        if let Ok(style) = ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} evaluations  {msg}  elapsed {elapsed}  ETA {eta}",
+        ) {
+            bar.set_style(style);
+        }
+        bar
+    });
+    let result = tuner::tuning::run(&config, &mut Bar { bar })?;
+    report(out, &out_dir, &result).map_err(|e| TuneError::File {
+        path: PathBuf::from("<stdout>"),
+        detail: e.to_string(),
+    })
+}
+
+fn report(out: &mut dyn Write, dir: &std::path::Path, r: &TuneResult) -> std::io::Result<()> {
+    writeln!(out, "run folder: {}", dir.display())?;
+    writeln!(
+        out,
+        "evaluations: {} ({} feasible); wall {:.1} s (rollouts {:.1} s, proposals {:.1} s)",
+        r.evaluations, r.feasible_evaluations, r.wall_s, r.rollout_s, r.proposal_s
+    )?;
+    let fmt = |xi: &[f64; 7]| {
+        PARAM_NAMES
+            .iter()
+            .zip(xi)
+            .map(|(n, v)| format!("{n}={v:.4}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    writeln!(
+        out,
+        "initial: {}  J = {}",
+        fmt(&r.initial_xi),
+        r.initial_objective
+            .map_or("-".into(), |j| format!("{j:.4}"))
+    )?;
+    match (&r.best_xi, r.best_objective) {
+        (Some(xi), Some(j)) => writeln!(out, "best:    {}  J = {j:.4}", fmt(xi))?,
+        _ => writeln!(out, "no feasible ξ was found")?,
+    }
+    writeln!(out, "result: {}", dir.join("result.json").display())
+}

@@ -1,0 +1,452 @@
+//! Rollouts: playing a movement set with one controller configuration over
+//! shared memory, through the shm-bridge [`Driver`], and saving the logs.
+//!
+//! # Workers and timing
+//! The default is one worker: one `plant-node` and one `controller-node`,
+//! movements played one after the other. On a 2-core machine the controller
+//! then has a core to itself (it is pinned to CPU 0 and the plant to CPU 1
+//! when [`RolloutOptions::pin`] is on and two CPUs exist), so the measured
+//! solve times — the `t_C` metric — are those of an unloaded controller.
+//! With `workers > 1` each worker has its own node pair under its own
+//! service prefix and the movements are shared between them; the run is
+//! faster where cores are free, but the controllers then compete for cores
+//! and `t_C` reads high. Use it for exploration, not for a final figure.
+//!
+//! # Log files ([`write_log_csv`])
+//! One CSV per movement; the columns are listed in `docs/ROLLOUTS.md`.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+
+use shm_bridge::driver::{Driver, DriverError, DriverOptions, find_binary};
+use shm_bridge::{ControllerConfig, MovementLog, MovementOutcome, MovementSpec};
+
+/// The node programs a rollout starts.
+pub const NODE_PROGRAMS: [&str; 2] = ["plant-node", "controller-node"];
+
+/// How rollouts are run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RolloutOptions {
+    /// Robot fixture passed to both nodes (`None`: the embedded default).
+    pub robot: Option<PathBuf>,
+    /// Room fixture passed to the plant (`None`: the embedded default).
+    pub room: Option<PathBuf>,
+    /// ESDF table passed to the controller (`None`: the embedded default).
+    /// Must describe the same room as [`RolloutOptions::room`].
+    pub esdf: Option<PathBuf>,
+    /// Parallel node pairs, at least 1.
+    pub workers: usize,
+    /// Pin a single worker's controller to CPU 0 and plant to CPU 1 (only
+    /// when the machine has at least two CPUs and `workers == 1`).
+    pub pin: bool,
+    /// Directory of the nodes' stderr logs (`None`: inherited).
+    pub node_log_dir: Option<PathBuf>,
+    /// Directory of the node programs (`None`: [`find_binary`]'s search).
+    pub binary_dir: Option<PathBuf>,
+    /// Extra `controller-node` arguments (tests use them for fault injection).
+    pub extra_controller_args: Vec<String>,
+    /// How the controller waits for the next state: `spin-sleep` (spins
+    /// briefly after each message, then sleeps) or `busy` (keeps a core).
+    pub controller_idle: String,
+}
+
+impl Default for RolloutOptions {
+    fn default() -> Self {
+        RolloutOptions {
+            robot: None,
+            room: None,
+            esdf: None,
+            workers: 1,
+            pin: true,
+            node_log_dir: None,
+            binary_dir: None,
+            extra_controller_args: Vec::new(),
+            controller_idle: "spin-sleep".to_owned(),
+        }
+    }
+}
+
+/// Why a rollout could not be run. Every message names the node or file.
+#[derive(Debug, thiserror::Error)]
+pub enum RolloutError {
+    /// A setting is out of range.
+    #[error("rollout option {name}: {reason}")]
+    InvalidOption {
+        /// The option.
+        name: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Starting or talking to a node failed.
+    #[error("worker {worker}: {source}")]
+    Driver {
+        /// Which worker (node pair).
+        worker: usize,
+        /// The driver's error, which names the node.
+        #[source]
+        source: DriverError,
+    },
+    /// The controller node died and could not be restarted.
+    #[error(
+        "worker {worker}: controller-node died during movement {movement} and could not be restarted: {source}"
+    )]
+    Restart {
+        /// Which worker.
+        worker: usize,
+        /// The movement it died in.
+        movement: u32,
+        /// Why the restart failed.
+        #[source]
+        source: DriverError,
+    },
+    /// A worker thread stopped without an answer.
+    #[error("worker {0} stopped unexpectedly")]
+    WorkerLost(usize),
+    /// Writing a log file failed.
+    #[error("{path}: {detail}")]
+    Log {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        detail: String,
+    },
+}
+
+/// Resolves a node program, in `dir` if given.
+pub fn node_binary(name: &str, dir: Option<&Path>) -> Result<PathBuf, DriverError> {
+    match dir {
+        Some(dir) => {
+            let path = dir.join(name);
+            if path.is_file() {
+                Ok(path)
+            } else {
+                Err(DriverError::BinaryNotFound {
+                    name: name.to_owned(),
+                    looked_in: dir.display().to_string(),
+                })
+            }
+        }
+        None => find_binary(name),
+    }
+}
+
+fn driver_options(options: &RolloutOptions, worker: usize) -> Result<DriverOptions, DriverError> {
+    let dir = options.binary_dir.as_deref();
+    let mut driver = DriverOptions::new(
+        node_binary("plant-node", dir)?,
+        node_binary("controller-node", dir)?,
+    );
+    let path_arg = |flag: &str, path: &Option<PathBuf>| -> Vec<String> {
+        path.iter()
+            .flat_map(|p| [flag.to_owned(), p.display().to_string()])
+            .collect()
+    };
+    driver
+        .plant_args
+        .extend(path_arg("--robot", &options.robot));
+    driver.plant_args.extend(path_arg("--room", &options.room));
+    driver
+        .controller_args
+        .extend(path_arg("--robot", &options.robot));
+    driver
+        .controller_args
+        .extend(path_arg("--esdf", &options.esdf));
+    // Spins right after each state, so lockstep samples are served at once,
+    // but sleeps between movements and evaluations while the BO computes.
+    driver
+        .controller_args
+        .extend(["--idle".to_owned(), options.controller_idle.clone()]);
+    let cpus = std::thread::available_parallelism().map_or(1, usize::from);
+    if options.pin && options.workers == 1 && cpus >= 2 {
+        driver.controller_args.extend(["--cpu".into(), "0".into()]);
+        driver.plant_args.extend(["--cpu".into(), "1".into()]);
+    }
+    driver
+        .controller_args
+        .extend(options.extra_controller_args.iter().cloned());
+    if let Some(dir) = &options.node_log_dir {
+        let dir = dir.join(format!("worker-{worker}"));
+        if std::fs::create_dir_all(&dir).is_ok() {
+            driver.log_dir = Some(dir);
+        }
+    }
+    Ok(driver)
+}
+
+/// One node pair and its driver.
+struct Worker {
+    index: usize,
+    driver: Driver,
+}
+
+impl Worker {
+    fn spawn(options: &RolloutOptions, index: usize) -> Result<Worker, RolloutError> {
+        let wrap = |source| RolloutError::Driver {
+            worker: index,
+            source,
+        };
+        let driver = Driver::spawn(driver_options(options, index).map_err(wrap)?).map_err(wrap)?;
+        Ok(Worker { index, driver })
+    }
+
+    fn configure(&mut self, config: &ControllerConfig) -> Result<(), RolloutError> {
+        self.driver
+            .configure(config)
+            .map_err(|source| RolloutError::Driver {
+                worker: self.index,
+                source,
+            })
+    }
+
+    /// Plays one movement; a controller that died is restarted (with the
+    /// configuration re-sent) so the next movement can run.
+    fn play(&mut self, movement: &MovementSpec) -> Result<MovementLog, RolloutError> {
+        let log = self
+            .driver
+            .run_movement(movement)
+            .map_err(|source| RolloutError::Driver {
+                worker: self.index,
+                source,
+            })?;
+        let died = matches!(
+            log.outcome,
+            MovementOutcome::ControllerDied { .. } | MovementOutcome::ControllerUnresponsive { .. }
+        );
+        if died || !self.driver.controller_alive() {
+            self.driver
+                .restart_controller(None)
+                .map_err(|source| RolloutError::Restart {
+                    worker: self.index,
+                    movement: movement.id,
+                    source,
+                })?;
+        }
+        Ok(log)
+    }
+}
+
+type Job = (ControllerConfig, Arc<Vec<MovementSpec>>, Vec<usize>);
+type JobResult = Result<Vec<(usize, MovementLog)>, RolloutError>;
+
+/// A worker on its own thread (a driver's shared-memory ports stay on the
+/// thread that created them).
+struct WorkerThread {
+    jobs: mpsc::Sender<Job>,
+    results: mpsc::Receiver<JobResult>,
+    handle: Option<JoinHandle<()>>,
+}
+
+/// A pool of node pairs that plays movement sets.
+pub struct Rollout {
+    local: Option<Worker>,
+    threads: Vec<WorkerThread>,
+}
+
+impl Rollout {
+    /// Starts the node pairs. Fails naming the node that is missing or did
+    /// not come up.
+    pub fn spawn(options: &RolloutOptions) -> Result<Rollout, RolloutError> {
+        if options.workers == 0 || options.workers > 64 {
+            return Err(RolloutError::InvalidOption {
+                name: "workers",
+                reason: format!("{} is outside 1..=64", options.workers),
+            });
+        }
+        if options.workers == 1 {
+            return Ok(Rollout {
+                local: Some(Worker::spawn(options, 0)?),
+                threads: Vec::new(),
+            });
+        }
+        let mut threads = Vec::new();
+        for index in 0..options.workers {
+            let (job_tx, job_rx) = mpsc::channel::<Job>();
+            let (result_tx, result_rx) = mpsc::channel::<JobResult>();
+            let (ready_tx, ready_rx) = mpsc::channel::<Result<(), RolloutError>>();
+            let options = options.clone();
+            let handle = std::thread::spawn(move || {
+                let mut worker = match Worker::spawn(&options, index) {
+                    Ok(worker) => {
+                        let _ = ready_tx.send(Ok(()));
+                        worker
+                    }
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e));
+                        return;
+                    }
+                };
+                while let Ok((config, movements, indices)) = job_rx.recv() {
+                    let result = worker.configure(&config).and_then(|()| {
+                        indices
+                            .iter()
+                            .map(|&i| Ok((i, worker.play(&movements[i])?)))
+                            .collect()
+                    });
+                    if result_tx.send(result).is_err() {
+                        return;
+                    }
+                }
+            });
+            let ready = ready_rx
+                .recv()
+                .unwrap_or(Err(RolloutError::WorkerLost(index)));
+            threads.push(WorkerThread {
+                jobs: job_tx,
+                results: result_rx,
+                handle: Some(handle),
+            });
+            // Dropping `threads` stops the workers already started.
+            ready?;
+        }
+        Ok(Rollout {
+            local: None,
+            threads,
+        })
+    }
+
+    /// Number of node pairs.
+    pub fn workers(&self) -> usize {
+        if self.local.is_some() {
+            1
+        } else {
+            self.threads.len()
+        }
+    }
+
+    /// Configures the controllers with `config` and plays every movement,
+    /// returning the logs in the order of `movements`.
+    pub fn run(
+        &mut self,
+        config: &ControllerConfig,
+        movements: &Arc<Vec<MovementSpec>>,
+    ) -> Result<Vec<MovementLog>, RolloutError> {
+        if let Some(worker) = self.local.as_mut() {
+            worker.configure(config)?;
+            return movements.iter().map(|m| worker.play(m)).collect();
+        }
+        let n = self.threads.len();
+        for (w, thread) in self.threads.iter().enumerate() {
+            // Round robin: neighbouring movements (often of similar length)
+            // go to different workers.
+            let indices: Vec<usize> = (w..movements.len()).step_by(n).collect();
+            thread
+                .jobs
+                .send((*config, Arc::clone(movements), indices))
+                .map_err(|_| RolloutError::WorkerLost(w))?;
+        }
+        let mut logs: Vec<Option<MovementLog>> = vec![None; movements.len()];
+        let mut first_error = None;
+        for (w, thread) in self.threads.iter().enumerate() {
+            match thread.results.recv() {
+                Ok(Ok(done)) => {
+                    for (i, log) in done {
+                        logs[i] = Some(log);
+                    }
+                }
+                Ok(Err(e)) => {
+                    first_error.get_or_insert(e);
+                }
+                Err(_) => {
+                    first_error.get_or_insert(RolloutError::WorkerLost(w));
+                }
+            }
+        }
+        if let Some(e) = first_error {
+            return Err(e);
+        }
+        logs.into_iter()
+            .enumerate()
+            .map(|(i, log)| log.ok_or(RolloutError::WorkerLost(i % n)))
+            .collect()
+    }
+}
+
+impl Drop for Rollout {
+    fn drop(&mut self) {
+        for thread in &mut self.threads {
+            // Closing the job channel ends the thread, whose driver then
+            // stops its nodes.
+            let (closed, _) = mpsc::channel();
+            thread.jobs = closed;
+            if let Some(handle) = thread.handle.take() {
+                let _ = handle.join();
+            }
+        }
+    }
+}
+
+/// The header of a rollout CSV, in column order (see `docs/ROLLOUTS.md`).
+pub const CSV_COLUMNS: [&str; 24] = [
+    "t",
+    "q1",
+    "q2",
+    "q3",
+    "u1",
+    "u2",
+    "u3",
+    "applied1",
+    "applied2",
+    "applied3",
+    "ref_vx",
+    "ref_vy",
+    "ref_omega",
+    "ee_x",
+    "ee_y",
+    "ee_theta",
+    "min_clearance",
+    "min_centre_distance",
+    "closest_sphere",
+    "solve_time_ns",
+    "status",
+    "sqp_iterations",
+    "qp_iterations",
+    "round_trip_ns",
+];
+
+/// Writes one movement's log as CSV, one row per sample.
+pub fn write_log_csv(path: &Path, log: &MovementLog) -> Result<(), RolloutError> {
+    let fail = |detail: String| RolloutError::Log {
+        path: path.to_path_buf(),
+        detail,
+    };
+    let mut writer = csv::Writer::from_path(path).map_err(|e| fail(e.to_string()))?;
+    writer
+        .write_record(CSV_COLUMNS)
+        .map_err(|e| fail(e.to_string()))?;
+    for s in &log.samples {
+        let mut row: Vec<String> = Vec::with_capacity(CSV_COLUMNS.len());
+        row.push(s.time_s.to_string());
+        row.extend(s.q.iter().map(f64::to_string));
+        row.extend(s.command.iter().map(f64::to_string));
+        row.extend(s.applied_velocity.iter().map(f64::to_string));
+        row.extend(s.reference_velocity.iter().map(f64::to_string));
+        row.extend(s.ee_pose.iter().map(f64::to_string));
+        row.push(s.min_clearance.to_string());
+        row.push(s.min_centre_distance.to_string());
+        row.push(s.closest_sphere.to_string());
+        row.push(s.solve_time_ns.to_string());
+        row.push(s.status.to_string());
+        row.push(s.sqp_iterations.to_string());
+        row.push(s.qp_iterations.to_string());
+        row.push(s.round_trip_ns.to_string());
+        writer.write_record(&row).map_err(|e| fail(e.to_string()))?;
+    }
+    writer.flush().map_err(|e| fail(e.to_string()))
+}
+
+/// Writes every log of a rollout into `dir` as `movement-<id>.csv`.
+pub fn write_logs(dir: &Path, logs: &[MovementLog]) -> Result<(), RolloutError> {
+    std::fs::create_dir_all(dir).map_err(|e| RolloutError::Log {
+        path: dir.to_path_buf(),
+        detail: e.to_string(),
+    })?;
+    for log in logs {
+        write_log_csv(
+            &dir.join(format!("movement-{:03}.csv", log.movement_id)),
+            log,
+        )?;
+    }
+    Ok(())
+}
