@@ -7,6 +7,10 @@
 //! movement and returns its log. When the controller dies mid-movement the
 //! plant notices (deadline plus dead-node detection) and the log says so;
 //! [`Driver::restart_controller`] then starts a new one and the run goes on.
+//!
+//! Spawned nodes exit when the thread that spawned them exits (Linux
+//! `PR_SET_PDEATHSIG`), so a crashed driver leaves no process behind; keep a
+//! `Driver` on the thread that created it.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};

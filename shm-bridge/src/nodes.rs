@@ -60,6 +60,9 @@ pub enum Fault {
     StallAfter(u64),
     /// Replace every command by NaN and ±1e9 values.
     HostileCommands,
+    /// Sleep 60 ms before sending every n-th command (counting from 1): longer
+    /// than any real-time deadline at Ts = 50 ms.
+    LateEvery(u64),
 }
 
 /// Counts heap allocations when installed as the global allocator of a node
@@ -180,7 +183,10 @@ pub fn run_controller_node<C: SampleController>(
                     let hostile = [[f64::NAN, 1e9, -1e9], [1e9, f64::INFINITY, 0.0]];
                     command.u = hostile[(sent % 2) as usize];
                 }
-                Fault::AbortAfter(_) | Fault::StallAfter(_) => {}
+                Fault::LateEvery(n) if n > 0 && (sent + 1) % n == 0 => {
+                    std::thread::sleep(Duration::from_millis(60));
+                }
+                Fault::AbortAfter(_) | Fault::StallAfter(_) | Fault::LateEvery(_) => {}
             }
             command_entry.update_with_copy(command);
             sent += 1;

@@ -366,3 +366,32 @@ fn a_misconfigured_node_is_reported_by_name() {
     let log = std::fs::read_to_string(dir.path().join("controller-node.log")).unwrap();
     assert!(log.contains("/nonexistent/room.esdf"), "{log}");
 }
+
+#[test]
+fn real_time_deadline_miss_holds_the_last_command_and_is_counted() {
+    let mut driver = Driver::spawn(options(
+        &["--fault-late-every", "5"],
+        &["--mode", "real-time"],
+    ))
+    .unwrap();
+    let short = MovementSpec {
+        segments: vec![Segment {
+            duration_s: 1.0,
+            velocity: [0.05, 0.03, 0.1],
+        }],
+        ..movement(13)
+    };
+    let log = driver.run_movement(&short).unwrap();
+    assert_eq!(log.samples.len(), 20);
+    // Commands 5, 10, 15, 20 come 60 ms late, after the 40 ms deadline.
+    for k in [4usize, 9, 14, 19] {
+        let s = &log.samples[k];
+        assert!(s.deadline_missed, "sample {k}");
+        assert!(s.command[0].is_nan());
+        assert_eq!(s.applied_velocity, log.samples[k - 1].applied_velocity);
+    }
+    assert!(log.deadline_misses >= 4);
+    let flagged = log.samples.iter().filter(|s| s.deadline_missed).count();
+    assert_eq!(flagged as u32, log.deadline_misses);
+    assert!(log.outcome.is_success() || matches!(log.outcome, MovementOutcome::Collision { .. }));
+}

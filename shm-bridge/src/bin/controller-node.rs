@@ -74,6 +74,9 @@ struct Args {
     /// Fault injection for tests: send NaN and huge velocities.
     #[arg(long)]
     fault_hostile_commands: bool,
+    /// Fault injection for tests: send every n-th command 60 ms late.
+    #[arg(long)]
+    fault_late_every: Option<u64>,
 }
 
 fn run(args: Args) -> Result<(), String> {
@@ -92,17 +95,18 @@ fn run(args: Args) -> Result<(), String> {
         Idle::Busy => IdleStrategy::BusyPoll,
         Idle::SpinSleep => IdleStrategy::SpinThenSleep,
     };
-    let fault = match (
-        args.fault_abort_after,
-        args.fault_stall_after,
-        args.fault_hostile_commands,
-    ) {
-        (Some(n), None, false) => Fault::AbortAfter(n),
-        (None, Some(n), false) => Fault::StallAfter(n),
-        (None, None, true) => Fault::HostileCommands,
-        (None, None, false) => Fault::None,
-        _ => return Err("at most one --fault-* option may be given".to_owned()),
-    };
+    let faults = [
+        args.fault_abort_after.map(Fault::AbortAfter),
+        args.fault_stall_after.map(Fault::StallAfter),
+        args.fault_hostile_commands
+            .then_some(Fault::HostileCommands),
+        args.fault_late_every.map(Fault::LateEvery),
+    ];
+    let mut given = faults.into_iter().flatten();
+    let fault = given.next().unwrap_or(Fault::None);
+    if given.next().is_some() {
+        return Err("at most one --fault-* option may be given".to_owned());
+    }
     match args.controller {
         Kind::Mpc => {
             let table: &'static [u8] = match &args.esdf {
