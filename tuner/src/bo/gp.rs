@@ -324,26 +324,49 @@ pub fn log_marginal_likelihood_and_gradient(
     let d = hyper.log_lengthscales.len();
     let kernel = hyper.kernel();
     let noise_variance = hyper.noise_variance();
-    let (chol, _) = cholesky_with_jitter(&covariance(inputs, &kernel, noise_variance))?;
+    // One kernel pass fills K and keeps each pair's derivatives with
+    // respect to the log lengthscales (lower triangle, row by row), so the
+    // exponentials are computed once per pair and evaluation.
+    let mut k = DMatrix::zeros(n, n);
+    let mut pair_gradients = vec![0.0; n * (n + 1) / 2 * d];
+    let mut offset = 0;
+    for i in 0..n {
+        for j in 0..=i {
+            let dk = &mut pair_gradients[offset..offset + d];
+            let v = kernel.value_and_gradient(&inputs[i], &inputs[j], dk);
+            k[(i, j)] = v;
+            k[(j, i)] = v;
+            offset += d;
+        }
+        k[(i, i)] += noise_variance;
+    }
+    let (chol, _) = cholesky_with_jitter(&k)?;
     let y = DVector::from_column_slice(targets);
     let alpha = chol.solve(&y);
     let value = log_likelihood(&chol, &y, &alpha);
     let k_inverse = chol.inverse();
     let mut gradient = vec![0.0; d + 2];
-    let mut dk = vec![0.0; d];
+    let mut offset = 0;
     for i in 0..n {
         for j in 0..=i {
             let w = alpha[i] * alpha[j] - k_inverse[(i, j)];
             // Off-diagonal pairs appear twice in the trace.
             let w = if i == j { 0.5 * w } else { w };
-            let k = kernel.value_and_gradient(&inputs[i], &inputs[j], &mut dk);
-            for (g, dkj) in gradient.iter_mut().zip(&dk) {
+            let dk = &pair_gradients[offset..offset + d];
+            for (g, dkj) in gradient.iter_mut().zip(dk) {
                 *g += w * dkj;
             }
-            gradient[d] += w * k;
+            // The signal part of K is d K / d ln s2.
+            let signal = if i == j {
+                kernel.signal_variance
+            } else {
+                k[(i, j)]
+            };
+            gradient[d] += w * signal;
             if i == j {
                 gradient[d + 1] += w * noise_variance;
             }
+            offset += d;
         }
     }
     Ok((value, gradient))
