@@ -24,7 +24,7 @@ pub const METRIC_NAMES: [&str; 6] = ["d_ob", "t_ob", "f_ps", "f_cc", "f_vs", "t_
 /// Smallest scale of each metric, in its unit (m, %, m, rad/m², 1/sample,
 /// s): a baseline that scores 0 on a metric (no time near obstacles, say)
 /// would otherwise make its cost infinite.
-pub const SCALE_FLOORS: [f64; 6] = [0.05, 1.0, 1e-7, 0.1, 0.01, 1e-5];
+pub const SCALE_FLOORS: [f64; 6] = [0.05, 1.0, 1e-7, 0.1, 0.01, 5e-4];
 
 /// `d_ob` below this (m) counts as this in the clearance cost, so that a
 /// touching or penetrating trajectory has a large but finite cost.
