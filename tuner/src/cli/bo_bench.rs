@@ -136,6 +136,9 @@ pub struct ProblemReport {
     pub random: Quartiles,
     /// Whether the optimizer's median meets the target.
     pub target_met: bool,
+    /// Seeds whose optimizer run met the target, and the same for random
+    /// search.
+    pub seeds_meeting_target: (usize, usize),
     /// Mean proposal time over all runs, milliseconds.
     pub bo_mean_ask_ms: f64,
 }
@@ -172,6 +175,10 @@ fn summarize(
         target,
         target_rule: rule,
         target_met: bo.median <= target,
+        seeds_meeting_target: (
+            seeds.iter().filter(|s| s.bo_best <= target).count(),
+            seeds.iter().filter(|s| s.random_best <= target).count(),
+        ),
         seeds,
         bo,
         random,
@@ -236,10 +243,14 @@ fn write_table(report: &ProblemReport, out: &mut dyn Write) -> std::io::Result<(
     }
     writeln!(
         out,
-        "target {}: bo median {:.6} vs {:.6}; mean proposal time {:.1} ms\n",
+        "target {}: bo median {:.6} vs {:.6}; seeds meeting it: bo {}/{}, random {}/{}; mean proposal time {:.1} ms\n",
         if report.target_met { "MET" } else { "MISSED" },
         report.bo.median,
         report.target,
+        report.seeds_meeting_target.0,
+        report.seeds.len(),
+        report.seeds_meeting_target.1,
+        report.seeds.len(),
         report.bo_mean_ask_ms
     )
 }
