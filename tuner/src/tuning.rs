@@ -219,6 +219,27 @@ pub fn validate_xi(xi: &[f64; 7]) -> Result<ControllerConfig, TuneError> {
             )));
         }
     }
+    let capacity = shm_bridge::config::HORIZON_CAPACITY as f64;
+    if xi[0] > capacity {
+        return Err(TuneError::InvalidXi(format!(
+            "Np = {} is out of range: valid values are 1..={capacity}",
+            xi[0]
+        )));
+    }
+    if xi[1] > xi[0] {
+        return Err(TuneError::InvalidXi(format!(
+            "Nc = {} is out of range: valid values are 1..=Np (Np = {})",
+            xi[1], xi[0]
+        )));
+    }
+    for (h, name) in PARAM_NAMES.iter().enumerate().skip(2) {
+        if xi[h] <= 0.0 {
+            return Err(TuneError::InvalidXi(format!(
+                "{name} = {} is out of range: valid values are positive",
+                xi[h]
+            )));
+        }
+    }
     let config = config_from_xi(xi);
     config.validate().map_err(TuneError::InvalidXi)?;
     Ok(config)
@@ -789,7 +810,7 @@ mod tests {
             validate_xi(&xi)
                 .unwrap_err()
                 .to_string()
-                .contains("control_horizon")
+                .contains("Nc")
         );
         xi[1] = 2.5;
         assert!(validate_xi(&xi).unwrap_err().to_string().contains("Nc"));

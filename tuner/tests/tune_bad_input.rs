@@ -1,0 +1,211 @@
+//! Bad input to `tuner tune` and `tuner evaluate`: each case fails with an
+//! error naming the input, and no completed evaluation is lost.
+
+mod tune_support;
+
+use std::os::unix::fs::PermissionsExt;
+use std::path::Path;
+use std::process::{Command, Output};
+
+use tune_support::{history_lines, node_dir};
+
+fn tuner(cwd: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tuner"))
+        .current_dir(cwd)
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn failure(output: &Output) -> String {
+    assert!(!output.status.success(), "expected a failure");
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+const SMALL: [&str; 5] = [
+    "--movement-count",
+    "1",
+    "--movement-duration",
+    "2",
+    "--no-pin",
+];
+
+#[test]
+fn a_budget_of_zero_is_refused_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let e = failure(&tuner(
+        dir.path(),
+        &["tune", "--budget", "0", "--out", "run"],
+    ));
+    assert!(e.contains("--budget") && e.contains("at least 1"), "{e}");
+    assert!(!dir.path().join("run").exists());
+    assert!(!dir.path().join("results").exists());
+}
+
+#[test]
+fn inverted_or_unknown_bounds_name_the_parameter() {
+    let dir = tempfile::tempdir().unwrap();
+    let e = failure(&tuner(
+        dir.path(),
+        &["tune", "--bound", "c1=20:1", "--out", "run"],
+    ));
+    assert!(
+        e.contains("c1") && e.contains("below the upper bound"),
+        "{e}"
+    );
+    let e = failure(&tuner(
+        dir.path(),
+        &["tune", "--bound", "Qz=1:2", "--out", "run"],
+    ));
+    assert!(e.contains("Qz") && e.contains("Qtheta"), "{e}");
+    let e = failure(&tuner(
+        dir.path(),
+        &["tune", "--bound", "Np=5-40", "--out", "run"],
+    ));
+    assert!(e.contains("NAME=LOWER:UPPER"), "{e}");
+    assert!(!dir.path().join("run").exists());
+}
+
+#[test]
+fn malformed_movement_files_name_the_file_and_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let nan = dir.path().join("nan.toml");
+    std::fs::write(
+        &nan,
+        "version = 1\n[[movement]]\nid = 0\ninitial_q = [2.0, 0.3, -0.4]\n\
+         segments = [{ duration_s = 1.0, velocity = [nan, 0.0, 0.0] }]\n",
+    )
+    .unwrap();
+    let e = failure(&tuner(
+        dir.path(),
+        &["tune", "--movements", "nan.toml", "--out", "run"],
+    ));
+    assert!(e.contains("nan.toml") && e.contains("velocity"), "{e}");
+    let broken = dir.path().join("broken.toml");
+    std::fs::write(&broken, "version = 1\n[[movement]\nid = 0\n").unwrap();
+    let e = failure(&tuner(
+        dir.path(),
+        &["evaluate", "--movements", "broken.toml"],
+    ));
+    assert!(e.contains("broken.toml"), "{e}");
+    let e = failure(&tuner(
+        dir.path(),
+        &["tune", "--movements", "missing.toml", "--out", "run"],
+    ));
+    assert!(e.contains("missing.toml"), "{e}");
+    assert!(!dir.path().join("run").exists());
+}
+
+#[test]
+fn missing_or_failing_nodes_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let mut args = vec!["evaluate", "--node-dir", empty.to_str().unwrap()];
+    args.extend(SMALL);
+    let e = failure(&tuner(dir.path(), &args));
+    assert!(e.contains("plant-node") && e.contains("not found"), "{e}");
+
+    // A plant program that exits at once, next to the real controller.
+    let failing = dir.path().join("failing");
+    std::fs::create_dir(&failing).unwrap();
+    let plant = failing.join("plant-node");
+    std::fs::write(
+        &plant,
+        "#!/bin/sh\necho 'plant-node: broken on purpose' >&2\nexit 3\n",
+    )
+    .unwrap();
+    std::fs::set_permissions(&plant, std::fs::Permissions::from_mode(0o755)).unwrap();
+    std::os::unix::fs::symlink(
+        node_dir().join("controller-node"),
+        failing.join("controller-node"),
+    )
+    .unwrap();
+    let mut args = vec!["evaluate", "--node-dir", failing.to_str().unwrap()];
+    args.extend(SMALL);
+    let e = failure(&tuner(dir.path(), &args));
+    assert!(e.contains("plant-node") && e.contains("exited"), "{e}");
+
+    // A run with completed evaluations, resumed with the failing plant:
+    // the error names the node and the history keeps every evaluation.
+    let real = node_dir();
+    let mut args = vec![
+        "tune",
+        "--out",
+        "run",
+        "--budget",
+        "1",
+        "--initial-points",
+        "1",
+    ];
+    args.extend(["--node-dir", real.to_str().unwrap()]);
+    args.extend(SMALL);
+    let ok = tuner(dir.path(), &args);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let history = dir.path().join("run").join("history.jsonl");
+    let before = std::fs::read(&history).unwrap();
+    assert_eq!(history_lines(&history).len(), 3);
+    let mut args = vec!["tune", "--out", "run", "--resume", "--budget", "3"];
+    args.extend(["--node-dir", failing.to_str().unwrap()]);
+    args.extend(SMALL);
+    let e = failure(&tuner(dir.path(), &args));
+    assert!(e.contains("plant-node"), "{e}");
+    assert_eq!(std::fs::read(&history).unwrap(), before);
+}
+
+#[test]
+fn evaluate_lists_valid_names_and_ranges() {
+    let dir = tempfile::tempdir().unwrap();
+    let e = failure(&tuner(dir.path(), &["evaluate", "--set", "Qz=1"]));
+    assert!(
+        e.contains("Qz") && e.contains("Np, Nc, Qx, Qy, Qtheta"),
+        "{e}"
+    );
+    let e = failure(&tuner(dir.path(), &["evaluate", "--params", "25,13,1"]));
+    assert!(
+        e.contains("7 comma-separated") && e.contains("Np,Nc,Qx,Qy,Qtheta,c1,c2"),
+        "{e}"
+    );
+    let e = failure(&tuner(dir.path(), &["evaluate", "--np", "50"]));
+    assert!(e.contains("Np") && e.contains("1..=40"), "{e}");
+    let e = failure(&tuner(dir.path(), &["evaluate", "--nc", "30"]));
+    assert!(e.contains("Nc") && e.contains("Np"), "{e}");
+    let e = failure(&tuner(dir.path(), &["evaluate", "--set", "c1=-2"]));
+    assert!(e.contains("c1"), "{e}");
+}
+
+#[test]
+fn evaluate_prints_json_with_metrics_and_j() {
+    let dir = tempfile::tempdir().unwrap();
+    let real = node_dir();
+    let mut args = vec![
+        "evaluate",
+        "--params",
+        "21,5,3.047,0.62117,5.9981,7.3219,20.138",
+    ];
+    args.extend([
+        "--json",
+        "--node-dir",
+        real.to_str().unwrap(),
+        "--logs",
+        "logs",
+    ]);
+    args.extend(SMALL);
+    let out = tuner(dir.path(), &args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["xi"][1], 5.0);
+    let j = report["assessment"]["objective"].as_f64().unwrap();
+    assert!(j > 0.0 && j <= 1.0 + 1e-9, "self-scaled J {j}");
+    assert_eq!(report["movements"].as_array().unwrap().len(), 1);
+    assert!(report["assessment"]["mean_metrics"]["curvature_change"].is_number());
+    assert!(dir.path().join("logs").join("movement-000.csv").is_file());
+}
