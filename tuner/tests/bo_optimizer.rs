@@ -360,3 +360,29 @@ fn black_box_constraints_and_failures_steer_the_search() {
         assert!(models.unwrap().success.is_some());
     }
 }
+
+#[test]
+fn a_linear_known_constraint_is_never_proposed_either() {
+    // x + y <= 1 on the unit square; the objective pulls towards (1, 1).
+    let space = Space::builder()
+        .real("x", 0.0, 1.0)
+        .real("y", 0.0, 1.0)
+        .linear(vec![1.0, 1.0], 1.0)
+        .build()
+        .unwrap();
+    let mut optimizer = Optimizer::new(space, quick(), 6).unwrap();
+    for _ in 0..15 {
+        let c = optimizer.ask().unwrap();
+        let v = c.to_f64();
+        assert!(v[0] + v[1] <= 1.0, "proposed {v:?}");
+        optimizer
+            .tell(
+                c,
+                Evaluation::unconstrained((v[0] - 1.0).powi(2) + (v[1] - 1.0).powi(2)),
+            )
+            .unwrap();
+    }
+    // The best point is close to the constraint's edge, where the optimum is.
+    let best = optimizer.best().unwrap().candidate.to_f64();
+    assert!(best[0] + best[1] > 0.9, "{best:?}");
+}
