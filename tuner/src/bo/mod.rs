@@ -81,11 +81,22 @@
 //!   observation is optimistic). Before any feasible point exists, the
 //!   acquisition is the log probability of feasibility alone. [`Optimizer::best`]
 //!   reports the best feasible *observed* value.
+//! - The first `initial_points` evaluations (told manual points such as a
+//!   baseline included) come from a scrambled Sobol design, skipping points
+//!   that break a known constraint. After that, each proposal scores
+//!   `candidates` points (half perturb the five best feasible points at
+//!   scales 0.002, 0.01 and 0.05 of the unit cube, the rest are fresh
+//!   Sobol points; violators of `AtLeast` constraints are repaired, others
+//!   dropped), refines the `local_starts` best by compass search, and
+//!   returns the best untried point. If a model cannot be fitted, a random
+//!   untried point is proposed instead, with the reason in
+//!   [`Proposal::note`].
 //! - Every proposal is a function of the seed and the history alone (the
 //!   random stream is chosen by the iteration number and the hyperparameter
 //!   warm start is stored in the history), so a run resumed with
 //!   [`Optimizer::from_history`] proposes exactly what the uninterrupted
-//!   run would have.
+//!   run would have. Store candidates as `ask` returned them: their
+//!   [`Proposal`] carries that warm start.
 
 pub mod acquisition;
 pub mod bench_functions;
