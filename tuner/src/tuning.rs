@@ -806,12 +806,7 @@ mod tests {
         let mut xi = xi_from_config(&ControllerConfig::baseline());
         validate_xi(&xi).unwrap();
         xi[1] = 30.0;
-        assert!(
-            validate_xi(&xi)
-                .unwrap_err()
-                .to_string()
-                .contains("Nc")
-        );
+        assert!(validate_xi(&xi).unwrap_err().to_string().contains("Nc"));
         xi[1] = 2.5;
         assert!(validate_xi(&xi).unwrap_err().to_string().contains("Nc"));
         xi[1] = 13.0;

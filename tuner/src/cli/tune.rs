@@ -197,7 +197,9 @@ pub fn run(args: TuneArgs, out: &mut dyn Write) -> Result<(), TuneError> {
         setup_args.robot = setup_args.robot.or(header.robot);
         setup_args.room = setup_args.room.or(header.room);
     }
-    let setup = load_setup(&setup_args, &out_dir)?;
+    let mut setup = load_setup(&setup_args, &out_dir)?;
+    // The nodes' stderr (a line per movement) would scroll the progress bar away.
+    setup.rollout.node_log_dir = Some(out_dir.join("nodes"));
     let settings = Settings {
         initial_points: args.initial_points,
         ..Settings::default()
