@@ -188,7 +188,7 @@ pub struct Driver {
     // Ports before the node: they must be dropped first.
     config_client: ConfigClient,
     movement_client: MovementClient,
-    _node: Node<Ipc>,
+    node: Node<Ipc>,
     plant: Option<Child>,
     controller: Option<Child>,
     config: Option<ControllerConfig>,
@@ -247,6 +247,38 @@ fn wait_alive(node: &str, child: &mut Child, timeout: Duration) -> Result<(), Dr
     }
 }
 
+/// Stops a node process without leaving residue: a node killed while it is
+/// still registering itself leaves files iceoryx2 cannot clean up, so first
+/// let it finish starting (or exit), then SIGTERM, and SIGKILL only after a
+/// grace period.
+fn stop_child(child: &mut Child, node: &str) {
+    let grace = Duration::from_secs(2);
+    let start = Instant::now();
+    while start.elapsed() < grace {
+        if matches!(child.try_wait(), Ok(Some(_))) {
+            return;
+        }
+        if node_liveness(node) == Liveness::Alive {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    // SAFETY: `kill` on a pid we own with a valid signal number has no
+    // memory-safety preconditions.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let start = Instant::now();
+    while start.elapsed() < grace {
+        if matches!(child.try_wait(), Ok(Some(_))) {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
 impl Driver {
     /// Starts both node programs under `options.names` and connects to them.
     pub fn spawn(options: DriverOptions) -> Result<Self, DriverError> {
@@ -272,8 +304,7 @@ impl Driver {
         let mut plant = match plant {
             Ok(plant) => plant,
             Err(e) => {
-                let _ = controller.kill();
-                let _ = controller.wait();
+                stop_child(&mut controller, &names.controller_node());
                 return Err(e);
             }
         };
@@ -284,10 +315,8 @@ impl Driver {
         )
         .and_then(|()| wait_alive(&names.plant_node(), &mut plant, options.startup_timeout));
         if let Err(e) = started {
-            for child in [&mut controller, &mut plant] {
-                let _ = child.kill();
-                let _ = child.wait();
-            }
+            stop_child(&mut controller, &names.controller_node());
+            stop_child(&mut plant, &names.plant_node());
             return Err(e);
         }
         let mut driver = Self::attach(names)?;
@@ -342,7 +371,7 @@ impl Driver {
             names,
             config_client,
             movement_client,
-            _node: node,
+            node,
             plant: None,
             controller: None,
             config: None,
@@ -545,11 +574,10 @@ impl Driver {
         }
         let options = options.clone();
         if let Some(mut old) = self.controller.take() {
-            let _ = old.kill();
-            let _ = old.wait();
+            stop_child(&mut old, &self.names.controller_node());
         }
-        // Removes the dead predecessor's ports so the new one can take them.
-        let _ = node_liveness(&self.names.controller_node());
+        // Removes the dead predecessor's ports (the new node does too, at start).
+        let _ = self.node.try_cleanup_dead_nodes();
         let log = options
             .log_dir
             .as_ref()
@@ -590,33 +618,13 @@ impl Driver {
 
 impl Drop for Driver {
     fn drop(&mut self) {
-        for child in [self.plant.as_mut(), self.controller.as_mut()]
-            .into_iter()
-            .flatten()
-        {
-            // SIGTERM first, so the nodes remove their own resources.
-            // SAFETY: `kill` with a pid we own and a valid signal number has
-            // no memory-safety preconditions.
-            unsafe {
-                libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
-            }
+        if let Some(child) = self.plant.as_mut() {
+            stop_child(child, &self.names.plant_node());
         }
-        let deadline = Instant::now() + Duration::from_secs(2);
-        for child in [self.plant.as_mut(), self.controller.as_mut()]
-            .into_iter()
-            .flatten()
-        {
-            while Instant::now() < deadline {
-                if let Ok(Some(_)) = child.try_wait() {
-                    break;
-                }
-                std::thread::sleep(Duration::from_millis(2));
-            }
-            let _ = child.kill();
-            let _ = child.wait();
+        if let Some(child) = self.controller.as_mut() {
+            stop_child(child, &self.names.controller_node());
         }
         // Whatever a killed node left behind.
-        let _ = node_liveness(&self.names.plant_node());
-        let _ = node_liveness(&self.names.controller_node());
+        let _ = self.node.try_cleanup_dead_nodes();
     }
 }

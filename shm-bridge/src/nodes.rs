@@ -196,7 +196,13 @@ pub fn run_controller_node<C: SampleController>(
             idle_polls = 0;
             continue;
         }
-        // Idle: configuration requests, termination, then wait.
+        // Idle: connect to new or restarted peers now, so that the receive
+        // which returns the first state of a movement does not set up (and
+        // allocate for) a connection; then configuration requests,
+        // termination, and wait.
+        subscriber
+            .update_connections()
+            .map_err(|e| receive_error(format!("{e:?}")))?;
         if let Some(request) = server
             .receive()
             .map_err(|e| transfer("receive", names.controller_config())(format!("{e:?}")))?

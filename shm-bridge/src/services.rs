@@ -490,12 +490,14 @@ pub enum Liveness {
 }
 
 /// Whether a node named `name` is alive, from iceoryx2's node registry.
-/// Dead nodes found are cleaned up on the way. Lists a directory: call it
-/// off the hot path (after a timeout), not per sample.
+/// Lists a directory: call it off the hot path (after a timeout), not per
+/// sample. It does not remove dead nodes: many processes cleaning the same
+/// dead node at once can leave files half-removed, so cleanup happens only
+/// when a node starts ([`create_node`]) and when a driver restarts or stops
+/// its nodes.
 pub fn node_liveness(name: &str) -> Liveness {
     let mut alive = false;
     let mut dead = false;
-    let mut dead_views = Vec::new();
     let listed = Node::<Ipc>::list(Config::global_config(), |state| {
         match state {
             NodeState::Alive(view) => {
@@ -514,17 +516,12 @@ pub fn node_liveness(name: &str) -> Liveness {
                     .is_some_and(|d| d.name().as_str() == name)
                 {
                     dead = true;
-                    dead_views.push(view);
                 }
             }
             NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
         }
         CallbackProgression::Continue
     });
-    for view in dead_views {
-        // Best effort: another process may be removing it at the same time.
-        let _ = view.try_remove_stale_resources();
-    }
     match (listed.is_ok(), alive, dead) {
         (_, true, _) => Liveness::Alive,
         (_, false, true) => Liveness::Dead,

@@ -273,13 +273,21 @@ fn controller_hot_loop_allocates_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let mut options = options(&[], &[]);
     options.log_dir = Some(dir.path().to_path_buf());
-    {
-        let mut driver = Driver::spawn(options).unwrap();
-        for id in 0..3 {
-            driver.run_movement(&movement(id)).unwrap();
-        }
+    let mut driver = Driver::spawn(options).unwrap();
+    for id in 0..3 {
+        driver.run_movement(&movement(id)).unwrap();
     }
-    let log = std::fs::read_to_string(dir.path().join("controller-node.log")).unwrap();
+    // The controller reports a movement when it reads the END state, which
+    // may be just after the plant's reply: wait for the third report.
+    let path = dir.path().join("controller-node.log");
+    let reports = |log: &str| log.lines().filter(|l| l.contains("ended:")).count();
+    let start = Instant::now();
+    let mut log = std::fs::read_to_string(&path).unwrap_or_default();
+    while reports(&log) < 3 && start.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(5));
+        log = std::fs::read_to_string(&path).unwrap_or_default();
+    }
+    drop(driver);
     let lines: Vec<&str> = log.lines().filter(|l| l.contains("movement")).collect();
     assert_eq!(lines.len(), 3, "{log}");
     for line in lines {
@@ -324,7 +332,9 @@ fn stale_resources_of_a_killed_node_are_cleaned_up_at_start() {
     }
     child.kill().unwrap(); // SIGKILL: no chance to clean up
     child.wait().unwrap();
-    assert_eq!(count(true), 1, "the killed node is registered as dead");
+    // Registered as dead, unless a test running in parallel has already
+    // removed it while starting its own nodes.
+    assert!(count(true) <= 1);
     // Any bridge node's start-up removes it.
     let _node = shm_bridge::services::create_node(&names.driver_node(), false).unwrap();
     assert_eq!(count(true), 0);
@@ -338,6 +348,12 @@ fn a_dead_controller_is_named_when_a_movement_is_requested() {
     // SAFETY: signals a child process this test started.
     unsafe {
         libc::kill(pid as libc::pid_t, libc::SIGKILL);
+    }
+    // Reaps the child, so the registry shows it dead from here on.
+    let start = Instant::now();
+    while driver.controller_alive() {
+        assert!(start.elapsed() < Duration::from_secs(5));
+        std::thread::sleep(Duration::from_millis(1));
     }
     match driver.run_movement(&movement(12)) {
         Err(DriverError::MovementRefused(reason)) => {
@@ -383,15 +399,36 @@ fn real_time_deadline_miss_holds_the_last_command_and_is_counted() {
     };
     let log = driver.run_movement(&short).unwrap();
     assert_eq!(log.samples.len(), 20);
-    // Commands 5, 10, 15, 20 come 60 ms late, after the 40 ms deadline.
-    for k in [4usize, 9, 14, 19] {
-        let s = &log.samples[k];
-        assert!(s.deadline_missed, "sample {k}");
-        assert!(s.command[0].is_nan());
-        assert_eq!(s.applied_velocity, log.samples[k - 1].applied_velocity);
+    // Every fifth command comes 60 ms late, after the 40 ms deadline. Which
+    // samples miss can shift on a loaded machine (a state overwritten while
+    // the controller sleeps is never answered), so check the rule instead:
+    // every missed sample has no command and holds the previous velocity.
+    for (k, s) in log.samples.iter().enumerate().skip(1) {
+        if s.deadline_missed {
+            assert!(s.command[0].is_nan(), "sample {k}");
+            assert_eq!(s.applied_velocity, log.samples[k - 1].applied_velocity);
+        }
     }
     assert!(log.deadline_misses >= 4);
     let flagged = log.samples.iter().filter(|s| s.deadline_missed).count();
     assert_eq!(flagged as u32, log.deadline_misses);
     assert!(log.outcome.is_success() || matches!(log.outcome, MovementOutcome::Collision { .. }));
+}
+
+#[test]
+fn a_second_driver_connects_to_running_nodes() {
+    let mut first = Driver::spawn(options(&[], &[])).unwrap();
+    let mut second = Driver::connect(first.names().clone()).unwrap();
+    second.configure(&ControllerConfig::paper_tuned()).unwrap();
+    let via_second = second.run_movement(&movement(14)).unwrap();
+    assert_eq!(via_second.config, Some(ControllerConfig::paper_tuned()));
+    drop(second); // leaves the nodes running
+    let via_first = first.run_movement(&movement(14)).unwrap();
+    assert_same_trajectory(&via_first, &via_second);
+    // A connected driver cannot restart a node it did not start.
+    let mut third = Driver::connect(first.names().clone()).unwrap();
+    assert!(matches!(
+        third.restart_controller(None),
+        Err(DriverError::NodeNotRunning { .. })
+    ));
 }
