@@ -1,0 +1,99 @@
+//! Rollouts over shared memory: parallel workers play the same
+//! trajectories as one, and a controller that dies fails only its movement.
+
+mod tune_support;
+
+use std::sync::Arc;
+
+use shm_bridge::ControllerConfig;
+use tune_support::{node_dir, short_movements};
+use tuner::metrics::MetricSettings;
+use tuner::objective::{Scales, assess, summarize};
+use tuner::rollout::{Rollout, RolloutOptions};
+
+fn options(workers: usize, extra: &[&str]) -> RolloutOptions {
+    RolloutOptions {
+        workers,
+        pin: false,
+        binary_dir: Some(node_dir()),
+        extra_controller_args: extra.iter().map(|s| s.to_string()).collect(),
+        ..RolloutOptions::default()
+    }
+}
+
+#[test]
+fn two_workers_play_the_same_trajectories_as_one() {
+    let movements = Arc::new(short_movements(3, 2.0, 9));
+    let config = ControllerConfig::paper_tuned();
+    let one = Rollout::spawn(&options(1, &[]))
+        .unwrap()
+        .run(&config, &movements)
+        .unwrap();
+    let mut pool = Rollout::spawn(&options(2, &[])).unwrap();
+    assert_eq!(pool.workers(), 2);
+    let two = pool.run(&config, &movements).unwrap();
+    assert_eq!(one.len(), 3);
+    for (a, b) in one.iter().zip(&two) {
+        assert_eq!(
+            a.movement_id, b.movement_id,
+            "logs come back in movement order"
+        );
+        assert_eq!(a.samples.len(), b.samples.len());
+        // Up to the solver's tolerance: a controller that played a movement
+        // before is not bit-for-bit a fresh one (commands differ by ~1e-8).
+        let close = |p: &[f64; 3], q: &[f64; 3]| p.iter().zip(q).all(|(u, v)| (u - v).abs() < 1e-5);
+        for (k, (x, y)) in a.samples.iter().zip(&b.samples).enumerate() {
+            assert!(close(&x.q, &y.q), "q at sample {k}: {:?} vs {:?}", x.q, y.q);
+            assert!(
+                close(&x.command, &y.command),
+                "movement {} command at sample {k}: {:?} vs {:?}",
+                a.movement_id,
+                x.command,
+                y.command
+            );
+        }
+        assert_eq!(a.outcome, b.outcome);
+    }
+    // A second evaluation on the same pool, with another ξ.
+    let again = pool.run(&ControllerConfig::baseline(), &movements).unwrap();
+    assert_eq!(again.len(), 3);
+}
+
+#[test]
+fn a_dying_controller_fails_its_movement_and_is_restarted() {
+    let robot = fixtures::default_robot();
+    let movements = Arc::new(short_movements(2, 2.0, 9));
+    // Each controller process aborts at its 30th command: every movement
+    // (40 samples) loses its controller, and the restarted one serves the next.
+    let mut rollout = Rollout::spawn(&options(1, &["--fault-abort-after", "30"])).unwrap();
+    let logs = rollout
+        .run(&ControllerConfig::baseline(), &movements)
+        .unwrap();
+    let settings = MetricSettings::for_robot(&robot.model);
+    let summaries: Vec<_> = logs
+        .iter()
+        .zip(movements.iter())
+        .map(|(log, m)| summarize(log, m.sample_count(robot.model.sample_time), &settings))
+        .collect();
+    for s in &summaries {
+        assert!(!s.success, "{s:?}");
+        assert!(s.outcome.contains("controller died"), "{}", s.outcome);
+        assert!(s.failed_samples >= 10, "{s:?}");
+    }
+    let healthy = Rollout::spawn(&options(1, &[]))
+        .unwrap()
+        .run(&ControllerConfig::baseline(), &movements)
+        .unwrap();
+    let healthy: Vec<_> = healthy
+        .iter()
+        .zip(movements.iter())
+        .map(|(log, m)| summarize(log, m.sample_count(robot.model.sample_time), &settings))
+        .collect();
+    assert!(healthy.iter().all(|s| s.success));
+    let scales = Scales::from_baseline(&healthy).unwrap();
+    let failed = assess(&summaries, &scales, settings.safe_distance);
+    assert!(!failed.is_feasible());
+    assert!(failed.constraints[1] > 0.2, "{:?}", failed.constraints);
+    assert_eq!(failed.succeeded, 0);
+    assert!(assess(&healthy, &scales, settings.safe_distance).is_feasible());
+}
