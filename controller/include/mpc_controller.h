@@ -41,7 +41,7 @@ extern "C" {
 /* Most collision spheres in an mpc_robot_t. */
 #define MPC_MAX_SPHERES 16
 /* Bytes of the opaque workspace (about 1.05 MiB, nearly all QP storage). */
-#define MPC_WORKSPACE_SIZE 1104944
+#define MPC_WORKSPACE_SIZE 1109744
 /* Alignment the workspace memory needs. */
 #define MPC_WORKSPACE_ALIGN 8
 

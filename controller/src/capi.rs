@@ -39,7 +39,7 @@
 #[cfg(not(target_os = "none"))]
 extern crate std;
 
-use core::mem::{align_of, size_of};
+use core::mem::{MaybeUninit, align_of, size_of};
 use core::ptr::addr_of_mut;
 
 use crate::esdf::EsdfView;
@@ -126,12 +126,8 @@ pub const MPC_LINK_ARM: u32 = 1;
 /// The C-arm turned by `q3`.
 pub const MPC_LINK_C_ARM: u32 = 2;
 
-/// A fresh solver workspace, copied into the caller's block by
-/// [`mpc_init`]. Constructing it with `MpcWorkspace::new()` there would
-/// build the 1 MiB value on the stack first (in unoptimized builds at
-/// least), which overflows small stacks; copying from this constant costs
-/// as much read-only data instead.
-const SOLVER_TEMPLATE: MpcWorkspace<MPC_HORIZON_CAPACITY> = MpcWorkspace::new();
+/// The solver workspace of the C ABI's capacity.
+type Solver = MpcWorkspace<MPC_HORIZON_CAPACITY>;
 
 /// Marks an initialized workspace ("MPCWSv01" read as a little-endian
 /// `u64`), so that a zeroed or stale buffer is refused instead of used.
@@ -259,7 +255,7 @@ struct CWorkspace {
     settings: SolverSettings,
     robot: RobotModel,
     esdf: EsdfView<'static>,
-    solver: MpcWorkspace<MPC_HORIZON_CAPACITY>,
+    solver: Solver,
 }
 
 impl MpcCParams {
@@ -488,7 +484,9 @@ pub unsafe extern "C" fn mpc_init(
     // SAFETY: each write targets a field of the aligned, large enough block;
     // `write` does not read or drop the old (possibly uninitialized) value.
     unsafe {
-        addr_of_mut!((*ws).solver).copy_from_nonoverlapping(&SOLVER_TEMPLATE, 1);
+        // In place: a workspace-sized temporary would overflow small stacks.
+        let solver = addr_of_mut!((*ws).solver).cast::<MaybeUninit<Solver>>();
+        Solver::init_in_place(&mut *solver);
         addr_of_mut!((*ws).esdf).write(view);
         addr_of_mut!((*ws).robot).write(model);
         addr_of_mut!((*ws).settings).write(SolverSettings::default());

@@ -140,7 +140,10 @@ fn rust_loop(robot: &RobotModel) -> Vec<([f64; 3], [f64; 3])> {
         esdf: fixtures::default_esdf(),
         params: MpcParams::baseline(),
     };
-    let mut workspace: Box<MpcWorkspace<40>> = Box::new(MpcWorkspace::new());
+    let mut slot = Box::<MpcWorkspace<40>>::new_uninit();
+    MpcWorkspace::init_in_place(&mut slot);
+    // SAFETY: `init_in_place` initialized the whole value.
+    let mut workspace = unsafe { slot.assume_init() };
     let mut input = MpcInput {
         q: START,
         reference_velocity: REFERENCE,
@@ -249,17 +252,7 @@ fn c_example_runs_a_closed_loop_like_the_rust_api() {
         .map(|l| parse_step(l))
         .collect();
     assert_eq!(steps.len(), STEPS);
-    // `MpcWorkspace::new()` passes through the stack (1 MiB) before it lands
-    // in the box; the default 2 MiB test thread is too small for that.
-    let expected = std::thread::Builder::new()
-        .stack_size(32 << 20)
-        .spawn({
-            let robot = robot.clone();
-            move || rust_loop(&robot)
-        })
-        .unwrap()
-        .join()
-        .unwrap();
+    let expected = rust_loop(&robot);
     for (k, (step, (q, command))) in steps.iter().zip(&expected).enumerate() {
         assert_eq!(step.status, MPC_OK, "step {k}");
         assert_ne!(step.solve_status, MPC_SOLVE_NOT_SOLVED, "step {k}");
