@@ -1,7 +1,8 @@
-//! The offline tuner: ESDF tooling and the clarabel reference solver.
-//!
-//! Movements, rollouts, metrics and Bayesian optimization arrive with the
-//! tuner issue.
+//! The offline tuner: movement sets ([`movements`]), shared-memory rollouts
+//! ([`rollout`]), the six metrics ([`metrics`]), the objective and its
+//! constraints ([`objective`]), the Bayesian optimizer ([`bo`]) and the
+//! tuning run of the paper's Algorithm 1 ([`tuning`]); plus ESDF tooling and
+//! the clarabel reference solver ([`reference`]).
 
 pub mod bo;
 pub mod metrics;
