@@ -2,7 +2,7 @@
 //! ([`rollout`]), the six metrics ([`metrics`]), the objective and its
 //! constraints ([`objective`]), the Bayesian optimizer ([`bo`]) and the
 //! tuning run of the paper's Algorithm 1 ([`tuning`]); plus ESDF tooling and
-//! the clarabel reference solver ([`reference`]).
+//! the clarabel reference solver ([`reference`](mod@reference)).
 
 pub mod bo;
 pub mod metrics;
