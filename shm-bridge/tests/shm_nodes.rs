@@ -432,3 +432,58 @@ fn a_second_driver_connects_to_running_nodes() {
         Err(DriverError::NodeNotRunning { .. })
     ));
 }
+
+#[test]
+fn undecodable_movement_request_is_refused_and_the_plant_goes_on() {
+    use shm_bridge::messages::{MovementReplyByte, MovementRequestByte};
+    use shm_bridge::movement::{MovementReply, decode};
+    let mut driver = Driver::spawn(options(&[], &[])).unwrap();
+    let names = driver.names().clone();
+    {
+        let node =
+            shm_bridge::services::create_node(&format!("{}/raw", names.prefix()), false).unwrap();
+        let service = shm_bridge::services::open_movement_service(&node, &names).unwrap();
+        let client = service
+            .client_builder()
+            .initial_max_slice_len(64)
+            .allocation_strategy(shm_bridge::iceoryx2::prelude::AllocationStrategy::PowerOfTwo)
+            .create()
+            .unwrap();
+        let garbage = [0xFFu8, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0x01];
+        let start = Instant::now();
+        let pending = loop {
+            let request = client.loan_slice_uninit(garbage.len()).unwrap();
+            let pending = request
+                .write_from_fn(|i| MovementRequestByte(garbage[i]))
+                .send()
+                .unwrap();
+            if pending.number_of_server_connections() > 0 {
+                break pending;
+            }
+            assert!(start.elapsed() < Duration::from_secs(5), "no plant server");
+            std::thread::sleep(Duration::from_millis(2));
+        };
+        let reply = loop {
+            if let Some(reply) = pending.receive().unwrap() {
+                let bytes: Vec<u8> = reply
+                    .payload()
+                    .iter()
+                    .map(|b: &MovementReplyByte| b.0)
+                    .collect();
+                break decode::<MovementReply>(&bytes).unwrap();
+            }
+            assert!(start.elapsed() < Duration::from_secs(10), "no reply");
+            std::thread::sleep(Duration::from_millis(1));
+        };
+        match reply {
+            MovementReply::Refused(reason) => {
+                assert!(reason.contains("MovementRequest"), "{reason}")
+            }
+            other => panic!("expected a refusal, got {other:?}"),
+        }
+    }
+    assert_eq!(
+        driver.run_movement(&movement(15)).unwrap().samples.len(),
+        40
+    );
+}
