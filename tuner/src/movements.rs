@@ -168,7 +168,7 @@ pub fn validate_set(
         m.validate(&robot.model.limits, robot.model.sample_time)
             .map_err(invalid)?;
         let clearance = plant.clearance(&m.initial_q);
-        if !(clearance.min_clearance >= 0.0) {
+        if clearance.min_clearance.is_nan() || clearance.min_clearance < 0.0 {
             return Err(invalid(format!(
                 "movement {}: initial_q {:?} puts sphere {} {:.3} m inside its radius of an obstacle",
                 m.id, m.initial_q, clearance.closest_sphere, -clearance.min_clearance
