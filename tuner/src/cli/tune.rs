@@ -144,7 +144,7 @@ impl Progress for Bar {
             bar.set_length(total as u64);
             bar.set_position(done as u64);
             bar.reset_eta();
-            bar.set_message("best J: -");
+            bar.set_message("-");
         }
     }
 
@@ -156,13 +156,13 @@ impl Progress for Bar {
                 .objective
                 .map_or("-".to_owned(), |j| format!("{j:.4}"));
             let best = best.map_or("-".to_owned(), |j| format!("{j:.4}"));
-            bar.set_message(format!("best J: {best} (last {last})"));
+            bar.set_message(format!("{best} (last {last})"));
         }
     }
 
     fn finish(&mut self) {
         if let Some(bar) = &self.bar {
-            bar.finish();
+            bar.finish_and_clear();
         }
     }
 }
@@ -221,7 +221,7 @@ pub fn run(args: TuneArgs, out: &mut dyn Write) -> Result<(), TuneError> {
     let bar = (!args.quiet).then(|| {
         let bar = ProgressBar::with_draw_target(Some(1), ProgressDrawTarget::stderr());
         if let Ok(style) = ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} evaluations  {msg}  elapsed {elapsed}  ETA {eta}",
+            "{elapsed_precise} {bar:20} {pos}/{len} best J {msg} ETA {eta}",
         ) {
             bar.set_style(style);
         }
