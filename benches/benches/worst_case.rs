@@ -256,12 +256,17 @@ fn measure(
 }
 
 fn report_builtin(measured: &[Measured], passes: usize) {
-    let all: Vec<u64> = measured.iter().map(|m| m.time_ns).collect();
-    let first: Vec<u64> = measured.iter().map(|m| m.first_pass_ns).collect();
-    println!("built-in dual active-set QP (per instance: minimum over {passes} passes):");
-    print_summary("all samples", all.len(), &summarize(&all));
+    // Samples whose input was refused (an error, returned before any
+    // solving) would flatter the statistics: time the solved ones only.
+    let solved = || measured.iter().filter(|m| m.report.is_some());
+    let all: Vec<u64> = solved().map(|m| m.time_ns).collect();
+    let first: Vec<u64> = solved().map(|m| m.first_pass_ns).collect();
+    println!(
+        "built-in dual active-set QP (per instance: minimum over {passes} passes; solved samples only):"
+    );
+    print_summary("all solved samples", all.len(), &summarize(&all));
     print_summary(
-        "all samples, first pass only",
+        "all solved, first pass only",
         first.len(),
         &summarize(&first),
     );
@@ -269,8 +274,7 @@ fn report_builtin(measured: &[Measured], passes: usize) {
         ("free (clearance ≥ 0.3 m)", false),
         ("near (clearance < 0.3 m)", true),
     ] {
-        let times: Vec<u64> = measured
-            .iter()
+        let times: Vec<u64> = solved()
             .filter(|m| m.sample.is_near() == near)
             .map(|m| m.time_ns)
             .collect();
