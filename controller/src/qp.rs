@@ -83,7 +83,7 @@
 //!
 //! [`QpWorkspace`] holds every buffer in nested fixed arrays sized by `N`
 //! only (`[[f64; 3]; N]` flattened, since stable Rust cannot write
-//! `[f64; 3 * N]`). For `N = 40` it is 1 089 416 bytes (checked by a test
+//! `[f64; 3 * N]`). For `N = 40` it is 1 093 272 bytes (checked by a test
 //! with `core::mem::size_of`): too large for small stacks, so callers put it
 //! in a `Box` or a `static`. Matrices are stored compactly with stride n, so
 //! the solver only touches `O(n² + m n)` of it.
@@ -366,6 +366,15 @@ pub struct QpWorkspace<const N: usize> {
     /// Working constraints in factorization order (first `working_len`).
     working: [[u32; 3]; N],
     working_len: usize,
+    /// Row `i < extent_rows` may be nonzero only in
+    /// `extent_first[i]..extent_end[i]` (stride `extent_stride`); rows from
+    /// `extent_rows` on, and everything past them, are zero. This lets
+    /// [`reset`](QpWorkspace::reset) clear only what was written and the
+    /// solver scan only the written part of each row.
+    extent_first: RowIndex<N>,
+    extent_end: RowIndex<N>,
+    extent_rows: usize,
+    extent_stride: usize,
     scratch: Scratch<N>,
 }
 
@@ -405,6 +414,10 @@ impl<const N: usize> QpWorkspace<N> {
             multipliers: [[Z; CONSTRAINTS_PER_STAGE]; N],
             working: [[0; 3]; N],
             working_len: 0,
+            extent_first: [[0; ROWS_PER_STAGE]; N],
+            extent_end: [[0; ROWS_PER_STAGE]; N],
+            extent_rows: 0,
+            extent_stride: 0,
             scratch: Scratch {
                 cholesky: [[[[Z; 3]; N]; 3]; N],
                 ldl: [[[[Z; 3]; N]; 3]; N],
@@ -453,15 +466,61 @@ impl<const N: usize> QpWorkspace<N> {
         vec_flat_mut(&mut self.linear)[..n].fill(0.0);
         vec_flat_mut(&mut self.lower_bounds)[..n].fill(f64::NEG_INFINITY);
         vec_flat_mut(&mut self.upper_bounds)[..n].fill(f64::INFINITY);
-        self.row_coefficients
-            .as_flattened_mut()
-            .as_flattened_mut()
-            .as_flattened_mut()[..m * n]
-            .fill(0.0);
+        self.clear_rows(n);
         self.row_lower.as_flattened_mut()[..m].fill(f64::NEG_INFINITY);
         self.row_upper.as_flattened_mut()[..m].fill(f64::INFINITY);
         self.row_weight.as_flattened_mut()[..m].fill(0.0);
         Ok(())
+    }
+
+    /// Zeroes every row entry that may be nonzero and sets the row stride
+    /// to `n`. With an unchanged stride only the recorded extents are
+    /// touched: the MPC rebuilds its QP every SQP iteration, and zeroing all
+    /// `m × n` entries (60 kB at n = 39) was a sizeable part of the solve.
+    fn clear_rows(&mut self, n: usize) {
+        let all = self
+            .row_coefficients
+            .as_flattened_mut()
+            .as_flattened_mut()
+            .as_flattened_mut();
+        let firsts = self.extent_first.as_flattened_mut();
+        let ends = self.extent_end.as_flattened_mut();
+        let used = self.extent_rows.min(firsts.len());
+        let stride = self.extent_stride;
+        if stride == n {
+            for i in 0..used {
+                let (first, end) = (firsts[i] as usize, ends[i] as usize);
+                if let Some(part) = all.get_mut(i * stride + first..i * stride + end) {
+                    part.fill(0.0);
+                }
+            }
+        } else {
+            let written = (used * stride).min(all.len());
+            all[..written].fill(0.0);
+        }
+        firsts[..used].fill(0);
+        ends[..used].fill(0);
+        self.extent_rows = 0;
+        self.extent_stride = n;
+    }
+
+    /// Widens the extent of row i (`i < m`) to include `first..end`.
+    fn widen_extent(&mut self, i: usize, first: usize, end: usize) {
+        let firsts = self.extent_first.as_flattened_mut();
+        let ends = self.extent_end.as_flattened_mut();
+        let (Some(f), Some(e)) = (firsts.get_mut(i), ends.get_mut(i)) else {
+            return;
+        };
+        if i >= self.extent_rows {
+            // Rows past the old count had no extent yet (all zero).
+            (*f, *e) = (first as u32, end as u32);
+            self.extent_rows = i + 1;
+        } else if *f == *e {
+            (*f, *e) = (first as u32, end as u32);
+        } else {
+            *f = (*f).min(first as u32);
+            *e = (*e).max(end as u32);
+        }
     }
 
     /// Number of variables n.
@@ -497,16 +556,45 @@ impl<const N: usize> QpWorkspace<N> {
 
     /// Coefficients `a_i` of row i, length n; empty for `i ≥ m`.
     pub fn row_mut(&mut self, i: usize) -> &mut [f64] {
+        self.row_segment_mut(i, 0, self.variables)
+    }
+
+    /// Coefficients `first..end` of row i (`end` is capped at n, and `first`
+    /// at `end`), for rows known to be zero elsewhere: the rest of the row
+    /// keeps its value, zero after [`reset`](Self::reset), and the solver
+    /// then only scans this part. Empty for `i ≥ m`.
+    pub fn row_segment_mut(&mut self, i: usize, first: usize, end: usize) -> &mut [f64] {
         let n = self.variables;
         if i >= self.rows {
             return &mut [];
         }
+        let end = end.min(n);
+        let first = first.min(end);
+        self.widen_extent(i, first, end);
         let all = self
             .row_coefficients
             .as_flattened_mut()
             .as_flattened_mut()
             .as_flattened_mut();
-        &mut all[i * n..(i + 1) * n]
+        &mut all[i * n + first..i * n + end]
+    }
+
+    /// Row i's part that may be nonzero, as `(offset, coefficients)`: the
+    /// entries of `a_i` outside `offset..offset + len` are zero. After a
+    /// solve it is the exact nonzero range; empty for `i ≥ m`.
+    pub fn row_support(&self, i: usize) -> (usize, &[f64]) {
+        let n = self.variables;
+        if i >= self.rows || i >= self.extent_rows {
+            return (0, &[]);
+        }
+        let first = self.extent_first.as_flattened()[i] as usize;
+        let end = self.extent_end.as_flattened()[i] as usize;
+        let all = self
+            .row_coefficients
+            .as_flattened()
+            .as_flattened()
+            .as_flattened();
+        (first, all.get(i * n + first..i * n + end).unwrap_or(&[]))
     }
 
     /// Sets the limits and softness of row i. Either limit may be infinite
@@ -814,6 +902,9 @@ impl<const N: usize> QpWorkspace<N> {
             stamp: &mut scratch.stamp.as_flattened_mut()[..m + n],
             previous_x: &mut vec_flat_mut(&mut scratch.previous_x)[..n],
             drift: 0.0,
+            extent_first: &mut self.extent_first.as_flattened_mut()[..m],
+            extent_end: &mut self.extent_end.as_flattened_mut()[..m],
+            extent_rows: self.extent_rows,
             row_first: &mut scratch.row_first.as_flattened_mut()[..m],
             row_end: &mut scratch.row_end.as_flattened_mut()[..m],
             x: &mut vec_flat_mut(&mut self.solution)[..n],
@@ -998,6 +1089,9 @@ struct Solver<'a> {
     stamp: &'a mut [f64],
     previous_x: &'a mut [f64],
     drift: f64,
+    extent_first: &'a mut [u32],
+    extent_end: &'a mut [u32],
+    extent_rows: usize,
     row_first: &'a mut [u32],
     row_end: &'a mut [u32],
     x: &'a mut [f64],
@@ -1030,9 +1124,29 @@ impl Solver<'_> {
         let n = self.problem.n;
         for i in 0..self.problem.m {
             let row = self.problem.row(i);
+            // Only the extent was written; the rest is zero.
+            let (start, stop) = if i < self.extent_rows {
+                (
+                    self.extent_first[i] as usize,
+                    (self.extent_end[i] as usize).min(n),
+                )
+            } else {
+                (0, 0)
+            };
+            let written = row.get(start..stop).unwrap_or(&[]);
             // NaN compares unequal to zero, so it lands inside the range.
-            let first = row.iter().position(|&v| v != 0.0).unwrap_or(n);
-            let end = row.iter().rposition(|&v| v != 0.0).map_or(first, |p| p + 1);
+            let first = written
+                .iter()
+                .position(|&v| v != 0.0)
+                .map_or(stop, |p| start + p);
+            let end = written
+                .iter()
+                .rposition(|&v| v != 0.0)
+                .map_or(first, |p| start + p + 1);
+            if i < self.extent_rows {
+                self.extent_first[i] = first as u32;
+                self.extent_end[i] = end as u32;
+            }
             let norm_squared = dot(&row[first..end], &row[first..end]);
             if !norm_squared.is_finite() {
                 return Err(QpError::NonFiniteData);

@@ -390,8 +390,10 @@ pub(crate) trait QpSink {
     fn linear_mut(&mut self) -> &mut [f64];
     /// Variable bounds, length `n` each.
     fn bounds_mut(&mut self) -> (&mut [f64], &mut [f64]);
-    /// Coefficients of row `i`, length `n`, zero on entry.
-    fn row_mut(&mut self, i: usize) -> &mut [f64];
+    /// Coefficients `first..end` of row `i`, zero on entry: the only part
+    /// of the row the formulation writes (the rest stays zero), so that the
+    /// QP can skip the rest.
+    fn row_segment_mut(&mut self, i: usize, first: usize, end: usize) -> &mut [f64];
     /// Limits of row `i`; `soft` rows get the L1 weight ρ. Returns false if
     /// the QP refused them.
     fn set_row_limits(&mut self, i: usize, lower: f64, upper: f64, soft: Option<f64>) -> bool;
@@ -532,11 +534,13 @@ pub(crate) fn build_qp<const N: usize>(
     for k in 1..=setup.np {
         for i in 0..3 {
             let r = 3 * (k - 1) + i;
-            let row = qp.row_mut(r);
+            // Inputs 0..=last enter q_k (k ≥ 1), each with a nonzero count.
+            let last = (k - 1).min(nc - 1);
+            let row = qp.row_segment_mut(r, i, 3 * last + i + 1);
             let mut value = 0.0;
-            for (j, uj) in u.iter().take(nc).enumerate() {
+            for (j, uj) in u.iter().take(last + 1).enumerate() {
                 let c = setup.hold_count(k, j);
-                if let Some(x) = row.get_mut(3 * j + i) {
+                if let Some(x) = row.get_mut(3 * j) {
                     *x = c;
                 }
                 value += c * uj[i];
@@ -550,11 +554,11 @@ pub(crate) fn build_qp<const N: usize>(
     for k in 1..nc {
         for i in 0..3 {
             let r = setup.acceleration_rows_start() + 3 * (k - 1) + i;
-            let row = qp.row_mut(r);
-            if let Some(x) = row.get_mut(3 * k + i) {
+            let row = qp.row_segment_mut(r, 3 * (k - 1) + i, 3 * k + i + 1);
+            if let Some(x) = row.get_mut(3) {
                 *x = 1.0;
             }
-            if let Some(x) = row.get_mut(3 * (k - 1) + i) {
+            if let Some(x) = row.get_mut(0) {
                 *x = -1.0;
             }
             let step = u[k][i] - u[k - 1][i];
@@ -568,23 +572,27 @@ pub(crate) fn build_qp<const N: usize>(
     for k in 0..nc {
         for i in 0..3 {
             let r = setup.jerk_rows_start() + 3 * k + i;
-            let row = qp.row_mut(r);
+            // Entries at inputs k − 2..=k that exist; `first` is input k − 2's
+            // (or the first one's) entry.
+            let first = 3 * k.saturating_sub(2) + i;
+            let row = qp.row_segment_mut(r, first, 3 * k + i + 1);
             let at = |j: usize| if j < nc { u[j][i] } else { 0.0 };
             let (minus1, minus2) = match k {
                 0 => (setup.previous_in_box[i], setup.before_previous[i]),
                 1 => (at(0), setup.previous_in_box[i]),
                 _ => (at(k - 1), at(k - 2)),
             };
-            if let Some(x) = row.get_mut(3 * k + i) {
+            let offset = |entry: usize| entry - first;
+            if let Some(x) = row.get_mut(offset(3 * k + i)) {
                 *x = 1.0;
             }
             if k >= 1 {
-                if let Some(x) = row.get_mut(3 * (k - 1) + i) {
+                if let Some(x) = row.get_mut(offset(3 * (k - 1) + i)) {
                     *x = -2.0;
                 }
             }
             if k >= 2 {
-                if let Some(x) = row.get_mut(3 * (k - 2) + i) {
+                if let Some(x) = row.get_mut(offset(3 * (k - 2) + i)) {
                     *x = 1.0;
                 }
             }
@@ -601,7 +609,7 @@ pub(crate) fn build_qp<const N: usize>(
         let velocity = &stages.ee_velocity[k];
         for i in 0..3 {
             let r = setup.ee_rows_start() + 3 * k + i;
-            let row = qp.row_mut(r);
+            let row = qp.row_segment_mut(r, 0, 3 * k + 3);
             for j in 0..=k {
                 let source = if j == k { jac } else { rate };
                 for c in 0..3 {
@@ -721,8 +729,8 @@ mod tests {
         fn bounds_mut(&mut self) -> (&mut [f64], &mut [f64]) {
             (&mut self.lb, &mut self.ub)
         }
-        fn row_mut(&mut self, i: usize) -> &mut [f64] {
-            &mut self.rows[i]
+        fn row_segment_mut(&mut self, i: usize, first: usize, end: usize) -> &mut [f64] {
+            &mut self.rows[i][first..end]
         }
         fn set_row_limits(&mut self, i: usize, lower: f64, upper: f64, soft: Option<f64>) -> bool {
             self.limits[i] = (lower, upper, soft);

@@ -23,7 +23,8 @@
 //!   curvature clipped at zero, times the linearized distance gradient:
 //!   `max(B'', 0)·(∂sd/∂u)(∂sd/∂u)ᵀ`, which is PSD and exact where the
 //!   sigmoid is convex (outside the sphere radius);
-//! - a small Levenberg-Marquardt term makes the Hessian positive definite.
+//! - a small Levenberg-Marquardt term makes the Hessian positive definite,
+//!   and grows where the model is poor (see below).
 //!
 //! Because `∂q_k/∂u` is `Ts` times a block selector, all contributions sum as
 //! suffix sums over stages and the Hessian is filled in `O(N_p + N_c²)` 3×3
@@ -34,6 +35,29 @@
 //! Steps are globalized by a backtracking Armijo line search on the exact L1
 //! merit `cost + ρ·Σ soft violations`. The first iterate is the previous
 //! solution shifted by one step (or the previous command held).
+//!
+//! The Gauss-Newton model neglects the tracking residual's curvature and
+//! the barrier's concave parts. Where they matter (the user pushes into an
+//! obstacle, or two ways around it compete) the plain SQP zig-zags: the
+//! step `u_0` flipped sign from one iteration to the next, the KKT residual
+//! stalled near 1e-5 and solves ran into the 30-iteration cap. The damping
+//! therefore adapts as in Levenberg-Marquardt methods: after a step the
+//! line search had to shorten, or one that achieved less than a quarter of
+//! the predicted merit decrease, it grows tenfold (from at least 0.1, at
+//! most 1e3); after a full step achieving more than three quarters it
+//! shrinks tenfold, down to [`SolverSettings::regularization`]. H stays SPD
+//! and the convergence test uses the exact gradient, so the solution is
+//! unchanged; only the path is. On the closed-loop probe of the speed work
+//! (4 movements × 200 samples on the test room, baseline ξ) it cut SQP
+//! iterations from 7378 to 5332 and QP iterations from 55651 to 27443, and
+//! the 0.8 % of samples at the iteration cap to none.
+//!
+//! The QP's working set is carried unshifted from one sample to the next.
+//! Shifting it by one stage with the iterate was tried and made the warm
+//! start worse (1279 → 5137 QP iterations on a free-space run): in closed
+//! loop the optimal plan is close to stationary in horizon-relative time
+//! (limits at the end of the horizon, the held last input), so the same
+//! indices are mostly right.
 //!
 //! # Constraints
 //! - velocity `|u_k| ≤ v_max`: variable bounds, hard;
@@ -150,7 +174,8 @@ pub struct SolverSettings {
     pub time_budget_ns: Option<u64>,
     /// L1 weight ρ of every soft row (jerk, position, end-effector velocity).
     pub soft_penalty: f64,
-    /// Levenberg-Marquardt term added to the Hessian diagonal.
+    /// Levenberg-Marquardt term added to the Hessian diagonal: the floor
+    /// of the adaptive damping (see the module documentation).
     pub regularization: f64,
     /// Halvings of the step the line search tries before giving up.
     pub max_line_search_steps: u32,

@@ -17,6 +17,17 @@ use super::{
 /// Sufficient-decrease fraction of the Armijo test on the merit function.
 const ARMIJO_FRACTION: f64 = 1e-4;
 
+/// Ratio of achieved to predicted merit decrease below which the
+/// Levenberg-Marquardt damping grows, and above which it shrinks.
+const LM_POOR_RATIO: f64 = 0.25;
+const LM_GOOD_RATIO: f64 = 0.75;
+/// Growth and shrink factor of the damping.
+const LM_FACTOR: f64 = 10.0;
+/// Smallest damping once it is switched on, and its cap (the Hessian's
+/// scale is `Q·|J_e|²`, about 0.1..100).
+const LM_DAMPING_START: f64 = 1e-1;
+const LM_DAMPING_MAX: f64 = 1e3;
+
 /// With a negligible QP step, the KKT residual may exceed the tolerance by
 /// this factor and still count as converged (see [`SolverSettings::tolerance`]).
 pub(super) const STALLED_KKT_FACTOR: f64 = 10.0;
@@ -31,8 +42,8 @@ impl<const N: usize> QpSink for QpWorkspace<N> {
     fn bounds_mut(&mut self) -> (&mut [f64], &mut [f64]) {
         QpWorkspace::bounds_mut(self)
     }
-    fn row_mut(&mut self, i: usize) -> &mut [f64] {
-        QpWorkspace::row_mut(self, i)
+    fn row_segment_mut(&mut self, i: usize, first: usize, end: usize) -> &mut [f64] {
+        QpWorkspace::row_segment_mut(self, i, first, end)
     }
     fn set_row_limits(&mut self, i: usize, lower: f64, upper: f64, soft: Option<f64>) -> bool {
         let softness = match soft {
@@ -204,10 +215,11 @@ fn kkt_residual<const N: usize>(
         return f64::INFINITY;
     }
     for (i, &yi) in row_multipliers.iter().enumerate().take(qp.rows()) {
-        let (a, lower, upper, weight) = row_data(qp, i);
+        let (_, lower, upper, weight) = row_data(qp, i);
         // Most rows are inactive; their term is zero.
         if yi != 0.0 {
-            for (s, aij) in stationarity.iter_mut().zip(a) {
+            let (offset, a) = qp.row_support(i);
+            for (s, aij) in stationarity.iter_mut().skip(offset).zip(a) {
                 *s += yi * aij;
             }
         }
@@ -244,9 +256,10 @@ fn predicted_decrease<const N: usize>(qp: &QpWorkspace<N>) -> f64 {
     }
     let mut at_zero = 0.0;
     for i in 0..qp.rows() {
-        let (a, lower, upper, weight) = row_data(qp, i);
+        let (_, lower, upper, weight) = row_data(qp, i);
         if let Some(rho) = weight {
-            let ad = dot(a, d);
+            let (offset, a) = qp.row_support(i);
+            let ad = dot(a, d.get(offset..).unwrap_or(&[]));
             model += rho * (lower - ad).max(ad - upper).max(0.0);
             at_zero += rho * lower.max(-upper).max(0.0);
         }
@@ -284,7 +297,7 @@ pub(super) fn solve<const N: usize>(
         Some(_) => clock.now_ns(),
         None => 0,
     };
-    let setup = setup(problem, input, settings);
+    let mut setup = setup(problem, input, settings);
     let nc = setup.nc;
     let rho = settings.soft_penalty;
     let MpcWorkspace {
@@ -404,6 +417,7 @@ pub(super) fn solve<const N: usize>(
             break;
         }
         let predicted = predicted_decrease(qp).max(0.0);
+        let previous_merit = merit;
         let mut step = 1.0;
         let mut accepted = false;
         for _ in 0..settings.max_line_search_steps {
@@ -436,6 +450,22 @@ pub(super) fn solve<const N: usize>(
                 SolveStatus::LineSearchFailure
             };
             break;
+        }
+        // Levenberg-Marquardt adaptation: where the model predicted the
+        // merit badly (backtracking, or a full step that achieved less than
+        // a quarter of the prediction), the convex model lacks curvature
+        // and the steps zig-zag; damp the next one. A well-predicted full
+        // step relaxes the damping towards the configured floor.
+        let achieved = if predicted > 0.0 {
+            (previous_merit - merit) / (step * predicted)
+        } else {
+            1.0
+        };
+        if step < 1.0 || achieved < LM_POOR_RATIO {
+            setup.regularization =
+                (setup.regularization * LM_FACTOR).clamp(LM_DAMPING_START, LM_DAMPING_MAX);
+        } else if achieved > LM_GOOD_RATIO {
+            setup.regularization = (setup.regularization / LM_FACTOR).max(settings.regularization);
         }
         u.copy_from_slice(trial);
         // Multipliers move with the primal step: y ← y + t·(y_QP − y).

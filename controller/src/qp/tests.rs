@@ -35,7 +35,7 @@ fn assert_close(actual: &[f64], expected: &[f64], tolerance: f64) {
 #[test]
 fn workspace_size_for_forty_stages_matches_the_docs() {
     // The module documentation quotes this number; keep both in sync.
-    assert_eq!(core::mem::size_of::<QpWorkspace<40>>(), 1_089_416);
+    assert_eq!(core::mem::size_of::<QpWorkspace<40>>(), 1_093_272);
 }
 
 #[test]
@@ -325,4 +325,52 @@ fn reset_keeps_the_working_set_only_for_equal_dimensions() {
     lb.fill(-1.0);
     ub.fill(1.0);
     assert_eq!(qp.solve(&warm).iterations, 3);
+}
+
+/// Writes row i of a reset workspace through a segment and reads it back whole.
+fn row_after(qp: &mut Small, i: usize) -> std::vec::Vec<f64> {
+    qp.row(i).0.to_vec()
+}
+
+#[test]
+fn reset_clears_segments_and_rows_of_any_earlier_shape() {
+    let mut qp = std::boxed::Box::new(Small::new());
+    // Three variables, two rows: a full row and a segment.
+    qp.reset(3, 2).unwrap();
+    qp.row_mut(0).copy_from_slice(&[1.0, 2.0, 3.0]);
+    qp.row_segment_mut(1, 1, 3).copy_from_slice(&[4.0, 5.0]);
+    assert_eq!(row_after(&mut qp, 1), [0.0, 4.0, 5.0]);
+    assert_eq!(qp.row_support(1), (1, &[4.0, 5.0][..]));
+    // A segment past n is capped; rows out of range give nothing.
+    assert_eq!(qp.row_segment_mut(1, 2, 99).len(), 1);
+    assert!(qp.row_segment_mut(2, 0, 3).is_empty());
+    // Same stride: only the extents are cleared, and nothing survives.
+    qp.reset(3, 2).unwrap();
+    assert_eq!(row_after(&mut qp, 0), [0.0; 3]);
+    assert_eq!(row_after(&mut qp, 1), [0.0; 3]);
+    assert_eq!(qp.row_support(0).1.len(), 0);
+    // Widening a segment keeps what was written before.
+    qp.row_segment_mut(0, 2, 3)[0] = 7.0;
+    qp.row_segment_mut(0, 0, 1)[0] = 6.0;
+    assert_eq!(qp.row_support(0), (0, &[6.0, 0.0, 7.0][..]));
+    // Another stride: the old layout is cleared entirely.
+    qp.reset(2, 3).unwrap();
+    for i in 0..3 {
+        assert_eq!(row_after(&mut qp, i), [0.0; 2], "row {i}");
+    }
+    // A solve narrows the support to the nonzero range and still solves.
+    qp.hessian_mut().copy_from_slice(&[1.0, 0.0, 0.0, 1.0]);
+    qp.linear_mut().copy_from_slice(&[-2.0, 0.0]);
+    qp.row_mut(2).copy_from_slice(&[1.0, 0.0]);
+    qp.set_row_limits(2, f64::NEG_INFINITY, 1.0, Softness::Hard)
+        .unwrap();
+    let report = qp.solve(&settings());
+    assert_eq!(report.status, QpStatus::Optimal);
+    assert_close(qp.solution(), &[1.0, 0.0], 1e-14);
+    assert_eq!(qp.row_support(2), (0, &[1.0][..]));
+    // Smaller m after larger: rows beyond the new m are cleared too once
+    // the problem grows back.
+    qp.reset(2, 1).unwrap();
+    qp.reset(2, 3).unwrap();
+    assert_eq!(row_after(&mut qp, 2), [0.0; 2]);
 }
