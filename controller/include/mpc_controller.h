@@ -40,8 +40,10 @@ extern "C" {
 #define MPC_HORIZON_CAPACITY 40
 /* Most collision spheres in an mpc_robot_t. */
 #define MPC_MAX_SPHERES 16
-/* Bytes of the opaque workspace (about 1.05 MiB, nearly all QP storage). */
-#define MPC_WORKSPACE_SIZE 1109744
+/* Bytes of the opaque workspace: 1.25 MiB reserved so that the ABI stays
+ * stable while the solver's storage changes (about 1.06 MiB are used,
+ * nearly all of it QP storage). */
+#define MPC_WORKSPACE_SIZE 1310720
 /* Alignment the workspace memory needs. */
 #define MPC_WORKSPACE_ALIGN 8
 

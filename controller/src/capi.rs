@@ -3,7 +3,7 @@
 //!
 //! # Memory
 //! The caller owns all memory. The workspace is an opaque block of
-//! [`MPC_WORKSPACE_SIZE`] bytes aligned to [`MPC_WORKSPACE_ALIGN`] (a
+//! [`MPC_WORKSPACE_SIZE`] bytes (a fixed reservation) aligned to [`MPC_WORKSPACE_ALIGN`] (a
 //! `static` buffer, say) that [`mpc_init`] initializes in place; nothing is
 //! allocated on either side. The horizon capacity is fixed at
 //! [`MPC_HORIZON_CAPACITY`] = 40 so that the size is a constant. The ESDF
@@ -56,8 +56,17 @@ pub const MPC_HORIZON_CAPACITY: usize = 40;
 /// Most collision spheres an [`MpcRobot`] holds.
 pub const MPC_MAX_SPHERES: usize = MAX_SPHERES;
 
-/// Size in bytes of the opaque workspace the caller provides.
-pub const MPC_WORKSPACE_SIZE: usize = size_of::<CWorkspace>();
+/// Size in bytes of the opaque workspace the caller provides: 1.25 MiB
+/// reserved, of which the current solver uses about 1.06 MiB. A fixed
+/// reservation keeps the ABI (and C code compiled against an older header)
+/// stable while the solver's storage changes; a compile-time assertion
+/// below fails the build if it ever outgrows the reservation.
+pub const MPC_WORKSPACE_SIZE: usize = 1_310_720;
+
+const _: () = assert!(
+    size_of::<CWorkspace>() <= MPC_WORKSPACE_SIZE,
+    "the workspace outgrew MPC_WORKSPACE_SIZE: raise it here and in the header"
+);
 
 /// Alignment in bytes the workspace memory must have.
 pub const MPC_WORKSPACE_ALIGN: usize = align_of::<CWorkspace>();
