@@ -18,7 +18,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::esdf::EsdfView;
 use crate::kinematics::{LinkFrames, sphere_centre};
-use crate::robot::RobotModel;
+use crate::robot::{MAX_SPHERES, RobotModel};
 
 use super::params::MpcParams;
 
@@ -174,6 +174,17 @@ pub(crate) fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
     f64::min(f64::max(x, lo), hi)
 }
 
+/// Bound on how fast the interpolated ESDF distance changes per metre the
+/// query point moves. The table holds distances (1-Lipschitz), so each
+/// trilinear gradient component is a blend of differences of at most one
+/// voxel per voxel and the gradient norm is at most √3; 2 leaves room for
+/// the f32 rounding of the table. With it a sphere whose last looked-up
+/// distance, minus this times the distance its centre moved since, is
+/// beyond the barrier's cutoff contributes exactly zero without a lookup.
+/// Most spheres are far from every obstacle most of the time, and the
+/// lookups were a quarter of a solve's instructions.
+const DISTANCE_LIPSCHITZ: f64 = 2.0;
+
 /// `ln(2⁵³)`: where `exp(−z)` drops below the unit roundoff.
 const BARRIER_CUTOFF: f64 = 36.736_800_569_677_1;
 
@@ -257,6 +268,10 @@ pub(crate) struct Stages<const N: usize> {
     barrier_gradient: [Vector3<f64>; N],
     /// `Σ_m max(B''_m, 0)·∇_q sd_m ∇_q sd_mᵀ` at `q_k`, index `k − 1`.
     barrier_curvature: [Matrix3<f64>; N],
+    /// Per stage `k − 1` and sphere: the centre `(x, y, z)` and ESDF distance
+    /// of the last lookup there, or a distance of `−inf` for none (see
+    /// [`DISTANCE_LIPSCHITZ`]).
+    distance_cache: [[[f64; 4]; MAX_SPHERES]; N],
 }
 
 impl<const N: usize> Stages<N> {
@@ -267,6 +282,17 @@ impl<const N: usize> Stages<N> {
             ee_velocity: [Vector3::new(0.0, 0.0, 0.0); N],
             barrier_gradient: [Vector3::new(0.0, 0.0, 0.0); N],
             barrier_curvature: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
+            distance_cache: [[[0.0, 0.0, 0.0, f64::NEG_INFINITY]; MAX_SPHERES]; N],
+        }
+    }
+
+    /// Forgets the cached distances: the ESDF or the robot may differ from
+    /// the last solve's. Called once per solve.
+    pub fn forget_distances(&mut self) {
+        for stage in self.distance_cache.iter_mut() {
+            for entry in stage.iter_mut() {
+                entry[3] = f64::NEG_INFINITY;
+            }
         }
     }
 }
@@ -320,9 +346,23 @@ pub(crate) fn evaluate<const N: usize>(
             // Barrier and position limits on q_k, k = 1..N_p.
             let mut gradient = Vector3::zeros();
             let mut curvature = Matrix3::zeros();
+            // Distances beyond this give a barrier term of exactly zero.
+            let far = BARRIER_CUTOFF / c2;
+            let stage_cache = stages.distance_cache.get_mut(k - 1);
+            let mut stage_cache = stage_cache.map(|c| c.iter_mut());
             for sphere in &robot.spheres {
                 let centre = sphere_centre(&frames, sphere);
+                let entry = stage_cache.as_mut().and_then(|c| c.next());
+                if let Some(entry) = &entry {
+                    let moved = (centre - Vector3::new(entry[0], entry[1], entry[2])).norm();
+                    if entry[3] - DISTANCE_LIPSCHITZ * moved - sphere.radius > far {
+                        continue;
+                    }
+                }
                 let (sd, sd_gradient) = setup.esdf.distance_gradient(&centre);
+                if let Some(entry) = entry {
+                    *entry = [centre.x, centre.y, centre.z, sd];
+                }
                 let (value, slope, bend) = sigmoid_barrier(sd, c1, c2, sphere.radius);
                 barrier += value;
                 if derivatives && (slope != 0.0 || bend != 0.0) {

@@ -105,8 +105,9 @@
 //! the heap with [`MpcWorkspace::init_in_place`], or in a static). Nearly
 //! all of it is the [`QpWorkspace<N>`] with its dense `3N × 3N` matrices and
 //! `12N × 3N` rows (about 1.1 MB for `N = 40`, see [`crate::qp`]); for
-//! `N = 40` its own storage takes 19208 bytes on top (stage Jacobians,
-//! barrier curvature blocks, iterates, multipliers and the warm start), checked with
+//! `N = 40` its own storage takes 39688 bytes on top (stage Jacobians,
+//! barrier curvature blocks, cached sphere distances, iterates, multipliers
+//! and the warm start), checked with
 //! `size_of` by the test `workspace_size_is_documented`. Size it with the
 //! largest horizon used.
 

@@ -137,6 +137,7 @@ pub(super) fn evaluate_at<const N: usize>(
         return Err(SolveError::NonFiniteInput { field: "iterate" });
     }
     let setup = setup(problem, input, settings);
+    workspace.stages.forget_distances();
     let eval = formulation::evaluate(&setup, u, &mut workspace.stages, build);
     if build {
         build_qp(&setup, u, &workspace.stages, &mut workspace.qp)?;
@@ -334,6 +335,7 @@ pub(super) fn solve<const N: usize>(
         u.fill(setup.previous_in_box.into());
     }
     setup.project_hard(u);
+    stages.forget_distances();
     let mut eval: Evaluation = formulation::evaluate(&setup, u, stages, true);
     let mut merit = eval.merit(rho);
     if !merit.is_finite() {
