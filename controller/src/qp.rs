@@ -86,7 +86,12 @@
 //! `[f64; 3 * N]`). For `N = 40` it is 1 093 272 bytes (checked by a test
 //! with `core::mem::size_of`): too large for small stacks, so callers put it
 //! in a `Box` or a `static`. Matrices are stored compactly with stride n, so
-//! the solver only touches `O(n² + m n)` of it.
+//! the solver only touches `O(n² + m n)` of it. Each row also records the
+//! range that was written ([`QpWorkspace::row_segment_mut`]); `reset` zeroes
+//! only those ranges and the solver scans only them. For the MPC at the
+//! baseline ξ (n = 39, m = 189, rows touching one to three stages or a
+//! prefix of the horizon) that replaced a 60 kB memset per SQP iteration,
+//! 8 % of a solve's instructions in the worst-case bench's profile.
 
 mod factor;
 #[cfg(test)]
