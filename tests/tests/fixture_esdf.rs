@@ -60,9 +60,17 @@ fn embedded_table_is_the_committed_file_and_agrees_with_the_room() {
     // bound of fixtures/tests/esdf_build.rs, plus h/2 because the default
     // room's box faces do not all lie on voxel faces.
     let bound = (3f64.sqrt() - 0.5) * h + 0.5 * h;
-    for p in [[4.0, 3.0, 1.5], [1.0, 1.0, 1.0], [6.0, 5.0, 2.0], [7.5, 0.5, 0.4]] {
+    for p in [
+        [4.0, 3.0, 1.5],
+        [1.0, 1.0, 1.0],
+        [6.0, 5.0, 2.0],
+        [7.5, 0.5, 0.4],
+    ] {
         let d = view.distance(&p.into());
         let exact = room.exact_signed_distance(p);
-        assert!((d - exact).abs() <= bound, "{p:?}: table {d}, exact {exact}");
+        assert!(
+            (d - exact).abs() <= bound,
+            "{p:?}: table {d}, exact {exact}"
+        );
     }
 }
