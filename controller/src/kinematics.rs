@@ -130,7 +130,7 @@ impl SphereKinematics {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::robot::{JointLimits, Link};
 

@@ -674,40 +674,10 @@ mod tests {
     use super::*;
     use crate::esdf::{EsdfHeader, HEADER_LEN, checksum};
     use crate::kinematics::ee_pose_jacobian;
-    use crate::robot::{CollisionSphere, JointLimits, Link};
 
+    /// The kinematics tests' robot: one sphere per link plus one at the isocentre.
     fn robot() -> RobotModel {
-        let mut spheres = heapless::Vec::new();
-        for (link, offset) in [
-            (Link::Carriage, [0.1, -0.2, 2.3]),
-            (Link::Arm, [0.5, 0.1, 2.3]),
-            (Link::CArm, [0.2, 0.3, 1.0]),
-            (Link::CArm, [1.2, 0.0, 0.4]),
-        ] {
-            spheres
-                .push(CollisionSphere {
-                    link,
-                    offset,
-                    radius: 0.4,
-                })
-                .unwrap();
-        }
-        RobotModel {
-            rail_origin: [1.0, 4.5],
-            rail_angle: 0.3,
-            arm_length: 1.0,
-            c_arm_reach: 1.2,
-            spheres,
-            limits: JointLimits {
-                position_min: [0.0, -3.0, -3.0],
-                position_max: [6.0, 3.0, 3.0],
-                velocity_max: [0.3, 0.5, 0.5],
-                acceleration_max: [0.5, 1.0, 1.0],
-                jerk_max: [5.0, 10.0, 10.0],
-            },
-            ee_velocity_max: [0.3, 0.3, 0.5],
-            sample_time: 0.05,
-        }
+        crate::kinematics::tests::test_robot()
     }
 
     /// A smooth field: the distance to a wall along the line x = 5.5, so
