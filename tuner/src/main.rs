@@ -1,5 +1,5 @@
-//! The `tuner` command-line program: ESDF tooling now; tuning, evaluation
-//! and validation subcommands join the tree in [`cli`] later.
+//! The `tuner` command-line program: ESDF tooling, tuning, evaluation,
+//! validation and reports; the subcommands are in [`cli`].
 
 mod cli;
 

@@ -4,7 +4,9 @@
 mod bo_bench;
 mod esdf;
 mod evaluate;
+mod report;
 mod tune;
+mod validate;
 
 use std::ffi::OsString;
 use std::process::ExitCode;
@@ -32,6 +34,10 @@ pub enum Command {
     Tune(tune::TuneArgs),
     /// Run one ξ on a movement set and print its metrics and J.
     Evaluate(evaluate::EvaluateArgs),
+    /// Compare a tuned ξ with the base ξ on held-out movements (Table III) and write a report.
+    Validate(validate::ValidateArgs),
+    /// Render a validation results folder's report again, without rerunning.
+    Report(report::ReportArgs),
 }
 
 /// A failed subcommand: the message names the file and what is wrong.
@@ -46,6 +52,9 @@ pub enum CliError {
     /// `tune` or `evaluate` failed.
     #[error(transparent)]
     Tune(#[from] tuner::tuning::TuneError),
+    /// `validate` or `report` failed.
+    #[error(transparent)]
+    Validate(#[from] tuner::validation::ValidationError),
 }
 
 /// Parses `args` (program name first), runs the subcommand and maps the
@@ -77,6 +86,8 @@ pub fn execute(cli: Cli, out: &mut dyn std::io::Write) -> Result<(), CliError> {
         Some(Command::BoBench(args)) => Ok(bo_bench::run(args, out)?),
         Some(Command::Tune(args)) => Ok(tune::run(args, out)?),
         Some(Command::Evaluate(args)) => Ok(evaluate::run(args, out)?),
+        Some(Command::Validate(args)) => Ok(validate::run(args, out)?),
+        Some(Command::Report(args)) => Ok(report::run(args, out)?),
     }
 }
 

@@ -53,6 +53,12 @@ pub struct TuneArgs {
 
 /// `results/tune-YYYYmmddTHHMMSSZ` (UTC, from the system clock).
 fn default_out() -> PathBuf {
+    PathBuf::from(format!("results/tune-{}", utc_stamp()))
+}
+
+/// The current UTC time as `YYYYmmddTHHMMSSZ` (from the system clock),
+/// for result folder names and report dates.
+pub(super) fn utc_stamp() -> String {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
@@ -67,12 +73,12 @@ fn default_out() -> PathBuf {
     let day = doy - (153 * mp + 2) / 5 + 1;
     let month = if mp < 10 { mp + 3 } else { mp - 9 };
     let year = yoe + era * 400 + i64::from(month <= 2);
-    PathBuf::from(format!(
-        "results/tune-{year:04}{month:02}{day:02}T{:02}{:02}{:02}Z",
+    format!(
+        "{year:04}{month:02}{day:02}T{:02}{:02}{:02}Z",
         rem / 3600,
         rem % 3600 / 60,
         rem % 60
-    ))
+    )
 }
 
 fn newest_run() -> Result<PathBuf, TuneError> {

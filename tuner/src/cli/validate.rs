@@ -1,0 +1,288 @@
+//! `tuner validate`: a base ξ against a tuned ξ on a held-out movement set,
+//! with the paper's Table III and a browsable report (see
+//! [`tuner::validation`] and [`tuner::report`]).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+use tuner::movements::GeneratorSettings;
+use tuner::tuning::{TuneError, xi_from_config};
+use tuner::validation::{
+    DEFAULT_MOVEMENT_COUNT, DEFAULT_MOVEMENT_SEED, ParamSet, ValidationConfig, ValidationError,
+    ValidationReport, load_tuning_run, parse_xi,
+};
+
+use super::evaluate::{SetupArgs, load_setup};
+
+/// Arguments of `tuner validate`.
+#[derive(Debug, Args)]
+pub struct ValidateArgs {
+    /// Tuning run folder of `tuner tune`: the tuned ξ is its result.json's
+    /// best, J is normalized with its scales, and its history gives the
+    /// convergence figure.
+    #[arg(
+        long,
+        value_name = "DIR",
+        conflicts_with = "params",
+        required_unless_present = "params"
+    )]
+    pub from: Option<PathBuf>,
+    /// The tuned ξ instead of --from: `Np=21,Nc=5,Qx=3.047,...` (components
+    /// not named keep the base's value) or seven values
+    /// `Np,Nc,Qx,Qy,Qtheta,c1,c2`.
+    #[arg(long, value_name = "LIST", allow_hyphen_values = true)]
+    pub params: Option<String>,
+    /// The base ξ, in the same forms (default: the paper's baseline
+    /// 25,13,1,1,1,5,20).
+    #[arg(long, value_name = "LIST", allow_hyphen_values = true)]
+    pub base: Option<String>,
+    /// Held-out movement set file (TOML, see `tuner/src/movements.rs`);
+    /// default: a generated set.
+    #[arg(long, value_name = "FILE")]
+    pub movements: Option<PathBuf>,
+    /// Movements in the generated set.
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_MOVEMENT_COUNT)]
+    pub movement_count: usize,
+    /// Duration of each generated movement (s).
+    #[arg(long, value_name = "S", default_value_t = 20.0)]
+    pub movement_duration: f64,
+    /// Seed of the generated set; the default differs from the training
+    /// default (1), so the movements are held out.
+    #[arg(long, value_name = "SEED", default_value_t = DEFAULT_MOVEMENT_SEED)]
+    pub movement_seed: u64,
+    /// Robot fixture (default: the tuning run's, else the embedded one).
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<PathBuf>,
+    /// Room fixture (default: the tuning run's, else the embedded one).
+    #[arg(long, value_name = "FILE")]
+    pub room: Option<PathBuf>,
+    /// Real-time deadline of a sample's round trip, for the deadline-miss
+    /// count (ms; default 0.8·Ts, the plant's real-time default).
+    #[arg(long, value_name = "MS")]
+    pub deadline_ms: Option<f64>,
+    /// Parallel plant/controller node pairs. More than 1 distorts t_C.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub workers: usize,
+    /// Do not pin the controller and plant nodes to CPUs 0 and 1.
+    #[arg(long)]
+    pub no_pin: bool,
+    /// How the controller node waits for states: spin-sleep or busy.
+    #[arg(long, value_name = "MODE", default_value = "spin-sleep")]
+    pub controller_idle: String,
+    /// Directory of the plant-node and controller-node programs.
+    #[arg(long, value_name = "DIR")]
+    pub node_dir: Option<PathBuf>,
+    /// Output folder (default: results/validate-<UTC timestamp>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+fn check_folder_arg(path: &Path) -> Result<(), ValidationError> {
+    if path.is_dir() {
+        Ok(())
+    } else {
+        Err(ValidationError::File {
+            path: path.to_path_buf(),
+            detail: "--from: no such tuning run folder".into(),
+        })
+    }
+}
+
+/// Runs `tuner validate`.
+pub fn run(args: ValidateArgs, out: &mut dyn Write) -> Result<(), ValidationError> {
+    let baseline = xi_from_config(&shm_bridge::ControllerConfig::baseline());
+    let base_xi = match &args.base {
+        Some(text) => parse_xi(text, &baseline, "--base")?,
+        None => baseline,
+    };
+    let base = ParamSet {
+        xi: base_xi,
+        source: match &args.base {
+            Some(text) => format!("--base {text}"),
+            None => "the paper's hand-tuned baseline".into(),
+        },
+    };
+    // The tuning run's fixtures, unless others are given.
+    let header = match &args.from {
+        Some(dir) => {
+            check_folder_arg(dir)?;
+            let history = dir.join("history.jsonl");
+            history
+                .is_file()
+                .then(|| tuner::tuning::read_history(&history))
+                .transpose()?
+                .map(|h| h.header)
+        }
+        None => None,
+    };
+    let robot_path = args
+        .robot
+        .clone()
+        .or_else(|| header.as_ref().and_then(|h| h.robot.clone()));
+    let room_path = args
+        .room
+        .clone()
+        .or_else(|| header.as_ref().and_then(|h| h.room.clone()));
+    let out_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("results/validate-{}", super::tune::utc_stamp())));
+    let setup_args = SetupArgs {
+        movements: args.movements.clone(),
+        movement_count: args.movement_count,
+        movement_duration: args.movement_duration,
+        movement_seed: args.movement_seed,
+        robot: robot_path.clone(),
+        room: room_path.clone(),
+        workers: args.workers,
+        no_pin: args.no_pin,
+        controller_idle: args.controller_idle.clone(),
+        node_dir: args.node_dir.clone(),
+    };
+    if out_dir.join("report.json").exists() {
+        return Err(ValidationError::File {
+            path: out_dir.join("report.json"),
+            detail: "a validation report already exists here; choose another --out (or rerender it with `tuner report`)".into(),
+        });
+    }
+    let mut setup = load_setup(&setup_args, &out_dir)?;
+    setup.rollout.node_log_dir = Some(out_dir.join("nodes"));
+    let room = match &room_path {
+        Some(p) => fixtures::load_room(p).map_err(|e| TuneError::File {
+            path: p.clone(),
+            detail: e.to_string(),
+        })?,
+        None => fixtures::default_room(),
+    };
+    let (tuned, tuning_run) = match (&args.from, &args.params) {
+        (Some(dir), _) => {
+            let run = load_tuning_run(dir, &setup.robot, &room)?;
+            let tuned = ParamSet {
+                xi: run.best_xi,
+                source: format!(
+                    "best feasible ξ of {} (evaluation {})",
+                    dir.join("result.json").display(),
+                    run.result.best_index.map_or("?".into(), |i| i.to_string())
+                ),
+            };
+            (tuned, Some(run))
+        }
+        (None, Some(text)) => (
+            ParamSet {
+                xi: parse_xi(text, &base_xi, "--params")?,
+                source: format!("--params {text}"),
+            },
+            None,
+        ),
+        // clap requires one of the two.
+        (None, None) => {
+            return Err(ValidationError::Input(
+                "give the tuned ξ with --from DIR or --params LIST".into(),
+            ));
+        }
+    };
+    if let Some(run) = &tuning_run {
+        if run.training_sha256 == tuner::validation::movement_set_sha256(&setup.movements) {
+            eprintln!(
+                "warning: the movement set is the tuning run's training set; the report will say it is not held out"
+            );
+        }
+    }
+    let generator = args.movements.is_none().then(|| GeneratorSettings {
+        count: args.movement_count,
+        duration_s: args.movement_duration,
+        seed: args.movement_seed,
+        ..GeneratorSettings::default()
+    });
+    let movements_source = match &args.movements {
+        Some(p) => format!("file {}", p.display()),
+        None => format!(
+            "generated ({} movements of {} s, seed {})",
+            args.movement_count, args.movement_duration, args.movement_seed
+        ),
+    };
+    let sample_time = setup.robot.model.sample_time;
+    let deadline_s = match args.deadline_ms {
+        Some(ms) if ms.is_finite() && ms > 0.0 => ms * 1e-3,
+        Some(ms) => {
+            return Err(ValidationError::Input(format!(
+                "--deadline-ms {ms}: must be a positive number of milliseconds"
+            )));
+        }
+        None => 0.8 * sample_time,
+    };
+    let config = ValidationConfig {
+        out: out_dir.clone(),
+        base,
+        tuned,
+        tuning_run,
+        movements: setup.movements,
+        generator,
+        movements_source,
+        esdf_path: setup.rollout.esdf.clone(),
+        robot: setup.robot,
+        robot_path,
+        room,
+        room_path,
+        rollout: setup.rollout,
+        deadline_s,
+        command_line: std::env::args().collect(),
+        created_utc: super::tune::utc_stamp(),
+    };
+    eprintln!(
+        "validate: {} movements, base then tuned, into {}",
+        config.movements.len(),
+        out_dir.display()
+    );
+    let report = tuner::validation::run(&config)?;
+    print_summary(out, &out_dir, &report).map_err(|e| ValidationError::File {
+        path: PathBuf::from("<stdout>"),
+        detail: e.to_string(),
+    })
+}
+
+/// Prints J, the significant metrics and where the report is.
+pub fn print_summary(out: &mut dyn Write, dir: &Path, r: &ValidationReport) -> std::io::Result<()> {
+    let num = tuner::report::num;
+    let j = |v: Option<f64>| v.map_or("-".into(), num);
+    write!(
+        out,
+        "J: base {} -> tuned {}",
+        j(r.objective.base),
+        j(r.objective.tuned)
+    )?;
+    match r.objective.improvement_percent {
+        Some(p) => writeln!(out, " ({p:+.1} % improvement)")?,
+        None => writeln!(out)?,
+    }
+    for row in &r.comparison {
+        let p = row.paired.map(|t| t.p_one_tailed);
+        writeln!(
+            out,
+            "{:<5} base {:>10} tuned {:>10}  paired one-tailed p {}",
+            row.name,
+            row.base.map_or("-".into(), |s| num(s.mean)),
+            row.tuned.map_or("-".into(), |s| num(s.mean)),
+            p.map_or("-".into(), |p| format!("{p:.4}"))
+        )?;
+    }
+    for s in [&r.base, &r.tuned] {
+        writeln!(
+            out,
+            "{}: {}/{} succeeded, failed solves {:.2} %, deadline misses {}, collisions {}, radius violations {}",
+            s.label,
+            s.safety.succeeded,
+            s.safety.movements,
+            s.safety.failed_solve_percent,
+            s.safety.deadline_misses,
+            s.safety.collision_movements,
+            s.safety.radius_violation_movements
+        )?;
+    }
+    writeln!(
+        out,
+        "report: {} (also report.md, report.json)",
+        dir.join("report.html").display()
+    )
+}
