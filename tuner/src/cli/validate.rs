@@ -17,16 +17,12 @@ use super::evaluate::{SetupArgs, load_setup};
 
 /// Arguments of `tuner validate`.
 #[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("tuned").required(true).args(["from", "params"])))]
 pub struct ValidateArgs {
     /// Tuning run folder of `tuner tune`: the tuned ξ is its result.json's
     /// best, J is normalized with its scales, and its history gives the
     /// convergence figure.
-    #[arg(
-        long,
-        value_name = "DIR",
-        conflicts_with = "params",
-        required_unless_present = "params"
-    )]
+    #[arg(long, value_name = "DIR")]
     pub from: Option<PathBuf>,
     /// The tuned ξ instead of --from: `Np=21,Nc=5,Qx=3.047,...` (components
     /// not named keep the base's value) or seven values
@@ -59,7 +55,7 @@ pub struct ValidateArgs {
     pub room: Option<PathBuf>,
     /// Real-time deadline of a sample's round trip, for the deadline-miss
     /// count (ms; default 0.8·Ts, the plant's real-time default).
-    #[arg(long, value_name = "MS")]
+    #[arg(long, value_name = "MS", allow_hyphen_values = true)]
     pub deadline_ms: Option<f64>,
     /// Parallel plant/controller node pairs. More than 1 distorts t_C.
     #[arg(long, value_name = "N", default_value_t = 1)]
@@ -103,15 +99,13 @@ pub fn run(args: ValidateArgs, out: &mut dyn Write) -> Result<(), ValidationErro
             None => "the paper's hand-tuned baseline".into(),
         },
     };
-    // The tuning run's fixtures, unless others are given.
+    // The tuning run's fixtures, unless others are given. A missing or
+    // damaged history is reported by `load_tuning_run`, naming the file.
     let header = match &args.from {
         Some(dir) => {
             check_folder_arg(dir)?;
-            let history = dir.join("history.jsonl");
-            history
-                .is_file()
-                .then(|| tuner::tuning::read_history(&history))
-                .transpose()?
+            tuner::tuning::read_history(&dir.join("history.jsonl"))
+                .ok()
                 .map(|h| h.header)
         }
         None => None,
@@ -253,7 +247,8 @@ pub fn print_summary(out: &mut dyn Write, dir: &Path, r: &ValidationReport) -> s
         j(r.objective.tuned)
     )?;
     match r.objective.improvement_percent {
-        Some(p) => writeln!(out, " ({p:+.1} % improvement)")?,
+        Some(p) if p >= 0.0 => writeln!(out, " ({p:.1} % better)")?,
+        Some(p) => writeln!(out, " ({:.1} % worse)", -p)?,
         None => writeln!(out)?,
     }
     for row in &r.comparison {

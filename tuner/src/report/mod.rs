@@ -217,7 +217,7 @@ pub fn load(folder: &Path) -> Result<ResultsFolder, ValidationError> {
     ] {
         if *hash != content {
             return Err(ValidationError::DifferentMovementSets(format!(
-                "{what} has movement-set hash {hash}, movements.toml's content hashes to {content}"
+                "{what} has movement-set hash {hash}, the movements in report.json hash to {content}"
             )));
         }
     }
@@ -456,10 +456,15 @@ fn document(r: &ValidationReport, figures: Vec<Figure>) -> Vec<Block> {
     let o = &r.objective;
     summary.push(match (o.base, o.tuned, o.improvement_percent) {
         (Some(b), Some(t), Some(i)) => format!(
-            "J: base {} → tuned {}, a relative improvement of {:.1} % (scales: {}).",
+            "J: base {} → tuned {}, {} of {:.1} % (scales: {}).",
             num(b),
             num(t),
-            i,
+            if i >= 0.0 {
+                "a relative improvement"
+            } else {
+                "WORSE: a relative deterioration"
+            },
+            i.abs(),
             r.scales_source
         ),
         _ => format!(

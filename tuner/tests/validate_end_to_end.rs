@@ -1,0 +1,593 @@
+//! End to end over real shared memory with the real node programs: a tiny
+//! tuning run, `tuner validate --from` it on a few short held-out
+//! movements, then the results folder: report.json against the logs, the
+//! SVG figures as XML with one path per movement, the self-contained HTML,
+//! `tuner report` regenerating the same files, and every damaged folder
+//! refused with the reason. Plus `--params` with a movement file.
+
+mod tune_support;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use tune_support::{node_dir, short_movements};
+use tuner::bo::Settings;
+use tuner::rollout::RolloutOptions;
+use tuner::tuning::{SearchBounds, Silent, TuneConfig, TuneResult};
+use tuner::validation::{DEFAULT_MOVEMENT_SEED, ValidationReport};
+
+const HELD_OUT: usize = 3;
+const BUDGET: usize = 2;
+
+fn tuner(cwd: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tuner"))
+        .current_dir(cwd)
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn success(output: &Output) -> String {
+    assert!(
+        output.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+fn failure(output: &Output) -> String {
+    assert!(!output.status.success(), "expected a failure");
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+struct Fixture {
+    root: PathBuf,
+    run: PathBuf,
+    results: PathBuf,
+    stdout: String,
+}
+
+/// One tuning run and one validation, shared by the tests of this file
+/// (they only read it, or copy it before damaging it).
+fn fixture() -> &'static Fixture {
+    static FIXTURE: OnceLock<Fixture> = OnceLock::new();
+    FIXTURE.get_or_init(|| {
+        let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
+        // Folders of earlier runs whose process is gone are removed; a
+        // concurrent run of this test keeps its own.
+        for entry in std::fs::read_dir(tmp).into_iter().flatten().flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if let Some(pid) = name.strip_prefix("validate-e2e-") {
+                if !Path::new("/proc").join(pid).exists() {
+                    let _ = std::fs::remove_dir_all(entry.path());
+                }
+            }
+        }
+        let root = tmp.join(format!("validate-e2e-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(&root).unwrap();
+        let run = root.join("run");
+        let config = TuneConfig {
+            out: run.clone(),
+            resume: false,
+            budget: Some(BUDGET),
+            seed: 3,
+            movements: short_movements(2, 3.0, 5),
+            robot_path: None,
+            room_path: None,
+            robot: fixtures::default_robot(),
+            bounds: SearchBounds::default(),
+            initial_xi: [25.0, 13.0, 1.0, 1.0, 1.0, 5.0, 20.0],
+            rollout: RolloutOptions {
+                binary_dir: Some(node_dir()),
+                pin: false,
+                ..RolloutOptions::default()
+            },
+            settings: Settings {
+                initial_points: Some(2),
+                candidates: 200,
+                ..Settings::default()
+            },
+        };
+        tuner::tuning::run(&config, &mut Silent).unwrap();
+        let results = root.join("validation");
+        let nodes = node_dir();
+        let stdout = success(&tuner(
+            &root,
+            &[
+                "validate",
+                "--from",
+                "run",
+                "--movement-count",
+                &HELD_OUT.to_string(),
+                "--movement-duration",
+                "3",
+                "--no-pin",
+                "--node-dir",
+                nodes.to_str().unwrap(),
+                "--out",
+                "validation",
+            ],
+        ));
+        Fixture {
+            root,
+            run,
+            results,
+            stdout,
+        }
+    })
+}
+
+fn report(folder: &Path) -> ValidationReport {
+    serde_json::from_str(&std::fs::read_to_string(folder.join("report.json")).unwrap()).unwrap()
+}
+
+/// A copy of the results folder to damage.
+fn copy_results(name: &str) -> PathBuf {
+    let f = fixture();
+    let to = f.root.join(name);
+    let _ = std::fs::remove_dir_all(&to);
+    copy_dir(&f.results, &to);
+    to
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).unwrap();
+        }
+    }
+}
+
+fn column(path: &Path, name: &str) -> Vec<f64> {
+    let mut reader = csv::Reader::from_path(path).unwrap();
+    let i = reader
+        .headers()
+        .unwrap()
+        .iter()
+        .position(|h| h == name)
+        .unwrap();
+    reader
+        .records()
+        .map(|r| r.unwrap()[i].parse().unwrap())
+        .collect()
+}
+
+#[test]
+fn the_report_holds_both_sets_on_the_same_held_out_movements() {
+    let f = fixture();
+    let r = report(&f.results);
+    let result: TuneResult =
+        serde_json::from_str(&std::fs::read_to_string(f.run.join("result.json")).unwrap()).unwrap();
+    assert_eq!(r.base.params.xi, [25.0, 13.0, 1.0, 1.0, 1.0, 5.0, 20.0]);
+    assert_eq!(Some(r.tuned.params.xi), result.best_xi);
+    // J is normalized with the tuning run's scales, and says so.
+    assert_eq!(r.scales, result.scales);
+    assert!(
+        r.scales_source.contains("result.json"),
+        "{}",
+        r.scales_source
+    );
+    // Held out: generated with the validation seed, not the training set.
+    let set = &r.movement_set;
+    assert_eq!(set.movements.len(), HELD_OUT);
+    assert_eq!(set.generator.map(|g| g.seed), Some(DEFAULT_MOVEMENT_SEED));
+    assert_eq!(set.held_out, Some(true));
+    assert_eq!(r.base.movement_set_sha256, r.tuned.movement_set_sha256);
+
+    // Table III: six metrics and J, n = movements, CIs around the means.
+    assert_eq!(r.comparison.len(), 7);
+    for row in &r.comparison {
+        for s in [row.base, row.tuned].into_iter().flatten() {
+            assert_eq!(s.n, HELD_OUT, "{}", row.name);
+            let h = s.ci_half_width.unwrap();
+            assert!(
+                h >= 0.0 && s.min <= s.mean && s.mean <= s.max,
+                "{}",
+                row.name
+            );
+        }
+        assert_eq!(row.pairs, HELD_OUT, "{}", row.name);
+        // Every row has its tests, or says why not (t_ob is 0 everywhere
+        // for collision-free sets).
+        assert!(
+            row.paired.is_some() || row.paired_note.is_some(),
+            "{}",
+            row.name
+        );
+        assert!(
+            row.welch.is_some() || row.welch_note.is_some(),
+            "{}",
+            row.name
+        );
+    }
+    // The J row's means are the sets' J, and the improvement is theirs.
+    let j_row = r.comparison.last().unwrap();
+    let (bj, tj) = (r.objective.base.unwrap(), r.objective.tuned.unwrap());
+    assert!((j_row.base.unwrap().mean - bj).abs() < 1e-12);
+    assert!((j_row.tuned.unwrap().mean - tj).abs() < 1e-12);
+    let improvement = r.objective.improvement_percent.unwrap();
+    assert!((improvement - 100.0 * (bj - tj) / bj).abs() < 1e-9);
+
+    // The numbers agree with the logs: d_ob is the smallest centre
+    // distance of each movement's CSV.
+    for s in [&r.base, &r.tuned] {
+        assert_eq!(s.movements.len(), HELD_OUT);
+        let mut samples = 0;
+        for m in &s.movements {
+            let csv = f
+                .results
+                .join(&s.log_dir)
+                .join(format!("movement-{:03}.csv", m.summary.movement_id));
+            let d = column(&csv, "min_centre_distance");
+            samples += d.len();
+            let d_ob = d.iter().copied().fold(f64::INFINITY, f64::min);
+            assert_eq!(Some(d_ob), m.summary.metrics.map(|m| m.obstacle_proximity));
+            assert_eq!(d.len(), 60, "3 s at Ts = 0.05 s");
+        }
+        assert_eq!(s.safety.samples, samples);
+        assert_eq!(s.safety.movements, HELD_OUT);
+        assert!(s.safety.failed_solve_percent >= 0.0);
+        assert_eq!(
+            s.safety.status_counts.values().sum::<usize>(),
+            samples,
+            "every sample has a status"
+        );
+    }
+
+    // Reproducibility: seeds, hashes, machine, build, commands.
+    let p = &r.reproducibility;
+    assert!(p.seeds.iter().any(|s| s.value == DEFAULT_MOVEMENT_SEED));
+    assert!(p.seeds.iter().any(|s| s.value == 3), "optimizer seed");
+    for role in [
+        "robot fixture",
+        "room fixture",
+        "ESDF table (controller)",
+        "controller-node program",
+    ] {
+        let file = p
+            .files
+            .iter()
+            .find(|h| h.role == role)
+            .unwrap_or_else(|| panic!("{role}"));
+        assert_eq!(file.sha256.len(), 64);
+        assert!(file.sha256.chars().all(|c| c.is_ascii_hexdigit()));
+    }
+    assert!(p.logical_cpus.unwrap_or(0) >= 1);
+    assert_eq!(
+        p.build_profile,
+        if cfg!(debug_assertions) {
+            "debug"
+        } else {
+            "release"
+        }
+    );
+    assert!(
+        p.commands
+            .iter()
+            .any(|c| c.contains("-- validate --from run")),
+        "{:?}",
+        p.commands
+    );
+    assert!(
+        p.commands
+            .iter()
+            .any(|c| c.contains("-- tune --seed 3 --budget 2")),
+        "{:?}",
+        p.commands
+    );
+    assert!(
+        p.commands
+            .iter()
+            .any(|c| c.contains("-- report validation")),
+        "{:?}",
+        p.commands
+    );
+
+    // The convergence of the run is in the report.
+    let run = r.tuning_run.as_ref().unwrap();
+    assert_eq!(run.evaluations.len(), 1 + BUDGET);
+    assert_eq!(run.best_index, result.best_index);
+
+    // The command's summary names the report.
+    assert!(
+        f.stdout.contains("J: base") && f.stdout.contains("report.html"),
+        "{}",
+        f.stdout
+    );
+}
+
+#[test]
+fn the_markdown_has_tables_two_and_three_and_the_reproducibility_section() {
+    let f = fixture();
+    let md = std::fs::read_to_string(f.results.join("report.md")).unwrap();
+    for needle in [
+        "## Table II: parameters",
+        "## Table III: metrics over 3 movements",
+        "| base | 25 | 13 | 1 | 1 | 1 | 5 | 20 |",
+        "## Safety and real time",
+        "failed solves",
+        "deadline misses",
+        "collisions",
+        "radius violations",
+        "## Reproducibility",
+        "CPU: ",
+        "SHA-256",
+        "```sh",
+        "![figures/paths.svg](figures/paths.svg)",
+        "![figures/movements.svg](figures/movements.svg)",
+        "![figures/convergence.svg](figures/convergence.svg)",
+    ] {
+        assert!(md.contains(needle), "report.md lacks {needle:?}");
+    }
+    for metric in ["d_ob", "t_ob", "f_ps", "f_cc", "f_vs", "t_C"] {
+        assert!(
+            md.contains(&format!("| {metric} |")),
+            "Table III lacks {metric}"
+        );
+    }
+}
+
+fn svg(folder: &Path, file: &str) -> String {
+    std::fs::read_to_string(folder.join(file)).unwrap()
+}
+
+/// Counts elements by tag; `data_polylines` are polylines drawn in a
+/// colour (axes and ticks are black).
+struct Elements {
+    data_polylines: usize,
+    circles: usize,
+}
+
+fn elements(text: &str) -> Elements {
+    let doc = roxmltree::Document::parse(text).expect("the SVG is well-formed XML");
+    assert_eq!(doc.root_element().tag_name().name(), "svg");
+    let nodes: Vec<_> = doc.descendants().filter(|n| n.is_element()).collect();
+    Elements {
+        data_polylines: nodes
+            .iter()
+            .filter(|n| {
+                n.tag_name().name() == "polyline" && n.attribute("stroke") != Some("#000000")
+            })
+            .count(),
+        circles: nodes
+            .iter()
+            .filter(|n| n.tag_name().name() == "circle")
+            .count(),
+    }
+}
+
+#[test]
+fn the_figures_are_xml_with_one_path_per_movement_and_set() {
+    let f = fixture();
+    let r = report(&f.results);
+    let paths = elements(&svg(&f.results, "figures/paths.svg"));
+    assert_eq!(
+        paths.data_polylines,
+        2 * HELD_OUT,
+        "a path per movement and set"
+    );
+    assert_eq!(paths.circles, 4 * HELD_OUT, "a start and an end per path");
+
+    let segments: usize = r
+        .movement_set
+        .movements
+        .iter()
+        .map(|m| m.segments.len())
+        .sum();
+    let movements = elements(&svg(&f.results, "figures/movements.svg"));
+    assert_eq!(movements.data_polylines, segments, "an arrow per segment");
+    assert_eq!(movements.circles, HELD_OUT, "a start per movement");
+
+    let convergence = elements(&svg(&f.results, "figures/convergence.svg"));
+    assert_eq!(convergence.data_polylines, 1, "the best-so-far line");
+    let with_j = r
+        .tuning_run
+        .unwrap()
+        .evaluations
+        .iter()
+        .filter(|e| e.objective.is_some())
+        .count();
+    assert_eq!(convergence.circles, with_j, "a dot per evaluation");
+}
+
+#[test]
+fn the_html_is_self_contained() {
+    let f = fixture();
+    let html = std::fs::read_to_string(f.results.join("report.html")).unwrap();
+    assert!(html.starts_with("<!DOCTYPE html>"));
+    assert_eq!(html.matches("<svg").count(), 3, "the three figures inlined");
+    for external in [
+        "<img", "<link", "<script", "src=", "href=", "url(", "@import",
+    ] {
+        assert!(!html.contains(external), "report.html has {external:?}");
+    }
+    // The only URLs are the SVG namespace, which is a name, not a resource.
+    let urls = html.matches("http").count();
+    let namespaces = html.matches("xmlns=\"http://www.w3.org/2000/svg\"").count();
+    assert_eq!(urls, namespaces);
+    // Each inlined figure is the SVG file's element.
+    for file in [
+        "figures/paths.svg",
+        "figures/movements.svg",
+        "figures/convergence.svg",
+    ] {
+        let text = svg(&f.results, file);
+        let element = &text[text.find("<svg").unwrap()..];
+        assert!(html.contains(element.trim_end()), "{file} is not inlined");
+    }
+    // Tables II, III, J, safety, per movement, hashes.
+    assert_eq!(html.matches("<table>").count(), 6);
+}
+
+#[test]
+fn tuner_report_regenerates_the_same_files_without_rerunning() {
+    let f = fixture();
+    let copy = copy_results("regenerated");
+    let files = [
+        "report.md",
+        "report.html",
+        "figures/paths.svg",
+        "figures/movements.svg",
+        "figures/convergence.svg",
+    ];
+    for file in files {
+        std::fs::remove_file(copy.join(file)).unwrap();
+    }
+    let before: Vec<_> = std::fs::read_dir(copy.join("rollouts/base"))
+        .unwrap()
+        .collect();
+    let out = success(&tuner(&f.root, &["report", "regenerated"]));
+    assert!(out.contains("report.html"), "{out}");
+    for file in files {
+        assert_eq!(
+            std::fs::read(copy.join(file)).unwrap(),
+            std::fs::read(f.results.join(file)).unwrap(),
+            "{file} differs after tuner report"
+        );
+    }
+    // Nothing was rerun: the logs are untouched and no node log appeared.
+    let after: Vec<_> = std::fs::read_dir(copy.join("rollouts/base"))
+        .unwrap()
+        .collect();
+    assert_eq!(before.len(), after.len());
+    assert_eq!(
+        std::fs::read(copy.join("report.json")).unwrap(),
+        std::fs::read(f.results.join("report.json")).unwrap()
+    );
+}
+
+#[test]
+fn a_missing_or_partial_results_folder_names_what_is_missing() {
+    let f = fixture();
+    let e = failure(&tuner(&f.root, &["report", "nowhere"]));
+    assert!(
+        e.contains("nowhere") && e.contains("no such results folder"),
+        "{e}"
+    );
+
+    let copy = copy_results("partial");
+    std::fs::remove_file(copy.join("rollouts/tuned/movement-001.csv")).unwrap();
+    std::fs::remove_file(copy.join("movements.toml")).unwrap();
+    let e = failure(&tuner(&f.root, &["report", "partial"]));
+    assert!(
+        e.contains(
+            "results folder is incomplete, missing: movements.toml, rollouts/tuned/movement-001.csv"
+        ),
+        "{e}"
+    );
+    std::fs::remove_file(copy.join("report.json")).unwrap();
+    let e = failure(&tuner(&f.root, &["report", "partial"]));
+    assert!(e.contains("missing: report.json"), "{e}");
+
+    // A tuning run folder is not a results folder, and the error says what to run.
+    let e = failure(&tuner(&f.root, &["report", "run"]));
+    assert!(
+        e.contains("tuning run folder") && e.contains("tuner validate --from run"),
+        "{e}"
+    );
+
+    let copy = copy_results("truncated-json");
+    std::fs::write(copy.join("report.json"), "{\"version\": 1, \"base\": ").unwrap();
+    let e = failure(&tuner(&f.root, &["report", "truncated-json"]));
+    assert!(
+        e.contains("report.json") && e.contains("not a validation report.json"),
+        "{e}"
+    );
+}
+
+#[test]
+fn sets_on_different_movements_are_refused() {
+    let f = fixture();
+    // The tuned set's recorded movement-set hash differs.
+    let copy = copy_results("other-hash");
+    let mut value: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(copy.join("report.json")).unwrap()).unwrap();
+    value["tuned"]["movement_set_sha256"] = serde_json::Value::String("0".repeat(64));
+    std::fs::write(copy.join("report.json"), value.to_string()).unwrap();
+    let e = failure(&tuner(&f.root, &["report", "other-hash"]));
+    assert!(
+        e.contains("different movement sets") && e.contains("tuned"),
+        "{e}"
+    );
+
+    // A tuned log played on another movement.
+    let copy = copy_results("other-log");
+    std::fs::copy(
+        copy.join("rollouts/tuned/movement-000.csv"),
+        copy.join("rollouts/tuned/movement-001.csv"),
+    )
+    .unwrap();
+    let e = failure(&tuner(&f.root, &["report", "other-log"]));
+    assert!(
+        e.contains("different movement sets") && e.contains("rollouts/tuned/movement-001.csv"),
+        "{e}"
+    );
+
+    // movements.toml replaced by another set.
+    let copy = copy_results("other-movements");
+    std::fs::copy(f.run.join("movements.toml"), copy.join("movements.toml")).unwrap();
+    let e = failure(&tuner(&f.root, &["report", "other-movements"]));
+    assert!(
+        e.contains("different movement sets") && e.contains("movements.toml"),
+        "{e}"
+    );
+    // Nothing was rendered into a refused folder.
+    let md = std::fs::read(copy.join("report.md")).unwrap();
+    assert_eq!(md, std::fs::read(f.results.join("report.md")).unwrap());
+}
+
+#[test]
+fn params_and_a_movement_file_validate_with_the_base_sets_scales() {
+    let f = fixture();
+    let dir = f.root.join("params");
+    std::fs::create_dir_all(&dir).unwrap();
+    let movements = short_movements(2, 2.0, 77);
+    tuner::movements::save(&dir.join("held-out.toml"), &movements, None).unwrap();
+    let nodes = node_dir();
+    success(&tuner(
+        &dir,
+        &[
+            "validate",
+            "--params",
+            "Np=21,Nc=5,Qx=3.047,Qy=0.62117,Qtheta=5.9981,c1=7.3219,c2=20.138",
+            "--movements",
+            "held-out.toml",
+            "--no-pin",
+            "--node-dir",
+            nodes.to_str().unwrap(),
+            "--out",
+            "out",
+        ],
+    ));
+    let r = report(&dir.join("out"));
+    assert_eq!(
+        r.tuned.params.xi,
+        [21.0, 5.0, 3.047, 0.62117, 5.9981, 7.3219, 20.138]
+    );
+    assert!(r.scales_source.contains("base set"), "{}", r.scales_source);
+    assert_eq!(r.movement_set.movements, movements);
+    assert_eq!(
+        (r.movement_set.generator, r.movement_set.held_out),
+        (None, None)
+    );
+    assert!(r.tuning_run.is_none());
+    // Self-scaled: J(base) is 1 less the weight of metrics at their floor.
+    let j = r.objective.base.unwrap();
+    assert!(j <= 1.0 + 1e-9 && j > 0.3, "{j}");
+    assert!(!dir.join("out/figures/convergence.svg").exists());
+    let md = std::fs::read_to_string(dir.join("out/report.md")).unwrap();
+    assert!(
+        md.contains("| tuned | 21 | 5 | 3.047 | 0.62117 | 5.9981 | 7.3219 | 20.138 |"),
+        "{md}"
+    );
+    let paths = elements(&svg(&dir.join("out"), "figures/paths.svg"));
+    assert_eq!(paths.data_polylines, 4);
+}
