@@ -269,28 +269,26 @@ fn the_report_holds_both_sets_on_the_same_held_out_movements() {
             "release"
         }
     );
+    let has = |needle: &str| p.commands.iter().any(|c| c.contains(needle));
+    assert!(has("cargo build --release --workspace"), "{:?}", p.commands);
+    assert!(has(&format!("cd {}", f.root.display())), "{:?}", p.commands);
     assert!(
-        p.commands
-            .iter()
-            .any(|c| c.contains("-- validate --from run")),
+        has(" validate --from run --movement-count 3 --movement-duration 3 --no-pin --node-dir "),
         "{:?}",
         p.commands
     );
     assert!(
-        p.commands
-            .iter()
-            .any(|c| c.contains("-- tune --seed 3 --budget 2")),
+        has("--out validation-rerun") && has(" report validation-rerun"),
         "{:?}",
         p.commands
     );
     assert!(
-        p.commands
-            .iter()
-            .any(|c| c.contains("-- report validation")),
+        has(" tune --seed 3 --budget 2 --initial 25,13,1,1,1,5,20 --movements run/movements.toml")
+            && has("--bound Np=5:40")
+            && has("--initial-points 2 --out run-rerun"),
         "{:?}",
         p.commands
     );
-
     // The convergence of the run is in the report.
     let run = r.tuning_run.as_ref().unwrap();
     assert_eq!(run.evaluations.len(), 1 + BUDGET);
@@ -590,4 +588,66 @@ fn params_and_a_movement_file_validate_with_the_base_sets_scales() {
     );
     let paths = elements(&svg(&dir.join("out"), "figures/paths.svg"));
     assert_eq!(paths.data_polylines, 4);
+}
+
+#[test]
+fn the_reports_commands_reproduce_every_metric_but_the_timing() {
+    let f = fixture();
+    let r = report(&f.results);
+    let commands = &r.reproducibility.commands;
+    let cwd = commands
+        .iter()
+        .find_map(|c| c.strip_prefix("cd "))
+        .expect("a cd line");
+    let validate = commands
+        .iter()
+        .find(|c| c.contains(" validate "))
+        .expect("a validate line");
+    // The test's paths need no shell quoting, so splitting on spaces is exact.
+    assert!(!validate.contains('\''), "{validate}");
+    let words: Vec<&str> = validate.split(' ').collect();
+    let output = Command::new(words[0])
+        .args(&words[1..])
+        .current_dir(cwd)
+        .output()
+        .unwrap();
+    success(&output);
+    let again = report(&f.root.join("validation-rerun"));
+    assert_eq!(again.movement_set.sha256, r.movement_set.sha256);
+    assert_eq!(again.scales, r.scales);
+    for (first, second) in [(&r.base, &again.base), (&r.tuned, &again.tuned)] {
+        assert_eq!(first.params, second.params);
+        for (a, b) in first.movements.iter().zip(&second.movements) {
+            let (a, b) = (a.summary.metrics.unwrap(), b.summary.metrics.unwrap());
+            // Lockstep: everything but the measured computation time repeats.
+            assert_eq!(
+                (
+                    a.obstacle_proximity,
+                    a.time_near_obstacles,
+                    a.path_smoothness
+                ),
+                (
+                    b.obstacle_proximity,
+                    b.time_near_obstacles,
+                    b.path_smoothness
+                )
+            );
+            assert_eq!(
+                (a.curvature_change, a.velocity_smoothness),
+                (b.curvature_change, b.velocity_smoothness)
+            );
+        }
+    }
+    let report_line = commands
+        .iter()
+        .find(|c| c.contains(" report "))
+        .expect("a report line");
+    let words: Vec<&str> = report_line.split(' ').collect();
+    success(
+        &Command::new(words[0])
+            .args(&words[1..])
+            .current_dir(cwd)
+            .output()
+            .unwrap(),
+    );
 }

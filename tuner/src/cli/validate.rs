@@ -85,6 +85,16 @@ fn check_folder_arg(path: &Path) -> Result<(), ValidationError> {
     }
 }
 
+/// This program's command line, with the program's absolute path first so
+/// the report's commands run from anywhere.
+fn command_line() -> Vec<String> {
+    let mut words: Vec<String> = std::env::args().collect();
+    if let (Ok(exe), Some(first)) = (std::env::current_exe(), words.first_mut()) {
+        *first = exe.display().to_string();
+    }
+    words
+}
+
 /// Runs `tuner validate`.
 pub fn run(args: ValidateArgs, out: &mut dyn Write) -> Result<(), ValidationError> {
     let baseline = xi_from_config(&shm_bridge::ControllerConfig::baseline());
@@ -221,7 +231,7 @@ pub fn run(args: ValidateArgs, out: &mut dyn Write) -> Result<(), ValidationErro
         room_path,
         rollout: setup.rollout,
         deadline_s,
-        command_line: std::env::args().collect(),
+        command_line: command_line(),
         created_utc: super::tune::utc_stamp(),
     };
     eprintln!(

@@ -810,7 +810,7 @@ fn document(r: &ValidationReport, figures: Vec<Figure>) -> Vec<Block> {
             .collect(),
     });
     doc.push(Block::Paragraph(
-        "Commands that reproduce this report (from the workspace root):".into(),
+        "Commands that reproduce this report:".into(),
     ));
     doc.push(Block::Code(p.commands.clone()));
     doc.push(Block::List(p.notes.clone()));
