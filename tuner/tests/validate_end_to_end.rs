@@ -270,7 +270,12 @@ fn the_report_holds_both_sets_on_the_same_held_out_movements() {
         }
     );
     let has = |needle: &str| p.commands.iter().any(|c| c.contains(needle));
-    assert!(has("cargo build --release --workspace"), "{:?}", p.commands);
+    let build = if cfg!(debug_assertions) {
+        "cargo build --workspace"
+    } else {
+        "cargo build --release --workspace"
+    };
+    assert!(has(build), "{:?}", p.commands);
     assert!(has(&format!("cd {}", f.root.display())), "{:?}", p.commands);
     assert!(
         has(" validate --from run --movement-count 3 --movement-duration 3 --no-pin --node-dir "),

@@ -888,7 +888,10 @@ fn reproduce_commands(config: &ValidationConfig) -> Vec<String> {
     let out = rerun(&config.out);
     let mut commands = vec![
         format!("# build in the workspace; the program below is {program}"),
-        "cargo build --release --workspace".to_owned(),
+        match repro::build_profile() {
+            "release" => "cargo build --release --workspace".to_owned(),
+            _ => "cargo build --workspace".to_owned(),
+        },
     ];
     if let Ok(cwd) = std::env::current_dir() {
         commands.push(format!(
