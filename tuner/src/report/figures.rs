@@ -302,15 +302,21 @@ pub fn convergence_svg(points: &[ConvergencePoint]) -> Result<String, String> {
         });
     let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
     let pad = 0.05 * (hi - lo).max(1e-3);
-    let last = points.iter().map(|p| p.index).max().unwrap_or(0) as f64;
+    // Integer x coordinates, so every tick is an evaluation index.
+    let last = points.iter().map(|p| p.index).max().unwrap_or(0) as i32;
     let mut best = Vec::new();
     let mut so_far = f64::INFINITY;
     for p in points {
+        let before = so_far;
         if let (true, Some(j)) = (p.feasible, p.objective) {
             so_far = so_far.min(j);
         }
+        // A step: the best holds until the evaluation that improves on it.
+        if before.is_finite() && so_far < before {
+            best.push((p.index as i32, before));
+        }
         if so_far.is_finite() {
-            best.push((p.index as f64, so_far));
+            best.push((p.index as i32, so_far));
         }
     }
     let mut svg = String::new();
@@ -325,7 +331,7 @@ pub fn convergence_svg(points: &[ConvergencePoint]) -> Result<String, String> {
             .margin(MARGIN)
             .x_label_area_size(LABEL_X)
             .y_label_area_size(56)
-            .build_cartesian_2d(-0.5..last + 0.5, lo - pad..hi + pad)
+            .build_cartesian_2d(-1..last + 1, lo - pad..hi + pad)
             .map_err(error)?;
         chart
             .configure_mesh()
@@ -348,7 +354,7 @@ pub fn convergence_svg(points: &[ConvergencePoint]) -> Result<String, String> {
                 } else {
                     FAILED_COLOUR.stroke_width(1)
                 };
-                Some(Circle::new((p.index as f64, j), 4, style))
+                Some(Circle::new((p.index as i32, j), 4, style))
             }))
             .map_err(error)?;
         root.present().map_err(error)?;
