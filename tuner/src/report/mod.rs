@@ -430,9 +430,20 @@ fn verdict(row: &MetricComparison) -> String {
     }
 }
 
+/// A parameter value with at most five significant digits, as the paper's
+/// Table II prints them (the exact values are in report.json).
+fn param(v: f64) -> String {
+    if v == v.round() || !v.is_finite() {
+        return format!("{v}");
+    }
+    let digits = (4 - v.abs().log10().floor() as i32).clamp(0, 12) as usize;
+    let text = format!("{v:.digits$}");
+    text.trim_end_matches('0').trim_end_matches('.').to_owned()
+}
+
 fn xi_row(label: &str, xi: &[f64; 7], source: &str) -> Vec<String> {
     let mut row = vec![label.to_owned()];
-    row.extend(xi.iter().map(|v| format!("{v}")));
+    row.extend(xi.iter().map(|v| param(*v)));
     row.push(source.to_owned());
     row
 }
@@ -536,6 +547,14 @@ fn document(r: &ValidationReport, figures: Vec<Figure>) -> Vec<Block> {
         }
     }
     doc.push(Block::Table { header, rows });
+    doc.push(Block::Paragraph(
+        "The tuned ξ exactly, to pass to `tuner validate --params` or `tuner evaluate --params`:"
+            .into(),
+    ));
+    doc.push(Block::Code(vec![format!(
+        "--params {}",
+        r.tuned.params.xi.map(|v| v.to_string()).join(",")
+    )]));
 
     // Table III.
     doc.push(Block::Heading(
@@ -974,6 +993,11 @@ mod tests {
         assert_eq!(num(1234.4), "1234");
         assert_eq!(num(f64::NAN), "-");
         assert_eq!(p_value(0.00001), "< 0.0001");
+        assert_eq!(param(2.592591055295124), "2.5926");
+        assert_eq!(param(0.17174226523407843), "0.17174");
+        assert_eq!(param(45.88642988131649), "45.886");
+        assert_eq!(param(0.62117), "0.62117");
+        assert_eq!((param(25.0), param(0.5)), ("25".into(), "0.5".into()));
     }
 
     #[test]
