@@ -1,5 +1,5 @@
 //! ESDF benchmarks: the controller's per-sphere lookup (distance and
-//! gradient by trilinear interpolation on the borrowed table) and the
+//! gradient by quadratic B-spline interpolation on the borrowed table) and the
 //! builder's exact distance transform of the default room.
 //!
 //! Run with `cargo bench -p benches --bench esdf`. The lookup groups report

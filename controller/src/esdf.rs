@@ -1,5 +1,5 @@
 //! A borrowed view of a precomputed signed distance table (ESDF), with
-//! trilinear interpolation and its analytic gradient.
+//! C¹ quadratic B-spline interpolation and its analytic derivatives.
 //!
 //! # Table format, version 1
 //! All numbers little-endian. The table is built by the `fixtures` crate
@@ -22,15 +22,30 @@
 //! on the voxel faces between occupied and free cells: a free voxel next to an
 //! occupied one holds `+h/2`, an occupied voxel next to a free one `−h/2`.
 //!
-//! # Why trilinear on the borrowed table
-//! The sphere heights are fixed, so one bilinear layer per sphere would save
-//! half the loads. It would also copy `nx·ny` values per sphere (about 0.9 MB
-//! for 12 spheres on the default room) into the controller's memory, which an
-//! embedded target cannot spare, and it would tie the table to one robot. The
-//! trilinear lookup reads eight values straight from flash or the caller's
-//! buffer instead; see `benches/benches/esdf.rs` for its cost.
+//! # Why a quadratic B-spline on the borrowed table
+//! The controller's SQP measures convergence on the exact gradient. A
+//! trilinear interpolant's gradient jumps on every voxel face, so wherever a
+//! plan's optimum sits on a face no point satisfies the KKT conditions: on
+//! the closed-loop benchmark (`benches/benches/worst_case.rs`, baseline ξ)
+//! such solves stalled with a KKT residual near 2e-3 and steps of 1e-6
+//! until the 30-iteration cap (629 of 16 000 solves at the cap, 123 line
+//! search failures). The quadratic B-spline whose coefficients are the stored
+//! values is C¹ (value and gradient continuous), reproduces affine fields
+//! exactly, and has a Hessian for Newton-type curvature; it reads 27 values
+//! instead of 8. The same benchmark then had no line search failure.
+//! Smoothing the samples (kernel variance `h²/4` per axis) adds about
+//! `h²/8·Δsd` to the distance, `Δsd ≤ 2/R` at distance `R` from a corner:
+//! at most `h²/(4R)`, 1.6 mm for `h = 5 cm` at `R = 0.4 m`, well below the
+//! table's own discretization error.
+//!
+//! The sphere heights are fixed, so one layer per sphere would save two
+//! thirds of the loads. It would also copy `nx·ny` values per sphere (about
+//! 0.9 MB for 12 spheres on the default room) into the controller's memory,
+//! which an embedded target cannot spare, and it would tie the table to one
+//! robot. The lookup reads straight from flash or the caller's buffer
+//! instead; see `benches/benches/esdf.rs` for its cost.
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 
 /// First bytes of every table file.
 pub const MAGIC: [u8; 8] = *b"MPCESDF\0";
@@ -46,6 +61,10 @@ pub const TRAILER_LEN: usize = 4;
 /// out that the distance is not finite: deep inside an obstacle, so that any
 /// caller treats it as a collision.
 pub const INVALID_QUERY_DISTANCE: f64 = -1.0e6;
+
+/// Distance beyond the outermost voxel centres, in voxels, up to which a
+/// query counts as on the face (the rounding of `(p − origin)/h`).
+const FACE_TOLERANCE: f64 = 1e-9;
 
 /// Geometry of a table: dimensions, origin and voxel size.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -311,72 +330,75 @@ impl<'a> EsdfView<'a> {
 
     /// Signed distance at `p` and its gradient.
     ///
-    /// Inside the box of voxel centres this is trilinear interpolation and its
-    /// exact derivative (continuous value, gradient piecewise smooth with
-    /// jumps on voxel boundaries). Outside it, the point is projected onto the
-    /// box and the projection distance is subtracted: since a distance field
-    /// changes by at most one metre per metre, the result never exceeds the
-    /// true clearance, so extrapolation is conservative. The gradient of the
-    /// subtracted part points back into the box. Non-finite queries return
-    /// [`INVALID_QUERY_DISTANCE`] with a zero gradient: never NaN.
+    /// Inside the box of voxel centres this is the quadratic B-spline whose
+    /// coefficients are the stored values, and its exact derivative (see
+    /// the module documentation for why not trilinear): value and gradient
+    /// are continuous everywhere, affine fields are reproduced exactly, and
+    /// the gradient norm stays below √3 when neighbouring values differ by
+    /// at most `h` (an exact EDT). Next to the faces of the grid the missing
+    /// neighbour is extrapolated linearly, which keeps both properties.
+    /// Outside the box, the point is projected onto it and the projection
+    /// distance is subtracted: since a distance field changes by at most one
+    /// metre per metre, the result does not exceed the clearance of the
+    /// projected point by more than the smoothing, so extrapolation is
+    /// conservative. The gradient of the subtracted part points back into the
+    /// box. Non-finite queries return [`INVALID_QUERY_DISTANCE`] with a zero
+    /// gradient: never NaN.
     pub fn distance_gradient(&self, p: &Vector3<f64>) -> (f64, Vector3<f64>) {
-        let invalid = (INVALID_QUERY_DISTANCE, Vector3::zeros());
+        let (distance, gradient, _) = self.sample::<false>(p);
+        (distance, gradient)
+    }
+
+    /// [`distance_gradient`](Self::distance_gradient) and the Hessian of the
+    /// same spline (piecewise constant: the B-spline is only C¹). Outside
+    /// the box of voxel centres the rows and columns of the axes along which
+    /// the point was projected are zero. For curvature models; the value and
+    /// gradient are the ones [`distance_gradient`](Self::distance_gradient)
+    /// returns.
+    pub fn distance_hessian(&self, p: &Vector3<f64>) -> (f64, Vector3<f64>, Matrix3<f64>) {
+        self.sample::<true>(p)
+    }
+
+    #[inline(always)]
+    fn sample<const HESSIAN: bool>(&self, p: &Vector3<f64>) -> (f64, Vector3<f64>, Matrix3<f64>) {
+        let invalid = (INVALID_QUERY_DISTANCE, Vector3::zeros(), Matrix3::zeros());
         if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
             return invalid;
         }
-        let mut base = [0usize; 3];
-        let mut frac = [0.0f64; 3];
-        let mut overshoot = [0.0f64; 3];
-        let mut steps = [0usize; 3];
         let [nx, ny, _] = self.header.dims.map(|d| d as usize);
         let strides = [1, nx, nx * ny];
+        let mut origin = 0usize;
+        let mut stencils = [AxisStencil::CONSTANT; 3];
+        let mut overshoot = [0.0f64; 3];
         for axis in 0..3 {
             let n = self.header.dims[axis] as usize;
             let g = (p[axis] - self.header.origin[axis]) * self.inv_voxel;
-            let last = (n - 1) as f64;
-            let clamped = g.clamp(0.0, last);
-            overshoot[axis] = (g - clamped) * self.header.voxel_size;
-            if n == 1 {
-                continue;
+            let clamped = g.clamp(0.0, (n - 1) as f64);
+            // A point on the face, up to rounding of the index, is inside.
+            if libm::fabs(g - clamped) > FACE_TOLERANCE {
+                overshoot[axis] = (g - clamped) * self.header.voxel_size;
             }
-            // `clamped` is within [0, n-1], so the cast cannot wrap.
-            let i0 = (clamped as usize).min(n - 2);
-            base[axis] = i0;
-            frac[axis] = clamped - i0 as f64;
-            steps[axis] = strides[axis];
+            let (first, stencil) = AxisStencil::at(clamped, n);
+            origin += first * strides[axis];
+            stencils[axis] = stencil;
         }
-        let origin = base[0] + strides[1] * base[1] + strides[2] * base[2];
-        let mut corner = [0.0f64; 8];
-        for (c, slot) in corner.iter_mut().enumerate() {
-            let index =
-                origin + (c & 1) * steps[0] + ((c >> 1) & 1) * steps[1] + ((c >> 2) & 1) * steps[2];
-            match self.value(index) {
-                Some(v) => *slot = v,
-                None => return invalid,
-            }
-        }
-        let [tx, ty, tz] = frac;
-        let lerp = |a: f64, b: f64, t: f64| a + (b - a) * t;
-        // Interpolate along x, then y, then z, keeping the partial derivatives.
-        let x00 = lerp(corner[0], corner[1], tx);
-        let x10 = lerp(corner[2], corner[3], tx);
-        let x01 = lerp(corner[4], corner[5], tx);
-        let x11 = lerp(corner[6], corner[7], tx);
-        let dx00 = corner[1] - corner[0];
-        let dx10 = corner[3] - corner[2];
-        let dx01 = corner[5] - corner[4];
-        let dx11 = corner[7] - corner[6];
-        let y0 = lerp(x00, x10, ty);
-        let y1 = lerp(x01, x11, ty);
-        let value = lerp(y0, y1, tz);
-        let gx = lerp(lerp(dx00, dx10, ty), lerp(dx01, dx11, ty), tz);
-        let gy = lerp(x10 - x00, x11 - x01, tz);
-        let gz = y1 - y0;
-        let mut gradient = Vector3::new(gx, gy, gz) * self.inv_voxel;
-        for axis in 0..3 {
-            if steps[axis] == 0 {
-                gradient[axis] = 0.0;
-            }
+        let lens = stencils.map(|s| s.len);
+        // Constant lengths in the common case let the compiler unroll all
+        // 27 terms; small grids take the same code with their lengths.
+        let sums = if lens == [3, 3, 3] {
+            self.accumulate::<HESSIAN>(origin, strides, &stencils, [3, 3, 3])
+        } else {
+            self.accumulate::<HESSIAN>(origin, strides, &stencils, lens)
+        };
+        let Some((value, mut gradient, mut hessian)) = sums else {
+            return invalid;
+        };
+        gradient *= self.inv_voxel;
+        if HESSIAN {
+            hessian[(1, 0)] = hessian[(0, 1)];
+            hessian[(2, 0)] = hessian[(0, 2)];
+            hessian[(2, 1)] = hessian[(1, 2)];
+            hessian *= self.inv_voxel * self.inv_voxel;
         }
         let out = Vector3::from(overshoot);
         let out_norm = out.norm();
@@ -384,14 +406,161 @@ impl<'a> EsdfView<'a> {
             for axis in 0..3 {
                 if overshoot[axis] != 0.0 {
                     gradient[axis] = -overshoot[axis] / out_norm;
+                    hessian.row_mut(axis).fill(0.0);
+                    hessian.column_mut(axis).fill(0.0);
                 }
             }
         }
         let distance = value - out_norm;
-        if !distance.is_finite() || !gradient.iter().all(|g| g.is_finite()) {
+        if !distance.is_finite()
+            || !gradient.iter().all(|g| g.is_finite())
+            || !hessian.iter().all(|h| h.is_finite())
+        {
             return invalid;
         }
-        (distance, gradient)
+        (distance, gradient, hessian)
+    }
+
+    /// The separable sums of the spline: along x for each (y, z) neighbour,
+    /// then y, then z, carrying the derivatives along. Returns the value,
+    /// the gradient and the upper triangle of the Hessian (per voxel length),
+    /// or `None` if the stencil leaves the table.
+    #[inline(always)]
+    fn accumulate<const HESSIAN: bool>(
+        &self,
+        origin: usize,
+        strides: [usize; 3],
+        stencils: &[AxisStencil; 3],
+        lens: [usize; 3],
+    ) -> Option<(f64, Vector3<f64>, Matrix3<f64>)> {
+        let [sx, sy, sz] = stencils;
+        let mut value = 0.0;
+        let mut gradient = Vector3::zeros();
+        let mut hessian = Matrix3::zeros();
+        for c in 0..lens[2] {
+            // value, d/dx, d/dy, d²/dx², d²/dxdy, d²/dy² over this z layer
+            let mut plane = [0.0f64; 6];
+            for b in 0..lens[1] {
+                let row = origin + b * strides[1] + c * strides[2];
+                // One bounds check per row of the stencil.
+                let bytes = self.values.get(4 * row..4 * (row + lens[0]))?;
+                let mut line = [0.0f64; 3]; // value, d/dx, d²/dx² along this row
+                for (a, b4) in bytes.chunks_exact(4).enumerate() {
+                    let v = f64::from(f32::from_le_bytes([b4[0], b4[1], b4[2], b4[3]]));
+                    line[0] += sx.weight[a] * v;
+                    line[1] += sx.slope[a] * v;
+                    if HESSIAN {
+                        line[2] += sx.bend[a] * v;
+                    }
+                }
+                plane[0] += sy.weight[b] * line[0];
+                plane[1] += sy.weight[b] * line[1];
+                plane[2] += sy.slope[b] * line[0];
+                if HESSIAN {
+                    plane[3] += sy.weight[b] * line[2];
+                    plane[4] += sy.slope[b] * line[1];
+                    plane[5] += sy.bend[b] * line[0];
+                }
+            }
+            value += sz.weight[c] * plane[0];
+            gradient.x += sz.weight[c] * plane[1];
+            gradient.y += sz.weight[c] * plane[2];
+            gradient.z += sz.slope[c] * plane[0];
+            if HESSIAN {
+                hessian[(0, 0)] += sz.weight[c] * plane[3];
+                hessian[(0, 1)] += sz.weight[c] * plane[4];
+                hessian[(1, 1)] += sz.weight[c] * plane[5];
+                hessian[(0, 2)] += sz.slope[c] * plane[1];
+                hessian[(1, 2)] += sz.slope[c] * plane[2];
+                hessian[(2, 2)] += sz.bend[c] * plane[0];
+            }
+        }
+        Some((value, gradient, hessian))
+    }
+}
+
+/// The quadratic B-spline's weights along one axis at one query: `len`
+/// consecutive voxels from the returned first index, their weights and the
+/// weights' derivatives per voxel length.
+#[derive(Clone, Copy, Debug)]
+struct AxisStencil {
+    weight: [f64; 3],
+    slope: [f64; 3],
+    bend: [f64; 3],
+    len: usize,
+}
+
+impl AxisStencil {
+    /// A single voxel along an axis of length one: constant.
+    const CONSTANT: Self = AxisStencil {
+        weight: [1.0, 0.0, 0.0],
+        slope: [0.0; 3],
+        bend: [0.0; 3],
+        len: 1,
+    };
+
+    /// The stencil at continuous index `t ∈ [0, n − 1]` (voxel centres at
+    /// integers) on an axis of `n` voxels, and the index of its first voxel.
+    #[inline(always)]
+    fn at(t: f64, n: usize) -> (usize, Self) {
+        if n < 2 {
+            return (0, Self::CONSTANT);
+        }
+        // The nearest centre and the offset from it, in [-1/2, 1/2].
+        // `t` is within [0, n − 1], so the cast cannot wrap.
+        let centre = ((t + 0.5) as usize).min(n - 1);
+        let f = t - centre as f64;
+        // Uniform quadratic B-spline on (centre − 1, centre, centre + 1).
+        let mut weight = [
+            0.5 * (0.5 - f) * (0.5 - f),
+            0.75 - f * f,
+            0.5 * (0.5 + f) * (0.5 + f),
+        ];
+        let mut slope = [f - 0.5, -2.0 * f, f + 0.5];
+        let mut bend = [1.0, -2.0, 1.0];
+        if centre >= 1 && centre + 1 < n {
+            // Interior: the common case.
+            return (
+                centre - 1,
+                AxisStencil {
+                    weight,
+                    slope,
+                    bend,
+                    len: 3,
+                },
+            );
+        }
+        // A neighbour beyond the grid is the linear extrapolation of the two
+        // voxels inside, v(−1) = 2·v(0) − v(1) or v(n) = 2·v(n−1) − v(n−2),
+        // folded into their weights. The stencil keeps three voxels where
+        // the axis has them (one with weight zero), so that the common
+        // fixed-length path covers the faces too.
+        let (first, len) = if n >= 3 {
+            (if centre == 0 { 0 } else { n - 3 }, 3)
+        } else {
+            (0, 2)
+        };
+        let fold = |w: &mut [f64; 3]| {
+            *w = match (centre == 0, len) {
+                // Slots (−1, 0, 1) → voxels (0, 1).
+                (true, _) => [w[1] + 2.0 * w[0], w[2] - w[0], 0.0],
+                // Slots (n−2, n−1, n) → voxels (n−2, n−1).
+                (false, 3) => [0.0, w[0] - w[2], w[1] + 2.0 * w[2]],
+                (false, _) => [w[0] - w[2], w[1] + 2.0 * w[2], 0.0],
+            };
+        };
+        fold(&mut weight);
+        fold(&mut slope);
+        fold(&mut bend);
+        (
+            first,
+            AxisStencil {
+                weight,
+                slope,
+                bend,
+                len,
+            },
+        )
     }
 }
 
@@ -443,6 +612,99 @@ mod tests {
             let (d, g) = view.distance_gradient(&p);
             assert!((d - f64::from(plane(p))).abs() < 1e-6, "{d}");
             assert!((g - Vector3::new(0.3, -0.5, 0.2)).norm() < 1e-5, "{g}");
+        }
+    }
+
+    #[test]
+    fn affine_fields_are_reproduced_up_to_the_faces() {
+        let bytes = table::<LEN>(HEADER, plane);
+        let view = EsdfView::from_bytes(&bytes).unwrap();
+        // Centres span x 0.1..0.5, y −0.2..0.1, z 0.05..0.25; probe the
+        // corners, the faces and the switch points half a voxel in.
+        for x in [0.1, 0.149, 0.15, 0.151, 0.3, 0.449, 0.45, 0.5] {
+            for y in [-0.2, -0.15, 0.0, 0.05, 0.1] {
+                for z in [0.05, 0.1, 0.2, 0.25] {
+                    let p = Vector3::new(x, y, z);
+                    let (d, g, h) = view.distance_hessian(&p);
+                    let exact = 0.3 * x - 0.5 * y + 0.2 * z + 0.05;
+                    assert!((d - exact).abs() < 1e-6, "{p}: {d} vs {exact}");
+                    assert!((g - Vector3::new(0.3, -0.5, 0.2)).norm() < 1e-5, "{p}: {g}");
+                    assert!(h.norm() < 1e-4, "{p}: {h}");
+                }
+            }
+        }
+    }
+
+    /// `a·x² + b·y² + c·xy`: the quadratic B-spline of its samples is the
+    /// field plus the kernel's variance term `(a + b)·h²/4`, with the exact
+    /// gradient and Hessian (in the interior, where no face folds).
+    #[test]
+    fn quadratic_fields_have_exact_derivatives_inside() {
+        let field = |c: Vector3<f64>| 2.0 * c.x * c.x - 1.5 * c.y * c.y + 0.7 * c.x * c.y;
+        const H: EsdfHeader = EsdfHeader {
+            dims: [8, 7, 4],
+            origin: [0.0, 0.0, 0.0],
+            voxel_size: 0.1,
+        };
+        const L: usize = HEADER_LEN + TRAILER_LEN + 4 * 8 * 7 * 4;
+        let bytes = table::<L>(H, |c| field(c) as f32);
+        let view = EsdfView::from_bytes(&bytes).unwrap();
+        for p in [
+            Vector3::new(0.23, 0.31, 0.15),
+            Vector3::new(0.35, 0.25, 0.1),
+            Vector3::new(0.45, 0.449, 0.2),
+            Vector3::new(0.551, 0.15, 0.12),
+        ] {
+            let (d, g, hess) = view.distance_hessian(&p);
+            let shift = (2.0 - 1.5) * 0.01 / 4.0;
+            assert!((d - field(p) - shift).abs() < 1e-6, "{p}: {d}");
+            let exact_g = Vector3::new(4.0 * p.x + 0.7 * p.y, -3.0 * p.y + 0.7 * p.x, 0.0);
+            assert!((g - exact_g).norm() < 1e-5, "{p}: {g} vs {exact_g}");
+            let exact_h = Matrix3::new(4.0, 0.7, 0.0, 0.7, -3.0, 0.0, 0.0, 0.0, 0.0);
+            assert!((hess - exact_h).norm() < 1e-3, "{p}: {hess}");
+        }
+    }
+
+    /// The gradient is continuous where the stencil moves on (half a voxel
+    /// between centres) and across voxel centres, unlike trilinear
+    /// interpolation's, which jumps there.
+    #[test]
+    fn gradient_is_continuous_across_stencil_switches() {
+        // A curved field: distance to a point outside the grid.
+        let field = |c: Vector3<f64>| (c - Vector3::new(-0.3, 0.9, 0.4)).norm();
+        const H: EsdfHeader = EsdfHeader {
+            dims: [8, 7, 4],
+            origin: [0.0, 0.0, 0.0],
+            voxel_size: 0.1,
+        };
+        const L: usize = HEADER_LEN + TRAILER_LEN + 4 * 8 * 7 * 4;
+        let bytes = table::<L>(H, |c| field(c) as f32);
+        let view = EsdfView::from_bytes(&bytes).unwrap();
+        let e = 1e-9;
+        for switch in [0.05, 0.15, 0.25, 0.35, 0.1, 0.2, 0.65] {
+            for axis in 0..3 {
+                let mut p = Vector3::new(0.33, 0.27, 0.12);
+                p[axis] = switch;
+                let mut before = p;
+                before[axis] -= e;
+                let mut after = p;
+                after[axis] += e;
+                let (d0, g0) = view.distance_gradient(&before);
+                let (d1, g1) = view.distance_gradient(&after);
+                assert!((d1 - d0).abs() < 1e-8, "value jumps at {p}");
+                assert!(
+                    (g1 - g0).norm() < 1e-6,
+                    "gradient jumps at {p}: {g0} vs {g1}"
+                );
+                // And the gradient is the value's derivative there.
+                let step = 1e-6;
+                let mut ahead = p;
+                ahead[axis] += step;
+                let mut behind = p;
+                behind[axis] -= step;
+                let fd = (view.distance(&ahead) - view.distance(&behind)) / (2.0 * step);
+                assert!((fd - view.distance_gradient(&p).1[axis]).abs() < 1e-5);
+            }
         }
     }
 

@@ -5,7 +5,7 @@
 //!   limits), fixed-size;
 //! - [`kinematics`]: end-effector pose, sphere centres and their Jacobians;
 //! - [`esdf`]: a borrowed view of a precomputed signed distance table with
-//!   trilinear interpolation and analytic gradients.
+//!   C¹ quadratic B-spline interpolation and analytic derivatives.
 //!
 //! It never allocates and never needs `std`; tests run on the host.
 #![no_std]

@@ -1,9 +1,11 @@
 //! The SQP with the built-in dual active-set QP solver and the same SQP with
 //! clarabel as QP backend reach the same cost from the same start, on random
-//! instances of the default robot and room over the tuner's parameter box.
+//! instances of the default robot and room over the tuner's parameter box;
+//! and at the baseline ξ the default iteration cap suffices.
 
+use controller::kinematics::{LinkFrames, sphere_centre};
 use controller::mpc::{
-    MpcInput, MpcParams, MpcProblem, MpcWorkspace, NoClock, NoObserver, SolveError, SolveStatus,
+    MpcInput, MpcParams, MpcProblem, MpcWorkspace, NoClock, NoObserver, SolveStatus,
     SolverSettings, solve_with,
 };
 use controller::qp::BuiltinQp;
@@ -33,12 +35,106 @@ fn workspace() -> Box<MpcWorkspace<N>> {
     unsafe { slot.assume_init() }
 }
 
+/// Instances the tests share: `count` random collision-free states (every
+/// sphere at least its radius r_cs from obstacles in the ESDF, the
+/// project's definition, as for movement starts), random user velocities
+/// and previous commands, with `params` drawn by `draw_params`.
+fn instances(
+    seed: u64,
+    count: usize,
+    mut draw_params: impl FnMut(&mut ChaCha8Rng) -> MpcParams,
+) -> Vec<(MpcParams, MpcInput)> {
+    let spec = fixtures::default_robot();
+    let robot = &spec.model;
+    let esdf = fixtures::default_esdf();
+    let limits = &robot.limits;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::with_capacity(count);
+    while out.len() < count {
+        let params = draw_params(&mut rng);
+        let q: [f64; 3] = core::array::from_fn(|j| {
+            rng.random_range(limits.position_min[j]..limits.position_max[j])
+        });
+        let frames = LinkFrames::new(robot, &q);
+        let collision_free = robot.spheres.iter().all(|s| {
+            let c = sphere_centre(&frames, s);
+            esdf.covers(&c) && esdf.distance(&c) >= s.radius
+        });
+        if !collision_free {
+            continue;
+        }
+        let linear = spec.joystick.linear_speed_max;
+        let angular = spec.joystick.angular_speed_max;
+        let previous: [f64; 3] =
+            core::array::from_fn(|j| rng.random_range(-0.5..0.5) * limits.velocity_max[j]);
+        out.push((
+            params,
+            MpcInput {
+                q,
+                reference_velocity: [
+                    rng.random_range(-linear..linear),
+                    rng.random_range(-linear..linear),
+                    rng.random_range(-angular..angular),
+                ],
+                previous_command: previous,
+                command_before_previous: previous,
+            },
+        ));
+    }
+    out
+}
+
+/// At the paper's baseline ξ and the default settings (30 SQP iterations),
+/// at least 99 % of 500 random instances converge, each from a cold start.
+#[test]
+fn baseline_instances_converge_within_the_iteration_cap() {
+    let spec = fixtures::default_robot();
+    let esdf = fixtures::default_esdf();
+    let mut workspace = workspace();
+    let settings = SolverSettings::default();
+    let cases = instances(7, 500, |_| MpcParams::baseline());
+    let mut converged = 0;
+    let mut others = Vec::new();
+    for (i, (params, input)) in cases.iter().enumerate() {
+        let problem = MpcProblem {
+            robot: &spec.model,
+            esdf,
+            params: *params,
+        };
+        workspace.reset();
+        let (_, report) = solve_with(
+            &problem,
+            input,
+            &settings,
+            &mut *workspace,
+            &mut BuiltinQp,
+            &mut NoClock,
+            &mut NoObserver,
+        )
+        .unwrap_or_else(|e| panic!("instance {i}: {e:?} ({input:?})"));
+        if report.status == SolveStatus::Converged {
+            assert!(report.kkt_residual <= 1e-5, "instance {i}: {report:?}");
+            converged += 1;
+        } else {
+            others.push((i, report.status, report.kkt_residual));
+        }
+    }
+    eprintln!(
+        "baseline ξ: {converged} of {} converged; others {others:?}",
+        cases.len()
+    );
+    assert!(
+        converged * 100 >= 99 * cases.len(),
+        "only {converged} of {} converged: {others:?}",
+        cases.len()
+    );
+}
+
 #[test]
 fn builtin_and_clarabel_backends_reach_the_same_cost() {
     let spec = fixtures::default_robot();
     let robot = &spec.model;
     let esdf = fixtures::default_esdf();
-    let limits = &robot.limits;
     let mut ours = workspace();
     let mut theirs = workspace();
     // Same start for both: no warm start, many iterations so both converge.
@@ -47,32 +143,17 @@ fn builtin_and_clarabel_backends_reach_the_same_cost() {
         max_sqp_iterations: 300,
         ..SolverSettings::default()
     };
-    let mut rng = ChaCha8Rng::seed_from_u64(2024);
-    let (mut compared, mut near_obstacles, mut both_converged) = (0, 0, 0);
-    while compared < 200 {
-        let params = random_params(&mut rng);
+    let cases = instances(2024, 500, random_params);
+    let (mut near_obstacles, mut both_converged) = (0, 0);
+    for (compared, (params, input)) in cases.iter().enumerate() {
+        let (params, input) = (*params, *input);
         let problem = MpcProblem {
             robot,
             esdf,
             params,
         };
-        let q: [f64; 3] = core::array::from_fn(|j| {
-            rng.random_range(limits.position_min[j]..limits.position_max[j])
-        });
-        let linear = spec.joystick.linear_speed_max;
-        let angular = spec.joystick.angular_speed_max;
-        let previous: [f64; 3] =
-            core::array::from_fn(|j| rng.random_range(-0.5..0.5) * limits.velocity_max[j]);
-        let input = MpcInput {
-            q,
-            reference_velocity: [
-                rng.random_range(-linear..linear),
-                rng.random_range(-linear..linear),
-                rng.random_range(-angular..angular),
-            ],
-            previous_command: previous,
-            command_before_previous: previous,
-        };
+        ours.reset();
+        theirs.reset();
         let builtin = solve_with(
             &problem,
             &input,
@@ -82,16 +163,7 @@ fn builtin_and_clarabel_backends_reach_the_same_cost() {
             &mut NoClock,
             &mut NoObserver,
         );
-        let (u_ours, ours_report) = match builtin {
-            Ok(ok) => ok,
-            // Random configurations may collide or reach out of the room.
-            Err(
-                SolveError::StartsInCollision { .. } | SolveError::EsdfDoesNotCoverRobot { .. },
-            ) => {
-                continue;
-            }
-            Err(e) => panic!("{e:?}"),
-        };
+        let (u_ours, ours_report) = builtin.unwrap_or_else(|e| panic!("{e:?} ({input:?})"));
         let (u_theirs, theirs_report) = solve_with(
             &problem,
             &input,
@@ -111,6 +183,20 @@ fn builtin_and_clarabel_backends_reach_the_same_cost() {
                 assert!(report.kkt_residual <= 1e-5, "{report:?}");
             }
         }
+        if !(ours_report.status == SolveStatus::Converged
+            && theirs_report.status == SolveStatus::Converged)
+        {
+            eprintln!("DIAG {compared}: {params:?} {input:?}");
+            eprintln!(
+                "DIAG {compared}: ours {:?} its {} kkt {:.2e} | theirs {:?} its {} kkt {:.2e}",
+                ours_report.status,
+                ours_report.sqp_iterations,
+                ours_report.kkt_residual,
+                theirs_report.status,
+                theirs_report.sqp_iterations,
+                theirs_report.kkt_residual
+            );
+        }
         both_converged += usize::from(
             ours_report.status == SolveStatus::Converged
                 && theirs_report.status == SolveStatus::Converged,
@@ -126,18 +212,22 @@ fn builtin_and_clarabel_backends_reach_the_same_cost() {
                 "{u_ours:?} vs {u_theirs:?}"
             );
         }
-        compared += 1;
         near_obstacles += usize::from(a > 1e-3);
     }
     // A stall at the limit of the QP's accuracy ends in LineSearchFailure
     // with the same cost; it must stay rare.
+    eprintln!(
+        "random ξ: {both_converged} of {} converged with both backends, {near_obstacles} near obstacles",
+        cases.len()
+    );
     assert!(
-        both_converged >= 190,
-        "only {both_converged} of 200 converged on both"
+        both_converged * 100 >= 97 * cases.len(),
+        "only {both_converged} of {} converged on both",
+        cases.len()
     );
     // The comparison covers instances where the barrier matters.
     assert!(
-        near_obstacles > 20,
+        near_obstacles > cases.len() / 10,
         "only {near_obstacles} instances near obstacles"
     );
 }

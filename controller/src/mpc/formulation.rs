@@ -176,7 +176,7 @@ pub(crate) fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
 
 /// Bound on how fast the interpolated ESDF distance changes per metre the
 /// query point moves. The table holds distances (1-Lipschitz), so each
-/// trilinear gradient component is a blend of differences of at most one
+/// spline gradient component is a blend of differences of at most one
 /// voxel per voxel and the gradient norm is at most √3; 2 leaves room for
 /// the f32 rounding of the table. With it a sphere whose last looked-up
 /// distance, minus this times the distance its centre moved since, is
@@ -211,6 +211,137 @@ pub(crate) fn sigmoid_barrier(sd: f64, c1: f64, c2: f64, c3: f64) -> (f64, f64, 
         -c1 * c2 * spread,
         c1 * c2 * c2 * spread * (one_minus_p - p),
     )
+}
+
+/// Adds one sphere's barrier gradient `B'·∇_q sd` to `gradient` and
+/// returns its exact Hessian in `q`:
+/// `B''·∇sd ∇sdᵀ + B'·(J_cᵀ ∇²sd J_c + Σ_a ∂sd/∂c_a ∂²c_a/∂q²)`, with `J_c`
+/// the planar Jacobian of the centre `c` (heights are fixed, so only the
+/// x-y block of the ESDF Hessian enters). For revolute joints `i, j` of a
+/// planar chain, `∂²c/∂q_i∂q_j = −(c − o_{max(i, j)})`, `o` the joint
+/// origin; the prismatic rail contributes no second derivative.
+#[allow(clippy::too_many_arguments)]
+fn barrier_hessian(
+    frames: &LinkFrames,
+    link: usize,
+    centre: &Vector3<f64>,
+    sd_gradient: &Vector3<f64>,
+    sd_hessian: &Matrix3<f64>,
+    slope: f64,
+    bend: f64,
+    gradient: &mut Vector3<f64>,
+) -> Matrix3<f64> {
+    let c = centre.xy();
+    let jacobian = frames.point_jacobian(link, c);
+    let planar_gradient = sd_gradient.xy();
+    let g = jacobian.transpose() * planar_gradient;
+    *gradient += g * slope;
+    let planar_hessian = sd_hessian.fixed_view::<2, 2>(0, 0).into_owned();
+    let mut second = jacobian.transpose() * planar_hessian * jacobian;
+    // Revolute joints are q2 (index 1, about origins[1]) and q3 (index 2,
+    // about origins[2]); joint j moves the point only if link ≥ j.
+    for i in 1..=link.min(2) {
+        for j in 1..=link.min(2) {
+            let pivot = frames.origins[i.max(j)];
+            second[(i, j)] -= planar_gradient.dot(&(c - pivot));
+        }
+    }
+    g * g.transpose() * bend + second * slope
+}
+
+/// The nearest positive semidefinite matrix to the symmetric `m` (in the
+/// Frobenius norm): negative eigenvalues set to zero. A barrier stage's
+/// exact Hessian is indefinite where the sigmoid is concave or the distance
+/// field curves away (about two stages in three on the closed-loop
+/// benchmark); the QP needs a convex model, and keeping the positive part
+/// keeps all the curvature that is there (Newton-like convergence where the
+/// exact Hessian is PSD, instead of Gauss-Newton's linear rate).
+///
+/// Closed form rather than an iterative eigensolver (it runs once per stage
+/// and evaluation, and nalgebra's `SymmetricEigen` took about 2000
+/// instructions for a 3×3): eigenvalues by the trigonometric formula, and
+/// only the eigenvector of the eigenvalue whose sign is alone, as the
+/// cross product of two rows of `m − λI`. That eigenvalue is separated from
+/// the others by at least its own magnitude, so an inaccurate vector can
+/// only come with a negligible correction.
+pub(crate) fn psd_part(m: &Matrix3<f64>) -> Matrix3<f64> {
+    let a = (m + m.transpose()) * 0.5;
+    if !a.iter().all(|x| x.is_finite()) {
+        return Matrix3::zeros();
+    }
+    if is_positive_semidefinite(&a) {
+        // Most PSD stages: no eigenvalues needed.
+        return a;
+    }
+    let off = a[(0, 1)] * a[(0, 1)] + a[(0, 2)] * a[(0, 2)] + a[(1, 2)] * a[(1, 2)];
+    if off == 0.0 {
+        return Matrix3::from_diagonal(&a.diagonal().map(|x| x.max(0.0)));
+    }
+    let mean = a.trace() / 3.0;
+    let spread2 = (a[(0, 0)] - mean).powi(2)
+        + (a[(1, 1)] - mean).powi(2)
+        + (a[(2, 2)] - mean).powi(2)
+        + 2.0 * off;
+    let spread = libm::sqrt(spread2 / 6.0);
+    let b = (a - Matrix3::identity() * mean) / spread;
+    let half_det = clamp(b.determinant() / 2.0, -1.0, 1.0);
+    let angle = libm::acos(half_det) / 3.0;
+    let largest = mean + 2.0 * spread * libm::cos(angle);
+    let smallest = mean + 2.0 * spread * libm::cos(angle + 2.0 * core::f64::consts::FRAC_PI_3);
+    let middle = 3.0 * mean - largest - smallest;
+    if smallest >= 0.0 {
+        return a;
+    }
+    if largest <= 0.0 {
+        return Matrix3::zeros();
+    }
+    let alone = if middle >= 0.0 { smallest } else { largest };
+    let shifted = a - Matrix3::identity() * alone;
+    let rows = [shifted.row(0), shifted.row(1), shifted.row(2)];
+    let mut best = Vector3::zeros();
+    for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+        let c = rows[i].transpose().cross(&rows[j].transpose());
+        if c.norm_squared() > best.norm_squared() {
+            best = c;
+        }
+    }
+    let norm = best.norm();
+    if !(norm > 0.0 && norm.is_finite()) {
+        // Degenerate to rounding: no reliable direction, keep the shift
+        // that makes the matrix PSD.
+        return a - Matrix3::identity() * smallest;
+    }
+    let v = best / norm;
+    let projector = v * v.transpose();
+    if middle >= 0.0 {
+        // One negative eigenvalue: remove it.
+        a - projector * smallest
+    } else {
+        // One positive eigenvalue: keep only it.
+        projector * largest
+    }
+}
+
+/// Whether the symmetric `m` is positive definite, or semidefinite with a
+/// zero last pivot, by an LDLᵀ factorization (a cheap sufficient test; the
+/// zero matrix counts too).
+fn is_positive_semidefinite(m: &Matrix3<f64>) -> bool {
+    if m.iter().all(|&x| x == 0.0) {
+        return true;
+    }
+    let d1 = m[(0, 0)];
+    if d1 <= 0.0 {
+        return false;
+    }
+    let l10 = m[(1, 0)] / d1;
+    let l20 = m[(2, 0)] / d1;
+    let d2 = m[(1, 1)] - l10 * m[(1, 0)];
+    if d2 <= 0.0 {
+        return false;
+    }
+    let l21 = (m[(2, 1)] - l20 * m[(1, 0)]) / d2;
+    let d3 = m[(2, 2)] - l20 * m[(2, 0)] - l21 * l21 * d2;
+    d3 >= 0.0
 }
 
 /// Counter-clockwise quarter turn.
@@ -266,7 +397,8 @@ pub(crate) struct Stages<const N: usize> {
     ee_velocity: [Vector3<f64>; N],
     /// `Σ_m B'_m·∇_q sd_m` at `q_k`, index `k − 1` for `k = 1..N_p`.
     barrier_gradient: [Vector3<f64>; N],
-    /// `Σ_m max(B''_m, 0)·∇_q sd_m ∇_q sd_mᵀ` at `q_k`, index `k − 1`.
+    /// The positive semidefinite part of the exact Hessian of `Σ_m B_m` in
+    /// `q` at `q_k` (see [`barrier_hessian`]), index `k − 1`.
     barrier_curvature: [Matrix3<f64>; N],
     /// Per stage `k − 1` and sphere: the centre `(x, y, z)` and ESDF distance
     /// of the last lookup there, or a distance of `−inf` for none (see
@@ -340,6 +472,7 @@ pub(crate) fn evaluate<const N: usize>(
     let mut before_that = setup.before_previous;
     let c1 = setup.barrier_scale;
     let c2 = setup.barrier_steepness;
+    let mut start_jacobian = Matrix3::zeros();
     for k in 0..=setup.np {
         let frames = LinkFrames::new(robot, &[q.x, q.y, q.z]);
         if k >= 1 {
@@ -359,22 +492,33 @@ pub(crate) fn evaluate<const N: usize>(
                         continue;
                     }
                 }
-                let (sd, sd_gradient) = setup.esdf.distance_gradient(&centre);
+                let (sd, sd_gradient, sd_hessian) = if derivatives {
+                    setup.esdf.distance_hessian(&centre)
+                } else {
+                    let (sd, g) = setup.esdf.distance_gradient(&centre);
+                    (sd, g, Matrix3::zeros())
+                };
                 if let Some(entry) = entry {
                     *entry = [centre.x, centre.y, centre.z, sd];
                 }
                 let (value, slope, bend) = sigmoid_barrier(sd, c1, c2, sphere.radius);
                 barrier += value;
                 if derivatives && (slope != 0.0 || bend != 0.0) {
-                    let jacobian = frames.point_jacobian(sphere.link.index(), centre.xy());
-                    let g = jacobian.transpose() * sd_gradient.xy();
-                    gradient += g * slope;
-                    curvature += (g * g.transpose()) * f64::max(bend, 0.0);
+                    curvature += barrier_hessian(
+                        &frames,
+                        sphere.link.index(),
+                        &centre,
+                        &sd_gradient,
+                        &sd_hessian,
+                        slope,
+                        bend,
+                        &mut gradient,
+                    );
                 }
             }
             if derivatives {
                 stages.barrier_gradient[k - 1] = gradient;
-                stages.barrier_curvature[k - 1] = curvature;
+                stages.barrier_curvature[k - 1] = psd_part(&curvature);
             }
             for i in 0..3 {
                 let out = f64::max(
@@ -391,11 +535,17 @@ pub(crate) fn evaluate<const N: usize>(
         let held = Vector3::from(u[k.min(setup.nc - 1)]);
         if k < setup.nc {
             let jacobian = ee_jacobian(robot, &frames);
+            if k == 0 {
+                start_jacobian = jacobian;
+            }
             let velocity = jacobian * held;
             let error = velocity - setup.reference;
+            // The bound is on the velocity at the measured state's Jacobian
+            // (see the module documentation): linear in u.
+            let bounded_velocity = start_jacobian * held;
             for i in 0..3 {
                 tracking += setup.tracking_weights[i] * error[i] * error[i];
-                let ee = excess(velocity[i], robot.ee_velocity_max[i]);
+                let ee = excess(bounded_velocity[i], robot.ee_velocity_max[i]);
                 let jerk = excess(
                     held[i] - 2.0 * before[i] + before_that[i],
                     setup.jerk_step[i],
@@ -641,22 +791,16 @@ pub(crate) fn build_qp<const N: usize>(
             ok &= qp.set_row_limits(r, -b - jerk, b - jerk, rho);
         }
     }
-    // Soft end-effector velocity rows, linearized: G_k·d with block k = J_k
-    // and blocks j < k = A_k.
-    for k in 0..nc {
-        let jac = &stages.ee_jacobian[k];
-        let rate = &stages.ee_jacobian_rate[k];
-        let velocity = &stages.ee_velocity[k];
+    // Soft end-effector velocity rows `J_e(q_0)·(u_k + d_k)`: linear in u,
+    // so the QP's rows are exact (see the module documentation).
+    let jac = &stages.ee_jacobian[0];
+    for (k, uk) in u.iter().take(nc).enumerate() {
+        let velocity = jac * Vector3::from(*uk);
         for i in 0..3 {
             let r = setup.ee_rows_start() + 3 * k + i;
-            let row = qp.row_segment_mut(r, 0, 3 * k + 3);
-            for j in 0..=k {
-                let source = if j == k { jac } else { rate };
-                for c in 0..3 {
-                    if let Some(x) = row.get_mut(3 * j + c) {
-                        *x = source[(i, c)];
-                    }
-                }
+            let row = qp.row_segment_mut(r, 3 * k, 3 * k + 3);
+            for (c, x) in row.iter_mut().enumerate() {
+                *x = jac[(i, c)];
             }
             let e = setup.robot.ee_velocity_max[i];
             ok &= qp.set_row_limits(r, -e - velocity[i], e - velocity[i], rho);
@@ -674,6 +818,48 @@ mod tests {
     use super::*;
     use crate::esdf::{EsdfHeader, HEADER_LEN, checksum};
     use crate::kinematics::ee_pose_jacobian;
+
+    /// The closed-form projection agrees with an eigendecomposition on
+    /// random symmetric matrices of every inertia, including repeated and
+    /// near-zero eigenvalues.
+    #[test]
+    fn psd_part_matches_the_eigendecomposition() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let reference = |a: &Matrix3<f64>| {
+            let e = a.symmetric_eigen();
+            let mut out = Matrix3::zeros();
+            for (i, &l) in e.eigenvalues.iter().enumerate() {
+                let v = e.eigenvectors.column(i);
+                out += v * v.transpose() * l.max(0.0);
+            }
+            out
+        };
+        for case in 0..20_000 {
+            // Random orthogonal basis and eigenvalues from a small set, so
+            // that repeats and zeros occur.
+            let raw = Matrix3::from_fn(|_, _| rng.random_range(-1.0..1.0));
+            let basis = raw.qr().q();
+            let pick = [-2.0, -1.0, -1e-9, 0.0, 1e-9, 0.5, 1.0, 3.0];
+            let scale = 10f64.powi(rng.random_range(-3..4));
+            let eigen = Vector3::from_fn(|_, _| {
+                if case % 2 == 0 {
+                    pick[rng.random_range(0..pick.len())] * scale
+                } else {
+                    rng.random_range(-1.0..1.0) * scale
+                }
+            });
+            let a = basis * Matrix3::from_diagonal(&eigen) * basis.transpose();
+            let a = (a + a.transpose()) * 0.5;
+            let got = psd_part(&a);
+            let want = reference(&a);
+            let tol = 1e-7 * scale * 3.0;
+            assert!(
+                (got - want).norm() <= tol,
+                "case {case}: {a} gave {got}, want {want}"
+            );
+        }
+    }
 
     /// The kinematics tests' robot: one sphere per link plus one at the isocentre.
     fn robot() -> RobotModel {
@@ -1069,13 +1255,13 @@ mod tests {
                         out.push(u[k][i] - 2.0 * m1 + m2);
                     }
                 }
-                let mut q = setup.q0;
-                for k in 0..setup.nc {
-                    let v = ee_pose_jacobian(setup.robot, &q.into()).1 * Vector3::from(u[k]);
+                // End-effector velocity with the Jacobian at the measured state.
+                let start = ee_pose_jacobian(setup.robot, &setup.q0.into()).1;
+                for uk in u.iter().take(setup.nc) {
+                    let v = start * Vector3::from(*uk);
                     for i in 0..3 {
                         out.push(v[i]);
                     }
-                    q += Vector3::from(u[k]) * setup.ts;
                 }
                 out
             };

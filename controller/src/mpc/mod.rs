@@ -14,15 +14,19 @@
 //! The dynamics are linear, so the states can be eliminated exactly
 //! ("condensing"): `q_k` is an affine function of `u` and the QP has only
 //! 3·N_c variables. All nonlinearity sits in the cost (through `J_e(q_k)` and
-//! the barrier) and in the end-effector velocity limit. That makes a
+//! the barrier); every constraint is linear in u. That makes a
 //! Gauss-Newton SQP on a small dense QP the natural method:
 //! - tracking is a least-squares term, so the Gauss-Newton Hessian `2·GᵀQG`
 //!   (including the dependence of `J_e` on earlier inputs through `q_k`) is
 //!   PSD and exact at zero residual; the gradient is exact;
-//! - the barrier is modelled by its second-order expansion in `sd` with the
-//!   curvature clipped at zero, times the linearized distance gradient:
-//!   `max(B'', 0)·(∂sd/∂u)(∂sd/∂u)ᵀ`, which is PSD and exact where the
-//!   sigmoid is convex (outside the sphere radius);
+//! - the barrier's curvature is exact and then convexified per stage: the
+//!   Hessian of `Σ_m B(sd_m(q_k))` in `q_k` (sigmoid curvature, the ESDF
+//!   spline's Hessian and the kinematic chain's second derivatives), with
+//!   its negative eigenvalues set to zero (closed form, 3×3). Against the
+//!   Gauss-Newton model `max(B'', 0)·∇sd ∇sdᵀ` it keeps the curvature that
+//!   rotating links and curved obstacles add: on the closed-loop benchmark
+//!   it halved the solves at the iteration cap (282 → 137 of 16 000) and cut
+//!   p99 from 5.7 to 2.9 ms (same build otherwise);
 //! - a small Levenberg-Marquardt term makes the Hessian positive definite,
 //!   and grows where the model is poor (see below).
 //!
@@ -70,8 +74,16 @@
 //!   conflict with the acceleration history;
 //! - joint positions `q_min ≤ q_k ≤ q_max`, `k = 1..N_p`: soft, rows scaled
 //!   by `1/Ts` so that every row reads in velocity units;
-//! - end-effector velocity `|J_e(q_k)·u_k| ≤ ee_velocity_max`, `k < N_c`,
-//!   linearized at the iterate: soft.
+//! - end-effector velocity `|J_e(q_0)·u_k| ≤ ee_velocity_max`, `k < N_c`,
+//!   with the Jacobian at the measured state `q_0`: soft. Exact for the
+//!   command that is applied (`u_0`), an approximation for later stages, and
+//!   linear in u. With `J_e(q_k)` the rows were nonlinear, and their
+//!   curvature, weighted by multipliers up to ρ, was missing from the
+//!   Hessian: wherever the bound was active the SQP crept (15 % of random
+//!   cold-started instances at baseline ξ ran into the 30-iteration cap;
+//!   with the bound removed the same instances converged in 6-8
+//!   iterations). With `J_e(q_0)` all 500 converge
+//!   (`tuner/tests/mpc_vs_clarabel.rs`).
 //!
 //! The command history (`u_{−1}`, `u_{−2}`) enters the acceleration and jerk
 //! rows clamped into the velocity box: a command outside it was never
@@ -390,6 +402,20 @@ pub trait SqpObserver<const N: usize> {
     /// Called after it is solved.
     fn qp_solved(&mut self, iteration: u32, qp: &QpWorkspace<N>, report: &QpReport) {
         let _ = (iteration, qp, report);
+    }
+    /// Called after the line search of SQP iteration `iteration`: the
+    /// KKT residual measured with that iteration's QP, the step length the
+    /// search settled on (`None` when it found none), the merit there and
+    /// the Levenberg-Marquardt damping that iteration's QP carried.
+    fn line_search_done(
+        &mut self,
+        iteration: u32,
+        kkt_residual: f64,
+        step: Option<f64>,
+        merit: f64,
+        damping: f64,
+    ) {
+        let _ = (iteration, kkt_residual, step, merit, damping);
     }
 }
 

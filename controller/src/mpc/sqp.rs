@@ -22,7 +22,7 @@ const ARMIJO_FRACTION: f64 = 1e-4;
 const LM_POOR_RATIO: f64 = 0.25;
 const LM_GOOD_RATIO: f64 = 0.75;
 /// Growth and shrink factor of the damping.
-const LM_FACTOR: f64 = 10.0;
+const LM_FACTOR: f64 = 3.0;
 /// Smallest damping once it is switched on, and its cap (the Hessian's
 /// scale is `Q·|J_e|²`, about 0.1..100).
 const LM_DAMPING_START: f64 = 1e-1;
@@ -445,6 +445,13 @@ pub(super) fn solve<const N: usize>(
         // no progress either: stop instead of repeating it. At the limit of
         // floating point with a residual close to the tolerance that is
         // convergence.
+        observer.line_search_done(
+            iteration,
+            report.kkt_residual,
+            accepted.then_some(step),
+            if accepted { merit } else { previous_merit },
+            setup.regularization,
+        );
         if !accepted || trial == u {
             report.status = if report.kkt_residual <= STALLED_KKT_FACTOR * settings.tolerance {
                 SolveStatus::Converged
