@@ -278,10 +278,8 @@ pub(crate) fn psd_part(m: &Matrix3<f64>) -> Matrix3<f64> {
         return Matrix3::from_diagonal(&a.diagonal().map(|x| x.max(0.0)));
     }
     let mean = a.trace() / 3.0;
-    let spread2 = (a[(0, 0)] - mean).powi(2)
-        + (a[(1, 1)] - mean).powi(2)
-        + (a[(2, 2)] - mean).powi(2)
-        + 2.0 * off;
+    let centred = a.diagonal().map(|x| x - mean);
+    let spread2 = centred.dot(&centred) + 2.0 * off;
     let spread = libm::sqrt(spread2 / 6.0);
     let b = (a - Matrix3::identity() * mean) / spread;
     let half_det = clamp(b.determinant() / 2.0, -1.0, 1.0);

@@ -207,7 +207,7 @@ impl Default for SolverSettings {
             max_sqp_iterations: 30,
             max_qp_iterations: 500,
             qp_tolerance: 1e-10,
-            tolerance: 1e-6,
+            tolerance: 1e-5,
             step_tolerance: 1e-8,
             time_budget_ns: None,
             soft_penalty: 1e4,

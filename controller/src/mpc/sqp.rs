@@ -28,10 +28,6 @@ const LM_FACTOR: f64 = 3.0;
 const LM_DAMPING_START: f64 = 1e-1;
 const LM_DAMPING_MAX: f64 = 1e3;
 
-/// With a negligible QP step, the KKT residual may exceed the tolerance by
-/// this factor and still count as converged (see [`SolverSettings::tolerance`]).
-pub(super) const STALLED_KKT_FACTOR: f64 = 10.0;
-
 impl<const N: usize> QpSink for QpWorkspace<N> {
     fn hessian_mut(&mut self) -> &mut [f64] {
         QpWorkspace::hessian_mut(self)
@@ -409,12 +405,7 @@ pub(super) fn solve<const N: usize>(
             scratch.as_flattened_mut(),
         );
         let d = qp.solution();
-        let step_norm = d.iter().fold(0.0f64, |acc, x| acc.max(x.abs()));
-        // Either criterion of SolverSettings::tolerance.
-        if report.kkt_residual <= settings.tolerance
-            || (step_norm <= settings.step_tolerance
-                && report.kkt_residual <= STALLED_KKT_FACTOR * settings.tolerance)
-        {
+        if report.kkt_residual <= settings.tolerance {
             report.status = SolveStatus::Converged;
             break;
         }
@@ -441,10 +432,6 @@ pub(super) fn solve<const N: usize>(
             }
             step *= 0.5;
         }
-        // A step that rounding undid (or that the projection took back) is
-        // no progress either: stop instead of repeating it. At the limit of
-        // floating point with a residual close to the tolerance that is
-        // convergence.
         observer.line_search_done(
             iteration,
             report.kkt_residual,
@@ -452,12 +439,10 @@ pub(super) fn solve<const N: usize>(
             if accepted { merit } else { previous_merit },
             setup.regularization,
         );
+        // A step that rounding undid (or that the projection took back) is
+        // no progress either: stop instead of repeating it.
         if !accepted || trial == u {
-            report.status = if report.kkt_residual <= STALLED_KKT_FACTOR * settings.tolerance {
-                SolveStatus::Converged
-            } else {
-                SolveStatus::LineSearchFailure
-            };
+            report.status = SolveStatus::LineSearchFailure;
             break;
         }
         // Levenberg-Marquardt adaptation: where the model predicted the
