@@ -400,9 +400,9 @@ impl<'a> EsdfView<'a> {
             hessian[(2, 1)] = hessian[(1, 2)];
             hessian *= self.inv_voxel * self.inv_voxel;
         }
-        let out = Vector3::from(overshoot);
-        let out_norm = out.norm();
-        if out_norm > 0.0 {
+        let mut distance = value;
+        if overshoot != [0.0; 3] {
+            let out_norm = Vector3::from(overshoot).norm();
             for axis in 0..3 {
                 if overshoot[axis] != 0.0 {
                     gradient[axis] = -overshoot[axis] / out_norm;
@@ -410,12 +410,11 @@ impl<'a> EsdfView<'a> {
                     hessian.column_mut(axis).fill(0.0);
                 }
             }
+            distance -= out_norm;
         }
-        let distance = value - out_norm;
-        if !distance.is_finite()
-            || !gradient.iter().all(|g| g.is_finite())
-            || !hessian.iter().all(|h| h.is_finite())
-        {
+        // One test for all: a non-finite table value or an overflow makes
+        // the sum non-finite.
+        if !(distance + gradient.sum() + hessian.sum()).is_finite() {
             return invalid;
         }
         (distance, gradient, hessian)

@@ -1,5 +1,6 @@
 //! Closed-loop sampling shared by the MPC benches: the controller drives an
-//! integrator plant `q += Ts·u` through generated movements of the default
+//! integrator plant `q += Ts·u` (clamped to the joint limits, the end stops
+//! of shm-bridge's plant) through generated movements of the default
 //! fixtures, and every control step's input is recorded so that a bench can
 //! replay the same instances with the same warm starts.
 #![allow(dead_code)] // each bench uses a different subset
@@ -123,8 +124,11 @@ pub fn run_closed_loop(
                 clearance: clearance(&robot, &esdf, &input.q),
             };
             on_step(&Step { sample, result }, elapsed);
-            for (q, u) in input.q.iter_mut().zip(command) {
-                *q += ts * u;
+            // The plant's end stops, as in shm-bridge's plant: the soft
+            // position rows may let a braking plan cross a limit.
+            let limits = &robot.limits;
+            for (j, (q, u)) in input.q.iter_mut().zip(command).enumerate() {
+                *q = (*q + ts * u).clamp(limits.position_min[j], limits.position_max[j]);
             }
             input.command_before_previous = input.previous_command;
             input.previous_command = command;

@@ -232,21 +232,55 @@ fn barrier_hessian(
     gradient: &mut Vector3<f64>,
 ) -> Matrix3<f64> {
     let c = centre.xy();
-    let jacobian = frames.point_jacobian(link, c);
-    let planar_gradient = sd_gradient.xy();
-    let g = jacobian.transpose() * planar_gradient;
+    let n = sd_gradient.xy();
+    let (hxx, hxy, hyy) = (sd_hessian[(0, 0)], sd_hessian[(0, 1)], sd_hessian[(1, 1)]);
+    // Columns of the planar Jacobian ∂c/∂q (see LinkFrames::point_jacobian),
+    // written out: this runs for every sphere of every stage.
+    let zero = Vector2::zeros();
+    let columns = [
+        frames.headings[0],
+        if link >= 1 {
+            perp(c - frames.origins[1])
+        } else {
+            zero
+        },
+        if link >= 2 {
+            perp(c - frames.origins[2])
+        } else {
+            zero
+        },
+    ];
+    let g = Vector3::new(n.dot(&columns[0]), n.dot(&columns[1]), n.dot(&columns[2]));
     *gradient += g * slope;
-    let planar_hessian = sd_hessian.fixed_view::<2, 2>(0, 0).into_owned();
-    let mut second = jacobian.transpose() * planar_hessian * jacobian;
-    // Revolute joints are q2 (index 1, about origins[1]) and q3 (index 2,
-    // about origins[2]); joint j moves the point only if link ≥ j.
-    for i in 1..=link.min(2) {
-        for j in 1..=link.min(2) {
-            let pivot = frames.origins[i.max(j)];
-            second[(i, j)] -= planar_gradient.dot(&(c - pivot));
-        }
-    }
-    g * g.transpose() * bend + second * slope
+    let h_times = |v: &Vector2<f64>| Vector2::new(hxx * v.x + hxy * v.y, hxy * v.x + hyy * v.y);
+    let hc = [
+        h_times(&columns[0]),
+        h_times(&columns[1]),
+        h_times(&columns[2]),
+    ];
+    // Second derivatives of the chain, `−n·(c − o_{max(i, j)})` for the
+    // revolute joints q2 (about origins[1]) and q3 (about origins[2]), each
+    // present only if the sphere's link follows it.
+    let about_arm = if link >= 1 {
+        -n.dot(&(c - frames.origins[1]))
+    } else {
+        0.0
+    };
+    let about_c_arm = if link >= 2 {
+        -n.dot(&(c - frames.origins[2]))
+    } else {
+        0.0
+    };
+    let entry = |i: usize, j: usize, chain: f64| {
+        bend * g[i] * g[j] + slope * (columns[i].dot(&hc[j]) + chain)
+    };
+    let (m00, m01, m02) = (entry(0, 0, 0.0), entry(0, 1, 0.0), entry(0, 2, 0.0));
+    let (m11, m12, m22) = (
+        entry(1, 1, about_arm),
+        entry(1, 2, about_c_arm),
+        entry(2, 2, about_c_arm),
+    );
+    Matrix3::new(m00, m01, m02, m01, m11, m12, m02, m12, m22)
 }
 
 /// The nearest positive semidefinite matrix to the symmetric `m` (in the
@@ -857,6 +891,65 @@ mod tests {
                 "case {case}: {a} gave {got}, want {want}"
             );
         }
+    }
+
+    /// One sphere's barrier gradient and Hessian in q, before the
+    /// projection, against central differences of the value and the
+    /// gradient, for every link of the chain.
+    #[test]
+    fn barrier_hessian_is_the_exact_second_derivative() {
+        use rand::{Rng, SeedableRng};
+        let robot = robot();
+        let bytes = table();
+        let esdf = EsdfView::from_bytes(&bytes).unwrap();
+        let (c1, c2) = (5.0, 20.0);
+        let derivatives = |q: &[f64; 3], sphere: &crate::robot::CollisionSphere| {
+            let frames = LinkFrames::new(&robot, q);
+            let centre = sphere_centre(&frames, sphere);
+            let (sd, sd_gradient, sd_hessian) = esdf.distance_hessian(&centre);
+            let (value, slope, bend) = sigmoid_barrier(sd, c1, c2, sphere.radius);
+            let mut gradient = Vector3::zeros();
+            let hessian = barrier_hessian(
+                &frames,
+                sphere.link.index(),
+                &centre,
+                &sd_gradient,
+                &sd_hessian,
+                slope,
+                bend,
+                &mut gradient,
+            );
+            (value, gradient, hessian)
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut checked = 0;
+        for _ in 0..200 {
+            let q = [
+                rng.random_range(0.5..4.0),
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.0..2.0),
+            ];
+            for sphere in &robot.spheres {
+                let (_, gradient, hessian) = derivatives(&q, sphere);
+                let step = 1e-6;
+                for j in 0..3 {
+                    let (mut ahead, mut behind) = (q, q);
+                    ahead[j] += step;
+                    behind[j] -= step;
+                    let (va, ga, _) = derivatives(&ahead, sphere);
+                    let (vb, gb, _) = derivatives(&behind, sphere);
+                    let scale = 1.0 + hessian.amax();
+                    assert!(((va - vb) / (2.0 * step) - gradient[j]).abs() < 1e-6 * scale);
+                    let column = (ga - gb) / (2.0 * step);
+                    assert!(
+                        (column - hessian.column(j)).amax() < 1e-4 * scale,
+                        "q {q:?} joint {j}: {column} vs {hessian}"
+                    );
+                }
+                checked += usize::from(hessian.amax() > 1e-6);
+            }
+        }
+        assert!(checked > 100, "only {checked} spheres near the wall");
     }
 
     /// The kinematics tests' robot: one sphere per link plus one at the isocentre.
