@@ -22,7 +22,10 @@
 //! Run with `cargo bench -p benches --bench worst_case` (a few minutes).
 //! `WORST_CASE_MOVEMENTS` (default 40), `WORST_CASE_PASSES` (default 3) and
 //! `WORST_CASE_CLARABEL_STRIDE` (default 20, 0 turns clarabel off) override
-//! the defaults; `WORST_CASE_ONLY=baseline` (or `tuned`) runs one ξ.
+//! the defaults; `WORST_CASE_ONLY=baseline` (or `tuned`) runs one ξ;
+//! `WORST_CASE_TIME_BUDGET_US=150` gives every solve that time budget
+//! (`SolverSettings::time_budget_ns`, one pass, no clarabel);
+//! `WORST_CASE_PARAMS=Np,Nc,Qx,Qy,Qθ,c1,c2` adds a third ξ.
 //! `WORST_CASE_PROFILE=typical` (or `tail`) replays that class
 //! of instances through `profiled_solve` after the measurement, for
 //! `valgrind --tool=callgrind --toggle-collect='*profiled_solve*'`.
@@ -134,6 +137,37 @@ fn iteration_stats(label: &str, values: impl Iterator<Item = u32>) {
     );
 }
 
+/// ξ from `WORST_CASE_PARAMS` (`Np,Nc,Qx,Qy,Qθ,c1,c2`); the harness
+/// refuses anything else rather than measure a different problem.
+fn custom_params(list: &str) -> MpcParams {
+    let xi: Vec<f64> = list
+        .split(',')
+        .map(|v| {
+            v.trim()
+                .parse()
+                .unwrap_or_else(|_| panic!("WORST_CASE_PARAMS: {v:?} is not a number"))
+        })
+        .collect();
+    let [np, nc, qx, qy, qt, c1, c2] = xi[..] else {
+        panic!(
+            "WORST_CASE_PARAMS: want 7 numbers Np,Nc,Qx,Qy,Qθ,c1,c2, got {}",
+            xi.len()
+        );
+    };
+    let params = MpcParams {
+        prediction_horizon: np as usize,
+        control_horizon: nc as usize,
+        tracking_weights: [qx, qy, qt],
+        barrier_scale: c1,
+        barrier_steepness: c2,
+        ..MpcParams::baseline()
+    };
+    params
+        .validate::<N>()
+        .unwrap_or_else(|e| panic!("WORST_CASE_PARAMS: {e}"));
+    params
+}
+
 fn env_usize(name: &str, default: usize) -> usize {
     std::env::var(name)
         .ok()
@@ -145,7 +179,20 @@ fn main() {
     // `cargo bench` passes `--bench`; this harness takes no arguments.
     let movements_count = env_usize("WORST_CASE_MOVEMENTS", 40);
     let stride = env_usize("WORST_CASE_CLARABEL_STRIDE", 20);
-    let passes = env_usize("WORST_CASE_PASSES", 3).max(1);
+    let mut passes = env_usize("WORST_CASE_PASSES", 3).max(1);
+    let mut stride = stride;
+    let mut settings = SolverSettings::default();
+    if let Some(budget_us) = std::env::var("WORST_CASE_TIME_BUDGET_US")
+        .ok()
+        .and_then(|v| v.parse::<u64>().ok())
+    {
+        // A time budget makes the solve depend on the clock: passes differ,
+        // and the clarabel comparison (same instances) no longer applies.
+        settings.time_budget_ns = Some(budget_us * 1000);
+        passes = 1;
+        stride = 0;
+        println!("time budget {budget_us} µs per solve (one pass, no clarabel)");
+    }
     match pin_to_one_core() {
         Ok(core) => println!("pinned to core {core}"),
         Err(e) => println!("WARNING: could not pin to one core: {e}"),
@@ -158,7 +205,6 @@ fn main() {
     );
     let robot = fixtures::default_robot().model;
     let esdf = fixtures::default_esdf();
-    let settings = SolverSettings::default();
     let mut workspace = common::workspace();
     let mut clarabel_workspace = common::workspace();
 
@@ -172,16 +218,20 @@ fn main() {
     );
 
     let only = std::env::var("WORST_CASE_ONLY").unwrap_or_default();
-    for (name, params) in [
+    let mut sets = vec![
         (
-            "baseline ξ = [25, 13, 1, 1, 1, 5, 20]",
+            "baseline ξ = [25, 13, 1, 1, 1, 5, 20]".to_owned(),
             MpcParams::baseline(),
         ),
         (
-            "tuned ξ = [21, 5, 3.047, 0.62117, 5.9981, 7.3219, 20.138]",
+            "tuned ξ = [21, 5, 3.047, 0.62117, 5.9981, 7.3219, 20.138]".to_owned(),
             MpcParams::paper_tuned(),
         ),
-    ] {
+    ];
+    if let Ok(list) = std::env::var("WORST_CASE_PARAMS") {
+        sets.push((format!("custom ξ = [{list}]"), custom_params(&list)));
+    }
+    for (name, params) in sets {
         if !only.is_empty() && !name.starts_with(only.as_str()) {
             continue;
         }

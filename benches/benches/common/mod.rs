@@ -7,9 +7,10 @@
 
 use controller::kinematics::{LinkFrames, sphere_centre};
 use controller::mpc::{
-    MpcInput, MpcParams, MpcProblem, MpcWorkspace, SolveError, SolveReport, SolverSettings,
-    safe_command, solve,
+    Clock, MpcInput, MpcParams, MpcProblem, MpcWorkspace, NoObserver, SolveError, SolveReport,
+    SolverSettings, safe_command, solve_with,
 };
+use controller::qp::BuiltinQp;
 use controller::{EsdfView, RobotModel};
 use tuner::movements::{GeneratorSettings, generate};
 
@@ -37,6 +38,15 @@ impl Sample {
     /// Whether the sample is near an obstacle (see [`NEAR_CLEARANCE`]).
     pub fn is_near(&self) -> bool {
         self.clearance < NEAR_CLEARANCE
+    }
+}
+
+/// The time budget's clock: nanoseconds since the closed loop began.
+pub struct MonotonicClock(pub std::time::Instant);
+
+impl Clock for MonotonicClock {
+    fn now_ns(&mut self) -> u64 {
+        u64::try_from(self.0.elapsed().as_nanos()).unwrap_or(u64::MAX)
     }
 }
 
@@ -99,6 +109,8 @@ pub fn run_closed_loop(
         params,
     };
     let ts = robot.sample_time;
+    // Read only when the settings carry a time budget.
+    let mut clock = MonotonicClock(std::time::Instant::now());
     for (m, movement) in movements.iter().enumerate() {
         // Fresh: no SQP warm start and no QP working set from the last movement.
         workspace.reset();
@@ -111,7 +123,15 @@ pub fn run_closed_loop(
         for k in 0..movement.sample_count(ts) {
             input.reference_velocity = movement.reference_velocity(k, ts);
             let started = std::time::Instant::now();
-            let result = solve(&problem, &input, settings, workspace);
+            let result = solve_with(
+                &problem,
+                &input,
+                settings,
+                workspace,
+                &mut BuiltinQp,
+                &mut clock,
+                &mut NoObserver,
+            );
             let elapsed = started.elapsed().as_nanos() as u64;
             let (command, result) = match result {
                 Ok((command, report)) => (command, Ok(report)),
