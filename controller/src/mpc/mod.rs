@@ -172,16 +172,9 @@ pub struct SolverSettings {
     pub max_qp_iterations: u32,
     /// Optimality tolerance of each QP solve.
     pub qp_tolerance: f64,
-    /// KKT residual at which the SQP has converged. It has also converged
-    /// when the KKT residual is below 10 × `tolerance` and the iterate can no
-    /// longer move: the QP step is below
-    /// [`step_tolerance`](Self::step_tolerance), or no step along it
-    /// decreases the merit in floating point. With a stiff Hessian (steep
-    /// barrier, long held input) or multipliers at ρ, the QP's rounding keeps
-    /// the measured stationarity above a tight tolerance at that point.
+    /// KKT residual at which the SQP has converged: a `Converged` status
+    /// always comes with a residual at most this.
     pub tolerance: f64,
-    /// Largest QP step component (m/s, rad/s) that counts as no step.
-    pub step_tolerance: f64,
     /// Wall-time budget of one solve in nanoseconds, measured with the
     /// caller's [`Clock`]; `None` for no budget.
     pub time_budget_ns: Option<u64>,
@@ -199,7 +192,7 @@ pub struct SolverSettings {
 impl Default for SolverSettings {
     /// 30 SQP iterations, 500 QP iterations (a cold start adds about one
     /// active constraint per iteration, and up to 3·N_c may be active), QP tolerance 1e-10, KKT
-    /// tolerance 1e-6, step tolerance 1e-8, no time budget, ρ = 1e4, regularization 1e-8 (small
+    /// tolerance 1e-5, no time budget, ρ = 1e4, regularization 1e-8 (small
     /// against the Hessian's scale ~Q·|J_e|², so it slows convergence
     /// negligibly), 30 line-search halvings, warm start on.
     fn default() -> Self {
@@ -208,7 +201,6 @@ impl Default for SolverSettings {
             max_qp_iterations: 500,
             qp_tolerance: 1e-10,
             tolerance: 1e-5,
-            step_tolerance: 1e-8,
             time_budget_ns: None,
             soft_penalty: 1e4,
             regularization: 1e-8,
@@ -232,9 +224,6 @@ impl SolverSettings {
         }
         if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
             return bad("tolerance");
-        }
-        if !(self.step_tolerance.is_finite() && self.step_tolerance >= 0.0) {
-            return bad("step_tolerance");
         }
         if !(self.soft_penalty.is_finite() && self.soft_penalty > 0.0) {
             return bad("soft_penalty");
