@@ -45,8 +45,9 @@ pub struct SetupArgs {
     /// Do not pin the controller and plant nodes to CPUs 0 and 1.
     #[arg(long)]
     pub no_pin: bool,
-    /// How the controller node waits for states: spin-sleep or busy.
-    #[arg(long, value_name = "MODE", default_value = "spin-sleep")]
+    /// How the controller node waits for states: auto (busy when pinned
+    /// with one worker, else spin-sleep), busy or spin-sleep.
+    #[arg(long, value_name = "MODE", default_value = "auto")]
     pub controller_idle: String,
     /// Directory of the plant-node and controller-node programs (default:
     /// next to this program, or MPC_SHM_BIN_DIR).
