@@ -51,9 +51,9 @@ pub struct RolloutOptions {
     /// briefly after each message, then sleeps), `busy` (keeps a core) or
     /// `auto`: `busy` when the controller is pinned to a core of its own
     /// (one worker, two CPUs or more), else `spin-sleep`. On the 2-core
-    /// machine, `busy` cut a baseline evaluation from 6.4 to 5.8 s and the
-    /// mean solve time from 358 to 335 µs: a core that never idles answers
-    /// faster, as it would on a dedicated real-time core.
+    /// machine `busy` made a baseline evaluation 6-10 % faster and its mean
+    /// solve 7-15 % shorter (`docs/ROLLOUTS.md`): a core that never idles
+    /// answers faster, as a dedicated real-time core would.
     pub controller_idle: String,
 }
 
