@@ -4,6 +4,7 @@
 mod bo_bench;
 mod esdf;
 mod evaluate;
+mod movements;
 mod report;
 mod tune;
 mod validate;
@@ -34,6 +35,9 @@ pub enum Command {
     Tune(tune::TuneArgs),
     /// Run one ξ on a movement set and print its metrics and J.
     Evaluate(evaluate::EvaluateArgs),
+    /// Write movement sets: a generated one, or recorded joystick traces.
+    #[command(subcommand)]
+    Movements(movements::MovementsCommand),
     /// Compare a tuned ξ with the base ξ on held-out movements (Table III) and write a report.
     Validate(validate::ValidateArgs),
     /// Render a validation results folder's report again, without rerunning.
@@ -49,6 +53,9 @@ pub enum CliError {
     /// `bo-bench` failed.
     #[error(transparent)]
     BoBench(#[from] bo_bench::BoBenchError),
+    /// A `movements` subcommand failed.
+    #[error(transparent)]
+    Movements(#[from] tuner::movements::MovementError),
     /// `tune` or `evaluate` failed.
     #[error(transparent)]
     Tune(#[from] tuner::tuning::TuneError),
@@ -86,6 +93,7 @@ pub fn execute(cli: Cli, out: &mut dyn std::io::Write) -> Result<(), CliError> {
         Some(Command::BoBench(args)) => Ok(bo_bench::run(args, out)?),
         Some(Command::Tune(args)) => Ok(tune::run(args, out)?),
         Some(Command::Evaluate(args)) => Ok(evaluate::run(args, out)?),
+        Some(Command::Movements(command)) => Ok(movements::run(command, out)?),
         Some(Command::Validate(args)) => Ok(validate::run(args, out)?),
         Some(Command::Report(args)) => Ok(report::run(args, out)?),
     }

@@ -1,0 +1,172 @@
+//! `tuner movements generate|import` end to end: the files they write load
+//! back as the same movement sets the tuner plays, and bad input is named.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn tuner(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tuner"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+fn load(path: &Path) -> Vec<shm_bridge::MovementSpec> {
+    tuner::movements::load(path, &fixtures::default_robot(), &fixtures::default_room()).unwrap()
+}
+
+#[test]
+fn generate_writes_the_set_tune_plays_by_default() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("set.toml");
+    let out_text = out.to_str().unwrap();
+    let output = tuner(&[
+        "movements",
+        "generate",
+        "--count",
+        "5",
+        "--duration",
+        "4",
+        "--seed",
+        "3",
+        "--out",
+        out_text,
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let settings = tuner::movements::GeneratorSettings {
+        count: 5,
+        duration_s: 4.0,
+        seed: 3,
+        ..Default::default()
+    };
+    let expected = tuner::movements::generate(
+        &fixtures::default_robot(),
+        &fixtures::default_room(),
+        &settings,
+    )
+    .unwrap();
+    assert_eq!(load(&out), expected);
+    // A second run must not overwrite the first.
+    let again = tuner(&["movements", "generate", "--out", out_text]);
+    assert!(!again.status.success());
+    assert!(
+        stderr(&again).contains("exists already"),
+        "{}",
+        stderr(&again)
+    );
+}
+
+#[test]
+fn joystick_traces_become_one_movement_each() {
+    let dir = tempfile::tempdir().unwrap();
+    let first = dir.path().join("first.csv");
+    let second = dir.path().join("second.csv");
+    // Rows at 0.5 s: each row's velocity holds until the next row; the last
+    // holds for the median interval.
+    std::fs::write(
+        &first,
+        "t,vx,vy,omega\n0,0.1,0,0\n0.5,0.1,0,0\n1.0,0,-0.1,0.05\n1.5,0,0,0\n",
+    )
+    .unwrap();
+    std::fs::write(&second, "t, vx, vy, omega\n0, 0, 0.2, 0\n2, 0, 0, 0\n").unwrap();
+    let out = dir.path().join("traces.toml");
+    let output = tuner(&[
+        "movements",
+        "import",
+        first.to_str().unwrap(),
+        second.to_str().unwrap(),
+        "--initial-q",
+        "2.0, 0.3, -0.5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let set = load(&out);
+    assert_eq!(set.len(), 2);
+    assert_eq!((set[0].id, set[1].id), (0, 1));
+    assert_eq!(set[0].initial_q, [2.0, 0.3, -0.5]);
+    let durations: Vec<f64> = set[0].segments.iter().map(|s| s.duration_s).collect();
+    assert_eq!(durations, [1.0, 0.5, 0.5]);
+    assert_eq!(set[0].segments[1].velocity, [0.0, -0.1, 0.05]);
+    assert_eq!(set[1].segments[0].velocity, [0.0, 0.2, 0.0]);
+    assert_eq!(set[1].segments[0].duration_s, 2.0);
+
+    // Without --initial-q, seeded random collision-free starts: the same
+    // seed gives the same file.
+    let random = |name: &str| {
+        let path = dir.path().join(name);
+        let output = tuner(&[
+            "movements",
+            "import",
+            first.to_str().unwrap(),
+            "--start-seed",
+            "9",
+            "--out",
+            path.to_str().unwrap(),
+        ]);
+        assert!(output.status.success(), "{}", stderr(&output));
+        std::fs::read_to_string(path).unwrap()
+    };
+    assert_eq!(random("a.toml"), random("b.toml"));
+}
+
+#[test]
+fn bad_traces_and_starts_are_named_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never.toml");
+    let out_text = out.to_str().unwrap();
+    let write = |name: &str, text: &str| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, text).unwrap();
+        path.to_str().unwrap().to_owned()
+    };
+    let good = write("good.csv", "t,vx,vy,omega\n0,0.1,0,0\n1,0,0,0\n");
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec![write("nan.csv", "t,vx,vy,omega\n0,NaN,0,0\n1,0,0,0\n")],
+            "finite",
+        ),
+        (
+            vec![write(
+                "back.csv",
+                "t,vx,vy,omega\n0,0,0,0\n1,0,0,0\n0.5,0,0,0\n",
+            )],
+            "does not increase",
+        ),
+        (
+            vec![write("columns.csv", "time,vx,vy\n0,0,0\n")],
+            "columns.csv",
+        ),
+        (
+            vec![dir.path().join("missing.csv").display().to_string()],
+            "missing.csv",
+        ),
+        (
+            vec![good.clone(), "--initial-q".into(), "1,2".into()],
+            "three comma-separated",
+        ),
+        // Outside the rail's limits.
+        (
+            vec![good.clone(), "--initial-q".into(), "99,0,0".into()],
+            "initial_q",
+        ),
+    ];
+    for (extra, expected) in cases {
+        let mut args = vec!["movements".to_owned(), "import".to_owned()];
+        args.extend(extra);
+        args.extend(["--out".to_owned(), out_text.to_owned()]);
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        let output = tuner(&refs);
+        assert!(!output.status.success(), "{args:?} succeeded");
+        assert!(
+            stderr(&output).contains(expected),
+            "{args:?}: {} lacks {expected:?}",
+            stderr(&output)
+        );
+        assert!(!out.exists(), "{args:?} wrote a file");
+    }
+}
