@@ -120,6 +120,7 @@ fn mpc_solve(c: &mut Criterion) {
         let problem = MpcProblem {
             robot: &robot,
             esdf,
+            layers: common::layers(),
             params,
         };
         for (class, near) in [("free", false), ("near", true)] {

@@ -242,6 +242,7 @@ fn main() {
             let problem = MpcProblem {
                 robot: &robot,
                 esdf,
+                layers: common::layers(),
                 params,
             };
             replay_for_profile(&problem, &settings, &measured, &which, &mut workspace);
@@ -253,6 +254,7 @@ fn main() {
             &MpcProblem {
                 robot: &robot,
                 esdf,
+                layers: common::layers(),
                 params,
             },
             &settings,

@@ -407,7 +407,9 @@ fn error_code(error: &SolveError) -> (i32, usize) {
         SolveError::NumericalOverflow => (MPC_ERROR_NUMERICAL_OVERFLOW, 0),
         SolveError::InvalidSettings { .. }
         | SolveError::IterateLength { .. }
-        | SolveError::QpSetup(_) => (MPC_ERROR_INTERNAL, 0),
+        | SolveError::QpSetup(_)
+        // The C interface never passes layers.
+        | SolveError::EsdfLayers(_) => (MPC_ERROR_INTERNAL, 0),
     }
 }
 
@@ -627,9 +629,11 @@ pub unsafe extern "C" fn mpc_solve(
     }
     // SAFETY: non-null and readable by the contract; plain numbers.
     let input = unsafe { input.read_unaligned() }.to_input();
+    // No layers: they need memory beyond the fixed-size workspace.
     let problem = MpcProblem {
         robot: &ws.robot,
         esdf: ws.esdf,
+        layers: None,
         params: ws.params,
     };
     match solve(&problem, &input, &ws.settings, &mut ws.solver) {

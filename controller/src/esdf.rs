@@ -64,7 +64,7 @@ pub const INVALID_QUERY_DISTANCE: f64 = -1.0e6;
 
 /// Distance beyond the outermost voxel centres, in voxels, up to which a
 /// query counts as on the face (the rounding of `(p − origin)/h`).
-const FACE_TOLERANCE: f64 = 1e-9;
+pub(crate) const FACE_TOLERANCE: f64 = 1e-9;
 
 /// Geometry of a table: dimensions, origin and voxel size.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -306,6 +306,14 @@ impl<'a> EsdfView<'a> {
         (0..3).all(|i| p[i] >= lo[i] && p[i] <= hi[i])
     }
 
+    /// The spline's z stencil at height `z` and its first voxel: for
+    /// collapsing the table into layers at fixed heights.
+    pub(crate) fn z_stencil(&self, z: f64) -> (usize, AxisStencil) {
+        let n = self.header.dims[2] as usize;
+        let g = (z - self.header.origin[2]) * self.inv_voxel;
+        AxisStencil::at(g.clamp(0.0, (n - 1) as f64), n)
+    }
+
     /// Stored value of voxel `(ix, iy, iz)`, or `None` outside the grid.
     pub fn voxel(&self, ix: usize, iy: usize, iz: usize) -> Option<f64> {
         let [nx, ny, nz] = self.header.dims.map(|d| d as usize);
@@ -482,16 +490,16 @@ impl<'a> EsdfView<'a> {
 /// consecutive voxels from the returned first index, their weights and the
 /// weights' derivatives per voxel length.
 #[derive(Clone, Copy, Debug)]
-struct AxisStencil {
-    weight: [f64; 3],
-    slope: [f64; 3],
-    bend: [f64; 3],
-    len: usize,
+pub(crate) struct AxisStencil {
+    pub(crate) weight: [f64; 3],
+    pub(crate) slope: [f64; 3],
+    pub(crate) bend: [f64; 3],
+    pub(crate) len: usize,
 }
 
 impl AxisStencil {
     /// A single voxel along an axis of length one: constant.
-    const CONSTANT: Self = AxisStencil {
+    pub(crate) const CONSTANT: Self = AxisStencil {
         weight: [1.0, 0.0, 0.0],
         slope: [0.0; 3],
         bend: [0.0; 3],
@@ -501,7 +509,7 @@ impl AxisStencil {
     /// The stencil at continuous index `t ∈ [0, n − 1]` (voxel centres at
     /// integers) on an axis of `n` voxels, and the index of its first voxel.
     #[inline(always)]
-    fn at(t: f64, n: usize) -> (usize, Self) {
+    pub(crate) fn at(t: f64, n: usize) -> (usize, Self) {
         if n < 2 {
             return (0, Self::CONSTANT);
         }

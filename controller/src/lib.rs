@@ -5,7 +5,9 @@
 //!   limits), fixed-size;
 //! - [`kinematics`]: end-effector pose, sphere centres and their Jacobians;
 //! - [`esdf`]: a borrowed view of a precomputed signed distance table with
-//!   C¹ quadratic B-spline interpolation and analytic derivatives.
+//!   C¹ quadratic B-spline interpolation and analytic derivatives;
+//! - [`esdf_layers`]: optional 2D layers of the table at the spheres'
+//!   fixed heights, in caller memory, for faster queries.
 //!
 //! It never allocates and never needs `std`; tests run on the host.
 #![no_std]
@@ -13,12 +15,14 @@
 #[cfg(feature = "capi")]
 pub mod capi;
 pub mod esdf;
+pub mod esdf_layers;
 pub mod kinematics;
 pub mod mpc;
 pub mod qp;
 pub mod robot;
 
 pub use esdf::{EsdfError, EsdfHeader, EsdfView};
+pub use esdf_layers::{EsdfLayers, EsdfLayersError};
 pub use mpc::{
     MpcInput, MpcParams, MpcProblem, MpcWorkspace, SolveError, SolveReport, SolveStatus,
     SolverSettings,

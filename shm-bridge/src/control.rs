@@ -13,7 +13,7 @@ use controller::mpc::{
     SolverSettings, safe_command, solve_with,
 };
 use controller::qp::BuiltinQp;
-use controller::{EsdfView, NUM_JOINTS, RobotModel};
+use controller::{EsdfLayers, EsdfView, NUM_JOINTS, RobotModel};
 use nalgebra::{Matrix3, Vector3};
 
 use crate::config::{ControllerConfig, HORIZON_CAPACITY};
@@ -166,6 +166,18 @@ impl Clock for MonotonicClock {
     }
 }
 
+/// The layers of `esdf` at `robot`'s sphere heights
+/// ([`controller::EsdfLayers`]), in a buffer that lives as long as the
+/// process: for a node that keeps one controller for its lifetime, as the
+/// table it reads does.
+pub fn leaked_layers(
+    esdf: &EsdfView<'static>,
+    robot: &RobotModel,
+) -> Result<EsdfLayers<'static>, String> {
+    let buffer = vec![0.0f32; EsdfLayers::required_len(esdf, robot)].leak();
+    EsdfLayers::build(esdf, robot, buffer).map_err(|e| format!("ESDF layers: {e}"))
+}
+
 /// A heap-allocated workspace, built on a helper thread with a large stack:
 /// without optimization the ~1 MiB value passes through the stack on its way
 /// into the box, which overflows a 2 MiB test or worker thread.
@@ -184,6 +196,7 @@ fn boxed_workspace() -> Result<Box<MpcWorkspace<HORIZON_CAPACITY>>, String> {
 pub struct MpcController<'a> {
     robot: RobotModel,
     esdf: EsdfView<'a>,
+    layers: Option<EsdfLayers<'a>>,
     params: MpcParams,
     settings: SolverSettings,
     clock: MonotonicClock,
@@ -191,17 +204,26 @@ pub struct MpcController<'a> {
 }
 
 impl<'a> MpcController<'a> {
-    /// A controller with the baseline ξ. Fails, naming the problem, when the
-    /// robot model or the solver settings are unusable.
+    /// A controller with the baseline ξ, querying `layers` (built for this
+    /// robot, see [`leaked_layers`]) instead of the 3D table when given.
+    /// Fails, naming the problem, when the robot model, the layers or the
+    /// solver settings are unusable.
     pub fn new(
         robot: RobotModel,
         esdf: EsdfView<'a>,
+        layers: Option<EsdfLayers<'a>>,
         settings: SolverSettings,
     ) -> Result<Self, String> {
         robot.validate().map_err(|e| format!("robot model: {e}"))?;
+        if let Some(layers) = &layers {
+            layers
+                .check_robot(&robot)
+                .map_err(|e| format!("ESDF layers: {e}"))?;
+        }
         let mut controller = MpcController {
             robot,
             esdf,
+            layers,
             params: MpcParams::baseline(),
             settings,
             clock: MonotonicClock::new(),
@@ -221,6 +243,7 @@ impl<'a> MpcController<'a> {
         let problem = MpcProblem {
             robot: &controller.robot,
             esdf: controller.esdf,
+            layers: controller.layers,
             params: controller.params,
         };
         let result = solve_with(
@@ -259,6 +282,7 @@ impl SampleController for MpcController<'_> {
         let problem = MpcProblem {
             robot: &self.robot,
             esdf: self.esdf,
+            layers: self.layers,
             params: self.params,
         };
         let mpc_input = MpcInput {

@@ -83,9 +83,13 @@ fn assert_same_trajectory(a: &MovementLog, b: &MovementLog) {
 fn in_process_mpc(movement: MovementSpec, config: &ControllerConfig) -> MovementLog {
     let robot = fixtures::default_robot().model;
     let mut plant = Plant::new(robot.clone(), fixtures::default_room(), Actuator::Ideal).unwrap();
+    // The node's default: the table's layers at the sphere heights.
+    let esdf = fixtures::default_esdf();
+    let layers = shm_bridge::control::leaked_layers(&esdf, &robot).unwrap();
     let mpc = MpcController::new(
         robot,
-        fixtures::default_esdf(),
+        esdf,
+        Some(layers),
         controller::mpc::SolverSettings::default(),
     )
     .unwrap();

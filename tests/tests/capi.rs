@@ -138,6 +138,7 @@ fn rust_loop(robot: &RobotModel) -> Vec<([f64; 3], [f64; 3])> {
     let problem = MpcProblem {
         robot,
         esdf: fixtures::default_esdf(),
+        layers: None,
         params: MpcParams::baseline(),
     };
     let mut slot = Box::<MpcWorkspace<40>>::new_uninit();

@@ -99,6 +99,7 @@ fn baseline_instances_converge_within_the_iteration_cap() {
         let problem = MpcProblem {
             robot: &spec.model,
             esdf,
+            layers: None,
             params: *params,
         };
         workspace.reset();
@@ -150,6 +151,7 @@ fn builtin_and_clarabel_backends_reach_the_same_cost() {
         let problem = MpcProblem {
             robot,
             esdf,
+            layers: None,
             params,
         };
         ours.reset();
@@ -229,5 +231,62 @@ fn builtin_and_clarabel_backends_reach_the_same_cost() {
     assert!(
         near_obstacles > cases.len() / 10,
         "only {near_obstacles} instances near obstacles"
+    );
+}
+
+/// The controller node's layers of the table at the sphere heights give the
+/// solutions the 3D table gives, on 200 random instances over the box.
+#[test]
+fn layers_and_the_3d_table_give_the_same_solutions() {
+    let spec = fixtures::default_robot();
+    let esdf = fixtures::default_esdf();
+    let mut buffer = vec![0.0f32; controller::EsdfLayers::required_len(&esdf, &spec.model)];
+    let layers = controller::EsdfLayers::build(&esdf, &spec.model, &mut buffer).unwrap();
+    let mut plain = workspace();
+    let mut layered = workspace();
+    let settings = SolverSettings::default();
+    let mut converged_both = 0;
+    let cases = instances(99, 200, random_params);
+    for (i, (params, input)) in cases.iter().enumerate() {
+        let solve = |layers, workspace: &mut MpcWorkspace<N>| {
+            workspace.reset();
+            let problem = MpcProblem {
+                robot: &spec.model,
+                esdf,
+                layers,
+                params: *params,
+            };
+            solve_with(
+                &problem,
+                input,
+                &settings,
+                workspace,
+                &mut BuiltinQp,
+                &mut NoClock,
+                &mut NoObserver,
+            )
+            .unwrap_or_else(|e| panic!("instance {i}: {e:?}"))
+        };
+        let (u_plain, plain_report) = solve(None, &mut plain);
+        let (u_layered, layered_report) = solve(Some(layers), &mut layered);
+        let (a, b) = (plain_report.cost, layered_report.cost);
+        assert!(
+            (a - b).abs() <= 1e-5 * a.abs().max(b.abs()).max(1e-9),
+            "instance {i}: cost {a} vs {b}"
+        );
+        for j in 0..3 {
+            assert!(
+                (u_plain[j] - u_layered[j]).abs() < 1e-4,
+                "instance {i}: {u_plain:?} vs {u_layered:?}"
+            );
+        }
+        converged_both += usize::from(
+            plain_report.status == SolveStatus::Converged
+                && layered_report.status == SolveStatus::Converged,
+        );
+    }
+    assert!(
+        converged_both >= 198,
+        "{converged_both} of 200 converged with both"
     );
 }

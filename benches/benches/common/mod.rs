@@ -41,6 +41,22 @@ impl Sample {
     }
 }
 
+/// The table's layers at the default robot's sphere heights, as the
+/// controller node queries them; with `MPC_BENCH_NO_LAYERS` set, `None`:
+/// the benches then query the 3D table (for comparison).
+pub fn layers() -> Option<controller::EsdfLayers<'static>> {
+    static LAYERS: std::sync::OnceLock<Option<controller::EsdfLayers<'static>>> =
+        std::sync::OnceLock::new();
+    *LAYERS.get_or_init(|| {
+        if std::env::var_os("MPC_BENCH_NO_LAYERS").is_some() {
+            return None;
+        }
+        let esdf = fixtures::default_esdf();
+        let robot = fixtures::default_robot().model;
+        Some(shm_bridge::control::leaked_layers(&esdf, &robot).expect("the default robot fits"))
+    })
+}
+
 /// The time budget's clock: nanoseconds since the closed loop began.
 pub struct MonotonicClock(pub std::time::Instant);
 
@@ -106,6 +122,7 @@ pub fn run_closed_loop(
     let problem = MpcProblem {
         robot: &robot,
         esdf,
+        layers: layers(),
         params,
     };
     let ts = robot.sample_time;

@@ -17,6 +17,7 @@
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::esdf::EsdfView;
+use crate::esdf_layers::EsdfLayers;
 use crate::kinematics::{LinkFrames, sphere_centre};
 use crate::robot::{MAX_SPHERES, RobotModel};
 
@@ -26,6 +27,8 @@ use super::params::MpcParams;
 pub(crate) struct Setup<'a> {
     pub robot: &'a RobotModel,
     pub esdf: &'a EsdfView<'a>,
+    /// The table's layers at the sphere heights, queried instead of `esdf`.
+    pub layers: Option<&'a EsdfLayers<'a>>,
     pub np: usize,
     pub nc: usize,
     pub ts: f64,
@@ -61,6 +64,7 @@ impl<'a> Setup<'a> {
     pub fn new(
         robot: &'a RobotModel,
         esdf: &'a EsdfView<'a>,
+        layers: Option<&'a EsdfLayers<'a>>,
         params: &MpcParams,
         q0: [f64; 3],
         reference: [f64; 3],
@@ -77,6 +81,7 @@ impl<'a> Setup<'a> {
         Setup {
             robot,
             esdf,
+            layers,
             np: params.prediction_horizon,
             nc: params.control_horizon,
             ts,
@@ -515,7 +520,7 @@ pub(crate) fn evaluate<const N: usize>(
             let far = BARRIER_CUTOFF / c2;
             let stage_cache = stages.distance_cache.get_mut(k - 1);
             let mut stage_cache = stage_cache.map(|c| c.iter_mut());
-            for sphere in &robot.spheres {
+            for (index, sphere) in robot.spheres.iter().enumerate() {
                 let centre = sphere_centre(&frames, sphere);
                 let entry = stage_cache.as_mut().and_then(|c| c.next());
                 if let Some(entry) = &entry {
@@ -524,11 +529,13 @@ pub(crate) fn evaluate<const N: usize>(
                         continue;
                     }
                 }
-                let (sd, sd_gradient, sd_hessian) = if derivatives {
-                    setup.esdf.distance_hessian(&centre)
-                } else {
-                    let (sd, g) = setup.esdf.distance_gradient(&centre);
-                    (sd, g, Matrix3::zeros())
+                let (sd, sd_gradient, sd_hessian) = match (setup.layers, derivatives) {
+                    (Some(layers), _) => layers.distance_hessian(index, &centre),
+                    (None, true) => setup.esdf.distance_hessian(&centre),
+                    (None, false) => {
+                        let (sd, g) = setup.esdf.distance_gradient(&centre);
+                        (sd, g, Matrix3::zeros())
+                    }
                 };
                 if let Some(entry) = entry {
                     *entry = [centre.x, centre.y, centre.z, sd];
@@ -1056,6 +1063,7 @@ mod tests {
         let setup = Setup::new(
             &robot,
             &esdf,
+            None,
             &params,
             [3.0, 0.4, -0.8],
             [0.1, -0.05, 0.2],
@@ -1269,6 +1277,7 @@ mod tests {
         let setup = Setup::new(
             &robot,
             &esdf,
+            None,
             &params,
             q0,
             reference.into(),

@@ -132,6 +132,7 @@ pub use params::{DEFAULT_BLENDING, MpcParams, ParamsError};
 use core::mem::MaybeUninit;
 
 use crate::esdf::EsdfView;
+use crate::esdf_layers::{EsdfLayers, EsdfLayersError};
 use crate::qp::{BuiltinQp, QpBackend, QpError, QpReport, QpStatus, QpWorkspace, ROWS_PER_STAGE};
 use crate::robot::{RobotError, RobotModel};
 
@@ -145,6 +146,11 @@ pub struct MpcProblem<'a> {
     pub robot: &'a RobotModel,
     /// The environment's signed distance field.
     pub esdf: EsdfView<'a>,
+    /// Optional layers of `esdf` at this robot's sphere heights
+    /// ([`EsdfLayers::build`]): the same field with 2.3× fewer instructions
+    /// per query, which saves about 20 % of a baseline solve. `None` reads
+    /// the 3D table.
+    pub layers: Option<EsdfLayers<'a>>,
     /// Tuning parameters ξ and α.
     pub params: MpcParams,
 }
@@ -324,6 +330,8 @@ pub enum SolveError {
     /// The QP workspace refused the problem's dimensions (a bug: they are
     /// bounded by `N` after validation).
     QpSetup(QpError),
+    /// [`MpcProblem::layers`] were built for another robot's sphere heights.
+    EsdfLayers(EsdfLayersError),
 }
 
 impl core::fmt::Display for SolveError {
@@ -357,6 +365,7 @@ impl core::fmt::Display for SolveError {
                 )
             }
             SolveError::QpSetup(e) => write!(f, "QP setup failed: {e:?}"),
+            SolveError::EsdfLayers(e) => write!(f, "ESDF layers: {e}"),
         }
     }
 }

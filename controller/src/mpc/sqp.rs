@@ -71,6 +71,11 @@ pub(super) fn validate<const N: usize>(
         .validate::<N>()
         .map_err(SolveError::InvalidParams)?;
     problem.robot.validate().map_err(SolveError::InvalidRobot)?;
+    if let Some(layers) = &problem.layers {
+        layers
+            .check_robot(problem.robot)
+            .map_err(SolveError::EsdfLayers)?;
+    }
     finite3(&input.q, "q")?;
     finite3(&input.reference_velocity, "reference_velocity")?;
     finite3(&input.previous_command, "previous_command")?;
@@ -102,6 +107,7 @@ pub(super) fn setup<'a>(
     Setup::new(
         problem.robot,
         &problem.esdf,
+        problem.layers.as_ref(),
         &problem.params,
         input.q,
         input.reference_velocity,

@@ -93,6 +93,7 @@ pub fn problem<'a>(robot: &'a RobotModel, table: &'a [u8], params: MpcParams) ->
     MpcProblem {
         robot,
         esdf: EsdfView::from_bytes(table).unwrap(),
+        layers: None,
         params,
     }
 }

@@ -44,6 +44,10 @@ struct Args {
     /// Robot fixture (default: the embedded fixtures/robot.toml).
     #[arg(long)]
     robot: Option<PathBuf>,
+    /// Query the 3D ESDF table instead of its layers at the sphere heights
+    /// (the same field up to f32 rounding; the layers are faster).
+    #[arg(long)]
+    no_esdf_layers: bool,
     /// ESDF table of the room (default: the embedded fixtures/room.esdf).
     #[arg(long)]
     esdf: Option<PathBuf>,
@@ -133,7 +137,13 @@ fn run(args: Args) -> Result<(), String> {
             if let Some(n) = args.max_sqp_iterations {
                 settings.max_sqp_iterations = n;
             }
-            let mpc = MpcController::new(robot.model, esdf, settings)?;
+            // The table and its layers live as long as the process.
+            let layers = if args.no_esdf_layers {
+                None
+            } else {
+                Some(shm_bridge::control::leaked_layers(&esdf, &robot.model)?)
+            };
+            let mpc = MpcController::new(robot.model, esdf, layers, settings)?;
             let mut core = ControllerCore::new(mpc);
             run_controller_node(&names, &mut core, idle, fault).map_err(|e| e.to_string())
         }

@@ -1,0 +1,396 @@
+//! The ESDF collapsed onto the robot's sphere heights: one 2D layer per
+//! distinct height, in memory the caller provides.
+//!
+//! # Why
+//! Every joint moves in the horizontal plane, so each collision sphere stays
+//! at its height. The quadratic B-spline of the 3D table is separable, so at
+//! a fixed height `z` it equals the 2D B-spline of the layer
+//! `L(x, y) = Σ_c w_c(z)·V(x, y, c)`: a query then reads 9 values instead
+//! of 27 and skips the z sums. The ESDF queries were 36 % of a solve's
+//! instructions at the baseline ξ (`benches/README.md`).
+//!
+//! The layers cost `nx·ny` `f32` per distinct height (5 heights on the
+//! default robot and room: 384 kB), which an embedded target may not have,
+//! so they are optional ([`MpcProblem::layers`](crate::mpc::MpcProblem)):
+//! without them the controller reads the borrowed 3D table. Values differ
+//! from the 3D spline's only by the `f32` rounding of the layer (about
+//! `1e-7` of the distance).
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::esdf::{AxisStencil, EsdfView, FACE_TOLERANCE, INVALID_QUERY_DISTANCE};
+use crate::robot::{MAX_SPHERES, RobotModel};
+
+/// Why layers cannot be built, or do not fit a robot.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum EsdfLayersError {
+    /// The buffer is shorter than [`EsdfLayers::required_len`].
+    BufferTooSmall {
+        /// `f32` values needed.
+        needed: usize,
+        /// `f32` values given.
+        found: usize,
+    },
+    /// A sphere's height lies outside the table's voxel centres in z, where
+    /// the layer would not be the table's spline.
+    HeightOutsideTable {
+        /// The sphere.
+        sphere: usize,
+        /// Its height (m).
+        height: f64,
+    },
+    /// The layers were built for other sphere heights than this robot's.
+    RobotMismatch,
+}
+
+impl core::fmt::Display for EsdfLayersError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            EsdfLayersError::BufferTooSmall { needed, found } => {
+                write!(f, "layer buffer holds {found} values, needs {needed}")
+            }
+            EsdfLayersError::HeightOutsideTable { sphere, height } => write!(
+                f,
+                "sphere {sphere} at height {height} m lies outside the table's z range"
+            ),
+            EsdfLayersError::RobotMismatch => {
+                write!(f, "the layers were built for other sphere heights")
+            }
+        }
+    }
+}
+
+/// 2D layers of an [`EsdfView`] at a robot's sphere heights, borrowed from
+/// a caller's buffer.
+#[derive(Clone, Copy, Debug)]
+pub struct EsdfLayers<'a> {
+    values: &'a [f32],
+    dims: [usize; 2],
+    origin: [f64; 2],
+    voxel_size: f64,
+    inv_voxel: f64,
+    heights: [f64; MAX_SPHERES],
+    layer_of_sphere: [usize; MAX_SPHERES],
+    spheres: usize,
+}
+
+/// The distinct sphere heights of `robot`, and each sphere's index among them.
+fn distinct_heights(robot: &RobotModel) -> ([f64; MAX_SPHERES], usize, [usize; MAX_SPHERES]) {
+    let mut heights = [0.0; MAX_SPHERES];
+    let mut count = 0;
+    let mut layer_of_sphere = [0; MAX_SPHERES];
+    for (sphere, slot) in robot.spheres.iter().zip(layer_of_sphere.iter_mut()) {
+        let z = sphere.offset[2];
+        *slot = match heights[..count].iter().position(|&h| h == z) {
+            Some(index) => index,
+            None => {
+                heights[count] = z;
+                count += 1;
+                count - 1
+            }
+        };
+    }
+    (heights, count, layer_of_sphere)
+}
+
+impl<'a> EsdfLayers<'a> {
+    /// Number of `f32` values the layers of `robot` on `view` need.
+    pub fn required_len(view: &EsdfView, robot: &RobotModel) -> usize {
+        let [nx, ny, _] = view.header().dims.map(|d| d as usize);
+        distinct_heights(robot).1 * nx * ny
+    }
+
+    /// Collapses `view` onto the sphere heights of `robot`, writing the
+    /// layers into `buffer` (at least [`required_len`](Self::required_len)
+    /// values).
+    pub fn build(
+        view: &EsdfView,
+        robot: &RobotModel,
+        buffer: &'a mut [f32],
+    ) -> Result<Self, EsdfLayersError> {
+        let header = *view.header();
+        let [nx, ny, nz] = header.dims.map(|d| d as usize);
+        let needed = Self::required_len(view, robot);
+        let found = buffer.len();
+        let Some(buffer) = buffer.get_mut(..needed) else {
+            return Err(EsdfLayersError::BufferTooSmall { needed, found });
+        };
+        let (heights, count, layer_of_sphere) = distinct_heights(robot);
+        let z_lo = header.origin[2];
+        let z_hi = z_lo + (nz - 1) as f64 * header.voxel_size;
+        for (sphere, s) in robot.spheres.iter().enumerate() {
+            let z = s.offset[2];
+            if !(z >= z_lo - FACE_TOLERANCE * header.voxel_size
+                && z <= z_hi + FACE_TOLERANCE * header.voxel_size)
+            {
+                return Err(EsdfLayersError::HeightOutsideTable { sphere, height: z });
+            }
+        }
+        for (layer, &z) in heights[..count].iter().enumerate() {
+            let (first, stencil) = view.z_stencil(z);
+            let out = &mut buffer[layer * nx * ny..(layer + 1) * nx * ny];
+            for iy in 0..ny {
+                for ix in 0..nx {
+                    let mut sum = 0.0;
+                    for c in 0..stencil.len {
+                        sum += stencil.weight[c] * view.voxel(ix, iy, first + c).unwrap_or(0.0);
+                    }
+                    // Rounds to the table's own precision.
+                    out[ix + nx * iy] = sum as f32;
+                }
+            }
+        }
+        Ok(EsdfLayers {
+            values: buffer,
+            dims: [nx, ny],
+            origin: [header.origin[0], header.origin[1]],
+            voxel_size: header.voxel_size,
+            inv_voxel: 1.0 / header.voxel_size,
+            heights,
+            layer_of_sphere,
+            spheres: robot.spheres.len(),
+        })
+    }
+
+    /// Whether these layers were built for `robot`'s sphere heights.
+    pub fn check_robot(&self, robot: &RobotModel) -> Result<(), EsdfLayersError> {
+        let matches = robot.spheres.len() == self.spheres
+            && robot
+                .spheres
+                .iter()
+                .zip(&self.layer_of_sphere)
+                .all(|(s, &layer)| self.heights[layer] == s.offset[2]);
+        if matches {
+            Ok(())
+        } else {
+            Err(EsdfLayersError::RobotMismatch)
+        }
+    }
+
+    /// Signed distance, gradient and Hessian at sphere `sphere`'s centre
+    /// `p` (its z is the sphere's height): the table's spline, as
+    /// [`EsdfView::distance_hessian`] gives it, with the z components zero
+    /// (heights are fixed). Outside the grid in x-y, the same conservative
+    /// extrapolation. Never NaN; an unknown sphere or a non-finite point
+    /// gives [`INVALID_QUERY_DISTANCE`].
+    pub fn distance_hessian(
+        &self,
+        sphere: usize,
+        p: &Vector3<f64>,
+    ) -> (f64, Vector3<f64>, Matrix3<f64>) {
+        let invalid = (INVALID_QUERY_DISTANCE, Vector3::zeros(), Matrix3::zeros());
+        let Some(&layer) = self
+            .layer_of_sphere
+            .get(sphere)
+            .filter(|_| sphere < self.spheres)
+        else {
+            return invalid;
+        };
+        if !(p.x.is_finite() && p.y.is_finite()) {
+            return invalid;
+        }
+        let [nx, ny] = self.dims;
+        let mut stencils = [AxisStencil::CONSTANT; 2];
+        let mut overshoot = [0.0f64; 2];
+        let mut first = [0usize; 2];
+        for axis in 0..2 {
+            let n = self.dims[axis];
+            let g = (p[axis] - self.origin[axis]) * self.inv_voxel;
+            let clamped = g.clamp(0.0, (n - 1) as f64);
+            if libm::fabs(g - clamped) > FACE_TOLERANCE {
+                overshoot[axis] = (g - clamped) * self.voxel_size;
+            }
+            (first[axis], stencils[axis]) = AxisStencil::at(clamped, n);
+        }
+        let [sx, sy] = stencils;
+        let base = layer * nx * ny + first[0] + nx * first[1];
+        // The common case (three voxels both ways) with fixed trip counts,
+        // which the compiler unrolls; small grids take the general loop.
+        let sums = if sx.len == 3 && sy.len == 3 {
+            self.sums::<3>(base, &sx, &sy, 3)
+        } else {
+            self.sums::<1>(base, &sx, &sy, sy.len)
+        };
+        let Some((v, gx, gy, hxx, hxy, hyy)) = sums else {
+            return invalid;
+        };
+        let scale = self.inv_voxel * self.inv_voxel;
+        let mut gradient = Vector3::new(gx * self.inv_voxel, gy * self.inv_voxel, 0.0);
+        let mut hessian = Matrix3::new(
+            hxx * scale,
+            hxy * scale,
+            0.0,
+            hxy * scale,
+            hyy * scale,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        );
+        let mut distance = v;
+        if overshoot != [0.0; 2] {
+            let out_norm = libm::hypot(overshoot[0], overshoot[1]);
+            for axis in 0..2 {
+                if overshoot[axis] != 0.0 {
+                    gradient[axis] = -overshoot[axis] / out_norm;
+                    hessian.row_mut(axis).fill(0.0);
+                    hessian.column_mut(axis).fill(0.0);
+                }
+            }
+            distance -= out_norm;
+        }
+        if !(distance + gradient.sum() + hessian.sum()).is_finite() {
+            return invalid;
+        }
+        (distance, gradient, hessian)
+    }
+
+    /// The spline sums over rows `0..rows` of the stencil from `base`:
+    /// value, d/dx, d/dy, d²/dx², d²/dxdy, d²/dy² per voxel length. `X` is
+    /// the row length when fixed (3), or 1 to take `sx.len`.
+    #[inline(always)]
+    #[allow(clippy::type_complexity)]
+    fn sums<const X: usize>(
+        &self,
+        base: usize,
+        sx: &AxisStencil,
+        sy: &AxisStencil,
+        rows: usize,
+    ) -> Option<(f64, f64, f64, f64, f64, f64)> {
+        let [nx, _] = self.dims;
+        let len = if X == 3 { 3 } else { sx.len };
+        let (mut v, mut gx, mut gy, mut hxx, mut hxy, mut hyy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        for b in 0..rows.min(3) {
+            let row = base + nx * b;
+            let values = self.values.get(row..row + len)?;
+            let (mut lv, mut lx, mut lxx) = (0.0, 0.0, 0.0);
+            for (a, &value) in values.iter().enumerate().take(3) {
+                let value = f64::from(value);
+                lv += sx.weight[a] * value;
+                lx += sx.slope[a] * value;
+                lxx += sx.bend[a] * value;
+            }
+            v += sy.weight[b] * lv;
+            gx += sy.weight[b] * lx;
+            gy += sy.slope[b] * lv;
+            hxx += sy.weight[b] * lxx;
+            hxy += sy.slope[b] * lx;
+            hyy += sy.bend[b] * lv;
+        }
+        Some((v, gx, gy, hxx, hxy, hyy))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use std::vec;
+    use std::vec::Vec;
+
+    use rand::{Rng, SeedableRng};
+
+    use super::*;
+    use crate::esdf::{EsdfHeader, HEADER_LEN, TRAILER_LEN, checksum};
+
+    /// A curved field (distance to a vertical cylinder) on a grid that
+    /// covers heights 0.2..2.6 m, so the test robot's 2.3, 1.0 and 0.4 m fit.
+    fn table() -> Vec<u8> {
+        let header = EsdfHeader {
+            dims: [40, 30, 13],
+            origin: [-0.5, 2.0, 0.2],
+            voxel_size: 0.2,
+        };
+        let mut out = vec![0u8; header.file_len().unwrap()];
+        out[..HEADER_LEN].copy_from_slice(&header.encode());
+        for iz in 0..13usize {
+            for iy in 0..30usize {
+                for ix in 0..40usize {
+                    let (x, y, z) = (
+                        -0.5 + 0.2 * ix as f64,
+                        2.0 + 0.2 * iy as f64,
+                        0.2 + 0.2 * iz as f64,
+                    );
+                    let d = libm::hypot(x - 3.0, y - 4.0) - 0.5 + 0.1 * z;
+                    let at = HEADER_LEN + 4 * (ix + 40 * (iy + 30 * iz));
+                    out[at..at + 4].copy_from_slice(&(d as f32).to_le_bytes());
+                }
+            }
+        }
+        let n = out.len();
+        let crc = checksum(&out[..n - TRAILER_LEN]);
+        out[n - TRAILER_LEN..].copy_from_slice(&crc.to_le_bytes());
+        out
+    }
+
+    #[test]
+    fn layers_are_the_table_at_each_sphere_height() {
+        let robot = crate::kinematics::tests::test_robot();
+        let bytes = table();
+        let view = EsdfView::from_bytes(&bytes).unwrap();
+        // Three distinct heights among four spheres.
+        assert_eq!(EsdfLayers::required_len(&view, &robot), 3 * 40 * 30);
+        let mut buffer = vec![0.0f32; EsdfLayers::required_len(&view, &robot)];
+        let layers = EsdfLayers::build(&view, &robot, &mut buffer).unwrap();
+        layers.check_robot(&robot).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..2000 {
+            // Inside and up to a metre outside the grid in x-y.
+            let (x, y) = (rng.random_range(-1.5..8.5), rng.random_range(1.0..9.0));
+            for (sphere, s) in robot.spheres.iter().enumerate() {
+                let p = Vector3::new(x, y, s.offset[2]);
+                let (d3, g3, h3) = view.distance_hessian(&p);
+                let (d2, g2, h2) = layers.distance_hessian(sphere, &p);
+                assert!((d3 - d2).abs() < 1e-5, "{p}: {d3} vs {d2}");
+                assert!((g3.xy() - g2.xy()).amax() < 1e-4, "{p}: {g3} vs {g2}");
+                assert_eq!(g2.z, 0.0);
+                let (h3xy, h2xy) = (
+                    h3.fixed_view::<2, 2>(0, 0).into_owned(),
+                    h2.fixed_view::<2, 2>(0, 0).into_owned(),
+                );
+                assert!((h3xy - h2xy).amax() < 1e-3, "{p}: {h3} vs {h2}");
+            }
+        }
+    }
+
+    #[test]
+    fn bad_buffers_heights_robots_and_queries_are_named() {
+        let mut robot = crate::kinematics::tests::test_robot();
+        let bytes = table();
+        let view = EsdfView::from_bytes(&bytes).unwrap();
+        let needed = EsdfLayers::required_len(&view, &robot);
+        let mut short = vec![0.0f32; needed - 1];
+        assert_eq!(
+            EsdfLayers::build(&view, &robot, &mut short).unwrap_err(),
+            EsdfLayersError::BufferTooSmall {
+                needed,
+                found: needed - 1
+            }
+        );
+        let mut buffer = vec![0.0f32; needed];
+        let layers = EsdfLayers::build(&view, &robot, &mut buffer).unwrap();
+        // Unknown sphere and non-finite points: invalid, never NaN.
+        for (sphere, p) in [
+            (4, Vector3::new(1.0, 3.0, 0.4)),
+            (0, Vector3::new(f64::NAN, 3.0, 2.3)),
+        ] {
+            let (d, g, h) = layers.distance_hessian(sphere, &p);
+            assert_eq!(d, INVALID_QUERY_DISTANCE);
+            assert!(g.iter().chain(h.iter()).all(|v| *v == 0.0));
+        }
+        let mut other = robot.clone();
+        other.spheres[1].offset[2] = 1.5;
+        assert_eq!(
+            layers.check_robot(&other).unwrap_err(),
+            EsdfLayersError::RobotMismatch
+        );
+        robot.spheres[2].offset[2] = 2.9;
+        let mut buffer = vec![0.0f32; EsdfLayers::required_len(&view, &robot)];
+        assert_eq!(
+            EsdfLayers::build(&view, &robot, &mut buffer).unwrap_err(),
+            EsdfLayersError::HeightOutsideTable {
+                sphere: 2,
+                height: 2.9
+            }
+        );
+    }
+}
