@@ -38,12 +38,19 @@
 //! at most `h²/(4R)`, 1.6 mm for `h = 5 cm` at `R = 0.4 m`, well below the
 //! table's own discretization error.
 //!
-//! The sphere heights are fixed, so one layer per sphere would save two
-//! thirds of the loads. It would also copy `nx·ny` values per sphere (about
-//! 0.9 MB for 12 spheres on the default room) into the controller's memory,
-//! which an embedded target cannot spare, and it would tie the table to one
-//! robot. The lookup reads straight from flash or the caller's buffer
-//! instead; see `benches/benches/esdf.rs` for its cost.
+//! The sphere heights are fixed, so the same spline collapsed onto each
+//! distinct height reads a third of the values: [`crate::esdf_layers`]. That
+//! copies `nx·ny` values per height (384 kB for the default robot and
+//! room) into memory the caller provides, which an embedded target may not
+//! have, so it is optional; this view reads straight from flash or the
+//! caller's buffer. See `benches/benches/esdf.rs` for the cost of a query.
+//!
+//! Outside the box of voxel centres the field is the conservative
+//! extrapolation described at [`EsdfView::distance_gradient`]: continuous,
+//! but its gradient jumps on the box's faces and its Hessian there is that
+//! of the spline at the projected point (the curvature of the subtracted
+//! distance is left out). The default room's table encloses the room with
+//! a margin, so the controller never queries there in practice.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -275,6 +282,7 @@ pub struct EsdfView<'a> {
     header: EsdfHeader,
     values: &'a [u8],
     inv_voxel: f64,
+    checksum: u32,
 }
 
 impl<'a> EsdfView<'a> {
@@ -291,12 +299,18 @@ impl<'a> EsdfView<'a> {
             header,
             values: &bytes[HEADER_LEN..content_len],
             inv_voxel: 1.0 / header.voxel_size,
+            checksum: stored,
         })
     }
 
     /// The table's geometry.
     pub fn header(&self) -> &EsdfHeader {
         &self.header
+    }
+
+    /// The table's CRC-32, as stored in its trailer (and verified).
+    pub fn checksum(&self) -> u32 {
+        self.checksum
     }
 
     /// Whether `p` lies inside the box spanned by the voxel centres, where

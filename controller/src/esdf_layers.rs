@@ -18,7 +18,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::esdf::{AxisStencil, EsdfView, FACE_TOLERANCE, INVALID_QUERY_DISTANCE};
+use crate::esdf::{AxisStencil, EsdfHeader, EsdfView, FACE_TOLERANCE, INVALID_QUERY_DISTANCE};
 use crate::robot::{MAX_SPHERES, RobotModel};
 
 /// Why layers cannot be built, or do not fit a robot.
@@ -41,6 +41,8 @@ pub enum EsdfLayersError {
     },
     /// The layers were built for other sphere heights than this robot's.
     RobotMismatch,
+    /// The layers were built from a table of another geometry or content.
+    TableMismatch,
 }
 
 impl core::fmt::Display for EsdfLayersError {
@@ -56,6 +58,9 @@ impl core::fmt::Display for EsdfLayersError {
             EsdfLayersError::RobotMismatch => {
                 write!(f, "the layers were built for other sphere heights")
             }
+            EsdfLayersError::TableMismatch => {
+                write!(f, "the layers were built from another ESDF table")
+            }
         }
     }
 }
@@ -65,6 +70,8 @@ impl core::fmt::Display for EsdfLayersError {
 #[derive(Clone, Copy, Debug)]
 pub struct EsdfLayers<'a> {
     values: &'a [f32],
+    /// The source table's geometry and checksum, to refuse another table.
+    table: (EsdfHeader, u32),
     dims: [usize; 2],
     origin: [f64; 2],
     voxel_size: f64,
@@ -142,6 +149,7 @@ impl<'a> EsdfLayers<'a> {
         }
         Ok(EsdfLayers {
             values: buffer,
+            table: (header, view.checksum()),
             dims: [nx, ny],
             origin: [header.origin[0], header.origin[1]],
             voxel_size: header.voxel_size,
@@ -152,8 +160,12 @@ impl<'a> EsdfLayers<'a> {
         })
     }
 
-    /// Whether these layers were built for `robot`'s sphere heights.
-    pub fn check_robot(&self, robot: &RobotModel) -> Result<(), EsdfLayersError> {
+    /// Whether these layers were built from `view` (same geometry and
+    /// checksum) for `robot`'s sphere heights.
+    pub fn check(&self, view: &EsdfView, robot: &RobotModel) -> Result<(), EsdfLayersError> {
+        if self.table != (*view.header(), view.checksum()) {
+            return Err(EsdfLayersError::TableMismatch);
+        }
         let matches = robot.spheres.len() == self.spheres
             && robot
                 .spheres
@@ -331,7 +343,7 @@ mod tests {
         assert_eq!(EsdfLayers::required_len(&view, &robot), 3 * 40 * 30);
         let mut buffer = vec![0.0f32; EsdfLayers::required_len(&view, &robot)];
         let layers = EsdfLayers::build(&view, &robot, &mut buffer).unwrap();
-        layers.check_robot(&robot).unwrap();
+        layers.check(&view, &robot).unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         for _ in 0..2000 {
             // Inside and up to a metre outside the grid in x-y.
@@ -377,10 +389,21 @@ mod tests {
             assert_eq!(d, INVALID_QUERY_DISTANCE);
             assert!(g.iter().chain(h.iter()).all(|v| *v == 0.0));
         }
+        // Another table: same geometry, other content.
+        let mut changed = table();
+        changed[HEADER_LEN] ^= 1;
+        let n = changed.len();
+        let crc = checksum(&changed[..n - TRAILER_LEN]);
+        changed[n - TRAILER_LEN..].copy_from_slice(&crc.to_le_bytes());
+        let other_view = EsdfView::from_bytes(&changed).unwrap();
+        assert_eq!(
+            layers.check(&other_view, &robot).unwrap_err(),
+            EsdfLayersError::TableMismatch
+        );
         let mut other = robot.clone();
         other.spheres[1].offset[2] = 1.5;
         assert_eq!(
-            layers.check_robot(&other).unwrap_err(),
+            layers.check(&view, &other).unwrap_err(),
             EsdfLayersError::RobotMismatch
         );
         robot.spheres[2].offset[2] = 2.9;

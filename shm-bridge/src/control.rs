@@ -217,7 +217,7 @@ impl<'a> MpcController<'a> {
         robot.validate().map_err(|e| format!("robot model: {e}"))?;
         if let Some(layers) = &layers {
             layers
-                .check_robot(&robot)
+                .check(&esdf, &robot)
                 .map_err(|e| format!("ESDF layers: {e}"))?;
         }
         let mut controller = MpcController {

@@ -47,12 +47,17 @@
 //! stalled near 1e-5 and solves ran into the 30-iteration cap. The damping
 //! therefore adapts as in Levenberg-Marquardt methods: after a step the
 //! line search had to shorten, or one that achieved less than a quarter of
-//! the predicted merit decrease, it grows tenfold (from at least 0.1, at
+//! the predicted merit decrease, it grows threefold (from at least 0.1, at
 //! most 1e3); after a full step achieving more than three quarters it
-//! shrinks tenfold, down to [`SolverSettings::regularization`]. H stays SPD
-//! and the convergence test uses the exact gradient, so the solution is
-//! unchanged; only the path is. On the closed-loop probe of the speed work
-//! (4 movements × 200 samples on the test room, baseline ξ) it cut SQP
+//! shrinks threefold, down to [`SolverSettings::regularization`]. H stays
+//! SPD and the convergence test uses the exact gradient, so the solution is
+//! unchanged; only the path is. (Factor 3 rather than the first version's
+//! 10: with 10 the damping of some cold starts oscillated between two
+//! values a decade apart, one too short, one too long; 426 → 433 of 500
+//! random baseline instances converged, before the linear end-effector rows
+//! removed the cause.) On the closed-loop probe of the speed work in
+//! session 1 (4 movements × 200 samples on the test room, baseline ξ,
+//! factor 10 and the Gauss-Newton barrier model) it cut SQP
 //! iterations from 7378 to 5332 and QP iterations from 55651 to 27443, and
 //! the 0.8 % of samples at the iteration cap to none.
 //!
@@ -247,8 +252,7 @@ impl SolverSettings {
 /// How a solve ended. Every status comes with a usable command.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SolveStatus {
-    /// The KKT residual reached the tolerance (or the step vanished with the
-    /// residual within 10 × the tolerance, see [`SolverSettings::tolerance`]).
+    /// The KKT residual reached [`SolverSettings::tolerance`].
     Converged,
     /// The SQP iteration cap was reached first.
     IterationLimit,
@@ -330,7 +334,8 @@ pub enum SolveError {
     /// The QP workspace refused the problem's dimensions (a bug: they are
     /// bounded by `N` after validation).
     QpSetup(QpError),
-    /// [`MpcProblem::layers`] were built for another robot's sphere heights.
+    /// [`MpcProblem::layers`] were built for another robot's sphere heights
+    /// or from another table than [`MpcProblem::esdf`].
     EsdfLayers(EsdfLayersError),
 }
 

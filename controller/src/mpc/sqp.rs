@@ -73,7 +73,7 @@ pub(super) fn validate<const N: usize>(
     problem.robot.validate().map_err(SolveError::InvalidRobot)?;
     if let Some(layers) = &problem.layers {
         layers
-            .check_robot(problem.robot)
+            .check(&problem.esdf, problem.robot)
             .map_err(SolveError::EsdfLayers)?;
     }
     finite3(&input.q, "q")?;
@@ -441,7 +441,7 @@ pub(super) fn solve<const N: usize>(
         observer.line_search_done(
             iteration,
             report.kkt_residual,
-            accepted.then_some(step),
+            (accepted && trial != u).then_some(step),
             if accepted { merit } else { previous_merit },
             setup.regularization,
         );
@@ -462,8 +462,10 @@ pub(super) fn solve<const N: usize>(
             1.0
         };
         if step < 1.0 || achieved < LM_POOR_RATIO {
-            setup.regularization =
-                (setup.regularization * LM_FACTOR).clamp(LM_DAMPING_START, LM_DAMPING_MAX);
+            // Never below the configured floor, even one above the cap.
+            let floor = settings.regularization;
+            setup.regularization = (setup.regularization * LM_FACTOR)
+                .clamp(LM_DAMPING_START.max(floor), LM_DAMPING_MAX.max(floor));
         } else if achieved > LM_GOOD_RATIO {
             setup.regularization = (setup.regularization / LM_FACTOR).max(settings.regularization);
         }
