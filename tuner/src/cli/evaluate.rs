@@ -38,6 +38,15 @@ pub struct SetupArgs {
     /// table is built for the controller.
     #[arg(long, value_name = "FILE")]
     pub room: Option<PathBuf>,
+    /// How the node programs run.
+    #[command(flatten)]
+    pub nodes: NodeArgs,
+}
+
+/// How the plant and controller node programs run: shared by every
+/// subcommand that plays movements.
+#[derive(Clone, Debug, Args)]
+pub struct NodeArgs {
     /// Parallel plant/controller node pairs. More than 1 is faster where
     /// cores are free but distorts the computation-time metric t_C.
     #[arg(long, value_name = "N", default_value_t = 1)]
@@ -115,10 +124,10 @@ pub fn load_setup(args: &SetupArgs, esdf_dir: &Path) -> Result<Setup, TuneError>
         robot: args.robot.clone(),
         room: args.room.clone(),
         esdf,
-        workers: args.workers,
-        pin: !args.no_pin,
-        binary_dir: args.node_dir.clone(),
-        controller_idle: args.controller_idle.clone(),
+        workers: args.nodes.workers,
+        pin: !args.nodes.no_pin,
+        binary_dir: args.nodes.node_dir.clone(),
+        controller_idle: args.nodes.controller_idle.clone(),
         ..RolloutOptions::default()
     };
     Ok(Setup {

@@ -13,7 +13,7 @@ use tuner::validation::{
     ValidationReport, load_tuning_run, parse_xi,
 };
 
-use super::evaluate::{SetupArgs, load_setup};
+use super::evaluate::{NodeArgs, SetupArgs, load_setup};
 
 /// Arguments of `tuner validate`.
 #[derive(Debug, Args)]
@@ -57,19 +57,9 @@ pub struct ValidateArgs {
     /// count (ms; default 0.8·Ts, the plant's real-time default).
     #[arg(long, value_name = "MS", allow_hyphen_values = true)]
     pub deadline_ms: Option<f64>,
-    /// Parallel plant/controller node pairs. More than 1 distorts t_C.
-    #[arg(long, value_name = "N", default_value_t = 1)]
-    pub workers: usize,
-    /// Do not pin the controller and plant nodes to CPUs 0 and 1.
-    #[arg(long)]
-    pub no_pin: bool,
-    /// How the controller node waits for states: auto (busy when pinned
-    /// with one worker, else spin-sleep), busy or spin-sleep.
-    #[arg(long, value_name = "MODE", default_value = "auto")]
-    pub controller_idle: String,
-    /// Directory of the plant-node and controller-node programs.
-    #[arg(long, value_name = "DIR")]
-    pub node_dir: Option<PathBuf>,
+    /// How the node programs run.
+    #[command(flatten)]
+    pub nodes: NodeArgs,
     /// Output folder (default: results/validate-<UTC timestamp>).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -140,10 +130,7 @@ pub fn run(args: ValidateArgs, out: &mut dyn Write) -> Result<(), ValidationErro
         movement_seed: args.movement_seed,
         robot: robot_path.clone(),
         room: room_path.clone(),
-        workers: args.workers,
-        no_pin: args.no_pin,
-        controller_idle: args.controller_idle.clone(),
-        node_dir: args.node_dir.clone(),
+        nodes: args.nodes.clone(),
     };
     if out_dir.join("report.json").exists() {
         return Err(ValidationError::File {
