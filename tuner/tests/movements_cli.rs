@@ -1,14 +1,14 @@
 //! `tuner movements generate|import` end to end: the files they write load
 //! back as the same movement sets the tuner plays, and bad input is named.
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod tune_support;
 
+use std::path::Path;
+use std::process::Output;
+
+/// Every path below is absolute, so the working directory does not matter.
 fn tuner(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tuner"))
-        .args(args)
-        .output()
-        .unwrap()
+    tune_support::tuner(Path::new("."), args)
 }
 
 fn stderr(output: &Output) -> String {

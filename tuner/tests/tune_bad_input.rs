@@ -4,23 +4,8 @@
 mod tune_support;
 
 use std::os::unix::fs::PermissionsExt;
-use std::path::Path;
-use std::process::{Command, Output};
 
-use tune_support::{history_lines, node_dir};
-
-fn tuner(cwd: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tuner"))
-        .current_dir(cwd)
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn failure(output: &Output) -> String {
-    assert!(!output.status.success(), "expected a failure");
-    String::from_utf8_lossy(&output.stderr).into_owned()
-}
+use tune_support::{failure, history_lines, node_dir, tuner};
 
 const SMALL: [&str; 5] = [
     "--movement-count",

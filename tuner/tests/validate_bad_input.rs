@@ -1,25 +1,11 @@
 //! Bad input to `tuner validate`: each case fails before any rollout, with
 //! an error naming the input and, for ξ, listing the valid names and ranges.
 
+mod tune_support;
+
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn tuner(cwd: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tuner"))
-        .current_dir(cwd)
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn failure(output: &Output) -> String {
-    assert!(
-        !output.status.success(),
-        "expected a failure, got: {}",
-        String::from_utf8_lossy(&output.stdout)
-    );
-    String::from_utf8_lossy(&output.stderr).into_owned()
-}
+use tune_support::{failure, tuner};
 
 /// Small generated sets and an output folder, so that a case that wrongly
 /// got through would fail fast at the rollout instead of running long.

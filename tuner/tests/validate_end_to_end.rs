@@ -8,10 +8,10 @@
 mod tune_support;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::OnceLock;
 
-use tune_support::{node_dir, short_movements};
+use tune_support::{failure, node_dir, short_movements, success, tuner};
 use tuner::bo::Settings;
 use tuner::rollout::RolloutOptions;
 use tuner::tuning::{SearchBounds, Silent, TuneConfig, TuneResult};
@@ -19,28 +19,6 @@ use tuner::validation::{DEFAULT_MOVEMENT_SEED, ValidationReport};
 
 const HELD_OUT: usize = 3;
 const BUDGET: usize = 2;
-
-fn tuner(cwd: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tuner"))
-        .current_dir(cwd)
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn success(output: &Output) -> String {
-    assert!(
-        output.status.success(),
-        "failed: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    String::from_utf8_lossy(&output.stdout).into_owned()
-}
-
-fn failure(output: &Output) -> String {
-    assert!(!output.status.success(), "expected a failure");
-    String::from_utf8_lossy(&output.stderr).into_owned()
-}
 
 struct Fixture {
     root: PathBuf,

@@ -1,13 +1,42 @@
-//! Shared helpers of the `tune_*` tests: the node programs, small movement
-//! sets and history inspection.
+//! Shared helpers of the tuner's integration tests: running the `tuner`
+//! program, the node programs, small movement sets and history inspection.
 
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 
 use shm_bridge::MovementSpec;
 use tuner::movements::GeneratorSettings;
+
+/// Runs the `tuner` program of this build in `cwd`.
+pub fn tuner(cwd: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tuner"))
+        .current_dir(cwd)
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// Stdout of a run that must succeed (its stderr in the panic otherwise).
+pub fn success(output: &Output) -> String {
+    assert!(
+        output.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+/// Stderr of a run that must fail (its stdout in the panic otherwise).
+pub fn failure(output: &Output) -> String {
+    assert!(
+        !output.status.success(),
+        "expected a failure, got: {}",
+        String::from_utf8_lossy(&output.stdout)
+    );
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
 
 /// The directory holding `plant-node` and `controller-node` of this build
 /// profile, built on demand: `cargo test -p tuner` does not build the
