@@ -656,19 +656,21 @@ mod tests {
         }
     }
 
+    /// A grid with an interior of several voxels each way, at the origin.
+    const INTERIOR: EsdfHeader = EsdfHeader {
+        dims: [8, 7, 4],
+        origin: [0.0, 0.0, 0.0],
+        voxel_size: 0.1,
+    };
+    const INTERIOR_LEN: usize = HEADER_LEN + TRAILER_LEN + 4 * 8 * 7 * 4;
+
     /// `a·x² + b·y² + c·xy`: the quadratic B-spline of its samples is the
     /// field plus the kernel's variance term `(a + b)·h²/4`, with the exact
     /// gradient and Hessian (in the interior, where no face folds).
     #[test]
     fn quadratic_fields_have_exact_derivatives_inside() {
         let field = |c: Vector3<f64>| 2.0 * c.x * c.x - 1.5 * c.y * c.y + 0.7 * c.x * c.y;
-        const H: EsdfHeader = EsdfHeader {
-            dims: [8, 7, 4],
-            origin: [0.0, 0.0, 0.0],
-            voxel_size: 0.1,
-        };
-        const L: usize = HEADER_LEN + TRAILER_LEN + 4 * 8 * 7 * 4;
-        let bytes = table::<L>(H, |c| field(c) as f32);
+        let bytes = table::<INTERIOR_LEN>(INTERIOR, |c| field(c) as f32);
         let view = EsdfView::from_bytes(&bytes).unwrap();
         for p in [
             Vector3::new(0.23, 0.31, 0.15),
@@ -693,13 +695,7 @@ mod tests {
     fn gradient_is_continuous_across_stencil_switches() {
         // A curved field: distance to a point outside the grid.
         let field = |c: Vector3<f64>| (c - Vector3::new(-0.3, 0.9, 0.4)).norm();
-        const H: EsdfHeader = EsdfHeader {
-            dims: [8, 7, 4],
-            origin: [0.0, 0.0, 0.0],
-            voxel_size: 0.1,
-        };
-        const L: usize = HEADER_LEN + TRAILER_LEN + 4 * 8 * 7 * 4;
-        let bytes = table::<L>(H, |c| field(c) as f32);
+        let bytes = table::<INTERIOR_LEN>(INTERIOR, |c| field(c) as f32);
         let view = EsdfView::from_bytes(&bytes).unwrap();
         let e = 1e-9;
         for switch in [0.05, 0.15, 0.25, 0.35, 0.1, 0.2, 0.65] {
