@@ -23,7 +23,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
 use crate::control::{ControllerCore, SampleController};
-use crate::messages::{JointCommand, MovementReplyByte, PlantState};
+use crate::messages::{ConfigReply, ConfigRequest, JointCommand, MovementReplyByte, PlantState};
 use crate::movement::{
     MovementOutcome, MovementReply, MovementRequest, PacingMode, decode, encode,
 };
@@ -63,6 +63,10 @@ pub enum Fault {
     /// Sleep 60 ms before sending every n-th command (counting from 1): longer
     /// than any real-time deadline at Ts = 50 ms.
     LateEvery(u64),
+    /// Sleep this many microseconds between a poll of the states that found
+    /// none and the poll of the configuration requests: widens the window in
+    /// which a movement's end state and the next configuration both arrive.
+    SlowIdlePoll(u64),
 }
 
 /// Counts heap allocations when installed as the global allocator of a node
@@ -157,6 +161,9 @@ pub fn run_controller_node<C: SampleController>(
     let mut idle_polls: u32 = 0;
     let mut movement_allocations: u64 = 0;
     let mut movement_samples: u64 = 0;
+    let mut pending_request: Option<
+        iceoryx2::active_request::ActiveRequest<Ipc, ConfigRequest, (), ConfigReply, ()>,
+    > = None;
     loop {
         let before = allocation_count();
         let received = subscriber
@@ -186,7 +193,10 @@ pub fn run_controller_node<C: SampleController>(
                 Fault::LateEvery(n) if n > 0 && (sent + 1) % n == 0 => {
                     std::thread::sleep(Duration::from_millis(60));
                 }
-                Fault::AbortAfter(_) | Fault::StallAfter(_) | Fault::LateEvery(_) => {}
+                Fault::AbortAfter(_)
+                | Fault::StallAfter(_)
+                | Fault::LateEvery(_)
+                | Fault::SlowIdlePoll(_) => {}
             }
             command_entry.update_with_copy(command);
             sent += 1;
@@ -203,14 +213,26 @@ pub fn run_controller_node<C: SampleController>(
         subscriber
             .update_connections()
             .map_err(|e| receive_error(format!("{e:?}")))?;
-        if let Some(request) = server
-            .receive()
-            .map_err(|e| transfer("receive", names.controller_config())(format!("{e:?}")))?
-        {
+        if let Fault::SlowIdlePoll(us) = fault {
+            std::thread::sleep(Duration::from_micros(us));
+        }
+        // A request is answered only after a poll of the states that found
+        // none: the plant publishes a movement's end state before it tells
+        // the driver the movement is over, so when the driver's next
+        // configuration arrives, that end state is already queued here but
+        // may not have been received yet. Answering at once would refuse
+        // the configuration as sent during the movement.
+        if let Some(request) = pending_request.take() {
             let reply = core.handle_config(request.payload());
             request
                 .send_copy(reply)
                 .map_err(|e| transfer("reply", names.controller_config())(format!("{e:?}")))?;
+        } else if let Some(request) = server
+            .receive()
+            .map_err(|e| transfer("receive", names.controller_config())(format!("{e:?}")))?
+        {
+            pending_request = Some(request);
+            continue;
         }
         idle_polls = idle_polls.wrapping_add(1);
         if idle_polls % 4096 == 0 && termination_requested(&node) {

@@ -493,3 +493,37 @@ fn undecodable_movement_request_is_refused_and_the_plant_goes_on() {
         40
     );
 }
+
+#[test]
+fn a_configuration_right_after_a_movement_is_never_refused_as_during_it() {
+    // The plant publishes a movement's end state, then tells the driver; a
+    // configuration sent at once races that end state to the controller.
+    // Short movements make the race frequent, and a slow idle poll (2 ms
+    // between the poll of the states and that of the requests) makes it
+    // near certain.
+    let mut driver = Driver::spawn(options(&["--fault-slow-idle-poll-us", "2000"], &[])).unwrap();
+    let short = MovementSpec {
+        segments: vec![Segment {
+            duration_s: 0.1,
+            velocity: [0.02, 0.0, 0.0],
+        }],
+        ..movement(0)
+    };
+    let configs = [
+        ControllerConfig::baseline(),
+        ControllerConfig::paper_tuned(),
+    ];
+    for i in 0..50u32 {
+        let config = configs[i as usize % 2];
+        if let Err(e) = driver.configure(&config) {
+            panic!("configuration after movement {i} refused: {e}");
+        }
+        let log = driver
+            .run_movement(&MovementSpec {
+                id: i,
+                ..short.clone()
+            })
+            .unwrap();
+        assert_eq!(log.config, Some(config));
+    }
+}

@@ -81,6 +81,10 @@ struct Args {
     /// Fault injection for tests: send every n-th command 60 ms late.
     #[arg(long)]
     fault_late_every: Option<u64>,
+    /// Fault injection for tests: sleep this many µs between an empty poll of
+    /// the states and the poll of the configuration requests.
+    #[arg(long)]
+    fault_slow_idle_poll_us: Option<u64>,
 }
 
 fn run(args: Args) -> Result<(), String> {
@@ -105,6 +109,7 @@ fn run(args: Args) -> Result<(), String> {
         args.fault_hostile_commands
             .then_some(Fault::HostileCommands),
         args.fault_late_every.map(Fault::LateEvery),
+        args.fault_slow_idle_poll_us.map(Fault::SlowIdlePoll),
     ];
     let mut given = faults.into_iter().flatten();
     let fault = given.next().unwrap_or(Fault::None);
