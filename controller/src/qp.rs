@@ -833,7 +833,9 @@ impl<const N: usize> QpWorkspace<N> {
         Ok(())
     }
 
-    fn forget_working_set(&mut self) {
+    /// Forgets the working set and multipliers, so that the next solve
+    /// starts cold whatever was solved before.
+    pub fn forget_working_set(&mut self) {
         self.states
             .as_flattened_mut()
             .fill(ConstraintState::Inactive);

@@ -622,3 +622,38 @@ fn problem_with<'a>(
 ) -> controller::mpc::MpcProblem<'a> {
     mpc_support::problem(robot, table, params)
 }
+
+#[test]
+fn after_forget_warm_start_a_solve_is_that_of_a_fresh_workspace() {
+    // A warm start surviving `forget_warm_start` (the QP's working set did)
+    // makes the first solve of a movement depend on what the workspace
+    // solved before: two tuning workers then disagree in the last digits.
+    let robot = robot();
+    let table = room_table();
+    let settings = SolverSettings::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let mut used = workspace();
+    let mut compared = 0;
+    while compared < 50 {
+        let params = random_params(&mut rng);
+        let problem = problem(&robot, &table, params);
+        let before = random_input(&mut rng);
+        let input = random_input(&mut rng);
+        let history = solve(&problem, &before, &settings, &mut *used);
+        let mut fresh = workspace();
+        let expected = solve(&problem, &input, &settings, &mut *fresh);
+        used.forget_warm_start();
+        let got = solve(&problem, &input, &settings, &mut *used);
+        match (history, expected, got) {
+            (Ok(_), Ok((u_fresh, r_fresh)), Ok((u, r))) => {
+                assert_eq!(u.map(f64::to_bits), u_fresh.map(f64::to_bits), "{input:?}");
+                assert_eq!(r.sqp_iterations, r_fresh.sqp_iterations);
+                assert_eq!(r.qp_iterations, r_fresh.qp_iterations);
+                compared += 1;
+            }
+            // Random states may start in collision; skip those pairs.
+            (_, Err(a), Err(b)) => assert_eq!(format!("{a:?}"), format!("{b:?}")),
+            _ => {}
+        }
+    }
+}

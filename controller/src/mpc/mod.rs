@@ -502,9 +502,12 @@ impl<const N: usize> MpcWorkspace<N> {
         unsafe { core::ptr::copy_nonoverlapping(pristine, self, 1) }
     }
 
-    /// Forgets the warm start, e.g. after the robot was moved by hand.
+    /// Forgets the warm start, e.g. after the robot was moved by hand: the
+    /// previous solution and the QP's working set. The next solve then
+    /// depends only on its inputs, as in a fresh workspace.
     pub fn forget_warm_start(&mut self) {
         self.warm_len = 0;
+        self.qp.forget_working_set();
     }
 
     /// The QP of the last SQP iteration or [`linearize`] call.
