@@ -529,10 +529,18 @@ pub fn evaluate_config(
     Ok((logs, summaries, scales, assessment))
 }
 
-fn to_evaluation(a: &Assessment) -> Evaluation {
+/// The default [`Settings::cost_exponent`] of a tuning run: expected
+/// improvement per second of rollout. An evaluation at N_c ≈ 30 takes ten
+/// times as long as one at N_c ≈ 5 and, through t_C, scores worse.
+pub const DEFAULT_COST_EXPONENT: f64 = 1.0;
+
+/// The optimizer's view of an assessment; its cost is the rollout's wall
+/// time (s), which the acquisition weighs by [`Settings::cost_exponent`].
+fn to_evaluation(a: &Assessment, rollout_s: f64) -> Evaluation {
     Evaluation {
         objective: a.objective,
         constraints: a.constraints.to_vec(),
+        cost: Some(rollout_s),
     }
 }
 
@@ -667,7 +675,7 @@ pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResul
             let (logs, summaries, scales, assessment) =
                 evaluate_config(&mut rollout, &controller, &movements, &config.robot, scales)?;
             let rollout_time = rollout_start.elapsed().as_secs_f64();
-            let evaluation = to_evaluation(&assessment);
+            let evaluation = to_evaluation(&assessment, rollout_time);
             let record = candidate.map(|candidate| Record {
                 candidate,
                 evaluation: evaluation.clone(),

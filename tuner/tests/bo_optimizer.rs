@@ -386,3 +386,64 @@ fn a_linear_known_constraint_is_never_proposed_either() {
     let best = optimizer.best().unwrap().candidate.to_f64();
     assert!(best[0] + best[1] > 0.9, "{best:?}");
 }
+
+/// 30 evaluations of an objective of `y` alone, `(y - 0.3)²`, whose cost
+/// `exp(4x)` (1 to 55) grows with `x`, which does not matter: returns the
+/// mean cost of the model-driven proposals and the best objective.
+fn cost_run(cost_exponent: f64, seed: u64) -> (f64, f64) {
+    let space = Space::builder()
+        .real("x", 0.0, 1.0)
+        .real("y", 0.0, 1.0)
+        .build()
+        .unwrap();
+    let settings = Settings {
+        cost_exponent,
+        ..quick()
+    };
+    let mut optimizer = Optimizer::new(space, settings, seed).unwrap();
+    let mut costs = Vec::new();
+    for _ in 0..30 {
+        let c = optimizer.ask().unwrap();
+        let v = c.to_f64();
+        let cost = (4.0 * v[0]).exp();
+        if c.proposal.source == ProposalSource::Acquisition {
+            costs.push(cost);
+        }
+        let objective = (v[1] - 0.3).powi(2);
+        optimizer
+            .tell(c, Evaluation::unconstrained(objective).with_cost(cost))
+            .unwrap();
+    }
+    let best = optimizer.best().unwrap().evaluation.objective.unwrap();
+    (costs.iter().sum::<f64>() / costs.len() as f64, best)
+}
+
+#[test]
+fn a_cost_weighted_acquisition_spends_less_and_still_finds_the_optimum() {
+    for seed in 0..3 {
+        let (plain, plain_best) = cost_run(0.0, seed);
+        let (weighted, best) = cost_run(1.0, seed);
+        assert!(
+            weighted < 0.5 * plain,
+            "seed {seed}: cost-weighted proposals cost {weighted} on average, plain ones {plain}"
+        );
+        assert!(
+            best < 1e-3 && plain_best < 1e-3,
+            "seed {seed}: best {best}, plain {plain_best}"
+        );
+    }
+}
+
+#[test]
+fn a_bad_cost_exponent_is_named() {
+    for bad in [-1.0, f64::NAN, 11.0] {
+        let settings = Settings {
+            cost_exponent: bad,
+            ..quick()
+        };
+        match Optimizer::new(mpc_like_space(), settings, 1) {
+            Err(BoError::InvalidSetting { name, .. }) => assert_eq!(name, "cost_exponent"),
+            other => panic!("{bad}: {other:?}"),
+        }
+    }
+}

@@ -212,6 +212,13 @@ pub struct Settings {
     /// Two unit-cube points closer than this in every coordinate are the
     /// same point.
     pub duplicate_tolerance: f64,
+    /// Weight γ of the evaluation cost in the acquisition: a candidate
+    /// scores `ln EI + Σ ln PoF − γ · E[ln cost]`, with the cost (an
+    /// [`Evaluation::cost`], e.g. seconds) modelled by a GP on its log. 0
+    /// ignores costs; 1 is expected improvement per unit cost (Snoek et al.,
+    /// "Practical Bayesian optimization of machine learning algorithms",
+    /// 2012).
+    pub cost_exponent: f64,
 }
 
 impl Default for Settings {
@@ -226,6 +233,7 @@ impl Default for Settings {
             hyper_iterations: 60,
             priors: Priors::default(),
             duplicate_tolerance: 1e-6,
+            cost_exponent: 0.0,
         }
     }
 }
@@ -258,6 +266,12 @@ impl Settings {
             return bad(
                 "duplicate_tolerance",
                 format!("{} is not in [1e-12, 0.5)", self.duplicate_tolerance),
+            );
+        }
+        if !(self.cost_exponent.is_finite() && (0.0..=10.0).contains(&self.cost_exponent)) {
+            return bad(
+                "cost_exponent",
+                format!("{} is not in [0, 10]", self.cost_exponent),
             );
         }
         self.priors.validate().map_err(|e| BoError::InvalidSetting {
@@ -316,6 +330,9 @@ pub struct FittedModels {
     pub constraints: Vec<Option<Hyperparameters>>,
     /// The success model, once an evaluation has failed.
     pub success: Option<Hyperparameters>,
+    /// The model of the log cost, when costs are weighed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cost: Option<Hyperparameters>,
 }
 
 /// How a candidate was chosen.
@@ -364,6 +381,10 @@ pub struct Evaluation {
     pub objective: Option<f64>,
     /// Black-box constraint values, feasible when `<= 0`.
     pub constraints: Vec<f64>,
+    /// What the evaluation cost (positive, e.g. seconds), for
+    /// [`Settings::cost_exponent`]; `None` if unknown.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cost: Option<f64>,
 }
 
 impl Evaluation {
@@ -372,6 +393,15 @@ impl Evaluation {
         Evaluation {
             objective: Some(objective),
             constraints,
+            cost: None,
+        }
+    }
+
+    /// The same evaluation with its cost recorded.
+    pub fn with_cost(self, cost: f64) -> Evaluation {
+        Evaluation {
+            cost: Some(cost),
+            ..self
         }
     }
 
@@ -385,6 +415,7 @@ impl Evaluation {
         Evaluation {
             objective: None,
             constraints,
+            cost: None,
         }
     }
 
@@ -444,10 +475,12 @@ impl Model {
 struct Acquisition {
     objective: Option<(Model, f64)>,
     constraints: Vec<Model>,
+    /// The log-cost model and its weight γ.
+    cost: Option<(Model, f64)>,
 }
 
 impl Acquisition {
-    /// `ln EI + sum ln PoF` at a canonical unit point.
+    /// `ln EI + Σ ln PoF − γ E[ln cost]` at a canonical unit point.
     fn value(&self, u: &[f64]) -> f64 {
         let mut total = 0.0;
         if let Some((model, incumbent)) = &self.objective {
@@ -457,6 +490,10 @@ impl Acquisition {
         for model in &self.constraints {
             let (m, s) = model.predict(u);
             total += log_probability_below(m, s, model.standardize(0.0));
+        }
+        if let Some((model, weight)) = &self.cost {
+            let (m, _) = model.predict(u);
+            total -= weight * (model.mean + model.scale * m);
         }
         total
     }
@@ -852,15 +889,48 @@ impl Optimizer {
             })
             .map(|(u, _)| objective.predict(u).0)
             .min_by(f64::total_cmp);
+        // Cost: mean log cost of each group with a recorded cost. Only the
+        // posterior mean enters (a known-cost criterion); the model needs
+        // two costs before it says anything.
+        let mut cost = None;
+        let mut cost_hyper = None;
+        if self.settings.cost_exponent > 0.0 {
+            let mut cost_inputs = Vec::new();
+            let mut log_costs = Vec::new();
+            for (u, members) in &groups {
+                let logs: Vec<f64> = members
+                    .iter()
+                    .filter_map(|&i| self.records[i].evaluation.cost)
+                    .filter(|c| c.is_finite() && *c > 0.0)
+                    .map(f64::ln)
+                    .collect();
+                if !logs.is_empty() {
+                    cost_inputs.push(u.clone());
+                    log_costs.push(logs.iter().sum::<f64>() / logs.len() as f64);
+                }
+            }
+            if cost_inputs.len() >= 2 {
+                let model = self.fit_model(
+                    &cost_inputs,
+                    &log_costs,
+                    warm.and_then(|w| w.cost.as_ref()),
+                    rng,
+                )?;
+                cost_hyper = Some(model.hyper.clone());
+                cost = Some((model, self.settings.cost_exponent));
+            }
+        }
         let models = FittedModels {
             objective: Some(objective.hyper.clone()),
             constraints: constraint_hypers,
             success,
+            cost: cost_hyper,
         };
         Ok((
             Acquisition {
                 objective: incumbent.map(|best| (objective, best)),
                 constraints,
+                cost,
             },
             models,
         ))

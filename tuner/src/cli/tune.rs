@@ -43,6 +43,10 @@ pub struct TuneArgs {
     /// Size of the optimizer's initial space-filling design (default 2d+1 = 15).
     #[arg(long, value_name = "N")]
     pub initial_points: Option<usize>,
+    /// Weight γ of an evaluation's wall time in the acquisition (EI per
+    /// second^γ; 0 ignores the cost).
+    #[arg(long, value_name = "GAMMA", default_value_t = tuner::tuning::DEFAULT_COST_EXPONENT)]
+    pub cost_exponent: f64,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -208,6 +212,7 @@ pub fn run(args: TuneArgs, out: &mut dyn Write) -> Result<(), TuneError> {
     setup.rollout.node_log_dir = Some(out_dir.join("nodes"));
     let settings = Settings {
         initial_points: args.initial_points,
+        cost_exponent: args.cost_exponent,
         ..Settings::default()
     };
     let config = TuneConfig {
