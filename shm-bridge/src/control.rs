@@ -389,15 +389,18 @@ impl<C: SampleController> ControllerCore<C> {
             previous_command: self.previous,
             command_before_previous: self.before_previous,
         };
+        let cpu_start = thread_cpu_time_ns();
         let start = Instant::now();
         let out = self.controller.step(&input);
         let solve_time_ns = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        let solve_cpu_time_ns = thread_cpu_time_ns().saturating_sub(cpu_start);
         self.before_previous = self.previous;
         self.previous = out.u;
         Some(JointCommand {
             sequence: state.sequence,
             u: out.u,
             solve_time_ns,
+            solve_cpu_time_ns,
             max_constraint_violation: out.max_constraint_violation,
             status: out.status as u32,
             sqp_iterations: out.sqp_iterations,
@@ -405,6 +408,26 @@ impl<C: SampleController> ControllerCore<C> {
             reserved: 0,
         })
     }
+}
+
+/// CPU time consumed so far by the calling thread (ns), from
+/// `CLOCK_THREAD_CPUTIME_ID`: unlike the wall clock it does not advance while
+/// the thread is preempted, so solve times stay comparable when node pairs
+/// share cores. 0 if the clock is unavailable.
+pub fn thread_cpu_time_ns() -> u64 {
+    let mut now = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `now` is a valid, writable timespec; the call only writes it.
+    let result = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut now) };
+    if result != 0 {
+        return 0;
+    }
+    u64::try_from(now.tv_sec)
+        .unwrap_or(0)
+        .saturating_mul(1_000_000_000)
+        .saturating_add(u64::try_from(now.tv_nsec).unwrap_or(0))
 }
 
 #[cfg(test)]

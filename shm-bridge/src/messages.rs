@@ -98,7 +98,7 @@ impl CommandStatus {
 /// `controller-node`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("JointCommand.v1")]
+#[type_name("JointCommand.v2")]
 pub struct JointCommand {
     /// The [`PlantState::sequence`] this command answers.
     pub sequence: u64,
@@ -106,6 +106,10 @@ pub struct JointCommand {
     pub u: [f64; 3],
     /// Wall-clock time of the solve alone, from a monotonic clock (ns).
     pub solve_time_ns: u64,
+    /// CPU time the controller's thread spent in the solve (ns), from the
+    /// thread's CPU clock: the wall time less any time the thread was
+    /// preempted. The tuner's t_C is its mean.
+    pub solve_cpu_time_ns: u64,
     /// Largest violation of any constraint by the solution (0 when feasible).
     pub max_constraint_violation: f64,
     /// A [`CommandStatus`] code.
@@ -125,6 +129,7 @@ impl JointCommand {
         sequence: u64::MAX,
         u: [0.0; 3],
         solve_time_ns: 0,
+        solve_cpu_time_ns: 0,
         max_constraint_violation: 0.0,
         status: CommandStatus::NotConfigured as u32,
         sqp_iterations: 0,
@@ -281,16 +286,17 @@ mod tests {
 
     #[test]
     fn joint_command_layout_matches_protocol() {
-        assert_eq!(size_of::<JointCommand>(), 64);
+        assert_eq!(size_of::<JointCommand>(), 72);
         assert_eq!(align_of::<JointCommand>(), 8);
         assert_eq!(offset_of!(JointCommand, sequence), 0);
         assert_eq!(offset_of!(JointCommand, u), 8);
         assert_eq!(offset_of!(JointCommand, solve_time_ns), 32);
-        assert_eq!(offset_of!(JointCommand, max_constraint_violation), 40);
-        assert_eq!(offset_of!(JointCommand, status), 48);
-        assert_eq!(offset_of!(JointCommand, sqp_iterations), 52);
-        assert_eq!(offset_of!(JointCommand, qp_iterations), 56);
-        assert_eq!(offset_of!(JointCommand, reserved), 60);
+        assert_eq!(offset_of!(JointCommand, solve_cpu_time_ns), 40);
+        assert_eq!(offset_of!(JointCommand, max_constraint_violation), 48);
+        assert_eq!(offset_of!(JointCommand, status), 56);
+        assert_eq!(offset_of!(JointCommand, sqp_iterations), 60);
+        assert_eq!(offset_of!(JointCommand, qp_iterations), 64);
+        assert_eq!(offset_of!(JointCommand, reserved), 68);
     }
 
     #[test]
@@ -328,7 +334,7 @@ mod tests {
             names,
             [
                 "PlantState.v1",
-                "JointCommand.v1",
+                "JointCommand.v2",
                 "ConfigRequest.v1",
                 "ConfigReply.v1",
                 "MovementRequest.postcard.v1",

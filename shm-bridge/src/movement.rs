@@ -195,6 +195,9 @@ pub struct SampleRecord {
     pub applied_velocity: [f64; 3],
     /// Measured solve time reported by the controller (ns); 0 without a command.
     pub solve_time_ns: u64,
+    /// The solve's CPU time on the controller's thread (ns); 0 without a
+    /// command.
+    pub solve_cpu_time_ns: u64,
     /// The controller's status code ([`crate::messages::CommandStatus`]),
     /// `u32::MAX` without a command.
     pub status: u32,

@@ -39,13 +39,18 @@ pub const SPIN_BEFORE_SLEEP: Duration = Duration::from_micros(200);
 /// Sleep between polls of an idle loop.
 pub const IDLE_SLEEP: Duration = Duration::from_micros(50);
 
-/// How `controller-node` waits for the next state.
+/// How a node waits for its peer: `controller-node` for the next state,
+/// `plant-node` for the command.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum IdleStrategy {
     /// Spin without sleeping.
     BusyPoll,
     /// Spin briefly, then sleep between polls.
     SpinThenSleep,
+    /// Poll, yielding the core (`sched_yield`) between polls: when node
+    /// pairs share cores, a waiting node hands its core to a computing one
+    /// at once and takes it back within a scheduler pass.
+    Yield,
 }
 
 /// Deliberate misbehaviour of `controller-node`, for the fault tests.
@@ -240,6 +245,7 @@ pub fn run_controller_node<C: SampleController>(
         }
         match idle {
             IdleStrategy::BusyPoll => core::hint::spin_loop(),
+            IdleStrategy::Yield => std::thread::yield_now(),
             IdleStrategy::SpinThenSleep => {
                 if idle_since.elapsed() > SPIN_BEFORE_SLEEP {
                     std::thread::sleep(IDLE_SLEEP);
@@ -273,6 +279,9 @@ pub struct PlantTiming {
     /// Before a movement: how long to wait for the controller's ports to
     /// appear before refusing the movement.
     pub connect_timeout: Duration,
+    /// How to wait for a command: busy (the timing reference, one core
+    /// busy) or yielding, for node pairs that share cores.
+    pub command_wait: IdleStrategy,
 }
 
 impl Default for PlantTiming {
@@ -283,6 +292,7 @@ impl Default for PlantTiming {
             unresponsive_timeout: Duration::from_secs(10),
             liveness_interval: Duration::from_millis(20),
             connect_timeout: Duration::from_secs(5),
+            command_wait: IdleStrategy::BusyPoll,
         }
     }
 }
@@ -483,7 +493,17 @@ fn play(
                     );
                 }
             }
-            core::hint::spin_loop();
+            match timing.command_wait {
+                IdleStrategy::BusyPoll => core::hint::spin_loop(),
+                IdleStrategy::Yield => std::thread::yield_now(),
+                IdleStrategy::SpinThenSleep => {
+                    if now - sent > SPIN_BEFORE_SLEEP {
+                        std::thread::sleep(IDLE_SLEEP);
+                    } else {
+                        core::hint::spin_loop();
+                    }
+                }
+            }
         };
         let round_trip_ns = u64::try_from(sent.elapsed().as_nanos()).unwrap_or(u64::MAX);
         if command.is_none() {

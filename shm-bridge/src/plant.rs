@@ -252,6 +252,7 @@ impl Plant {
             command: [f64::NAN; 3],
             applied_velocity: m.held,
             solve_time_ns: 0,
+            solve_cpu_time_ns: 0,
             status: u32::MAX,
             sqp_iterations: 0,
             qp_iterations: 0,
@@ -265,6 +266,7 @@ impl Plant {
             Some(c) => {
                 record.command = c.u;
                 record.solve_time_ns = c.solve_time_ns;
+                record.solve_cpu_time_ns = c.solve_cpu_time_ns;
                 record.status = c.status;
                 record.sqp_iterations = c.sqp_iterations;
                 record.qp_iterations = c.qp_iterations;
@@ -396,6 +398,7 @@ mod tests {
             sequence,
             u,
             solve_time_ns: 10,
+            solve_cpu_time_ns: 9,
             max_constraint_violation: 0.0,
             status: 0,
             sqp_iterations: 1,

@@ -91,7 +91,7 @@ pub fn summarize(
     let centre_distance: Vec<f64> = samples.iter().map(|s| s.min_centre_distance).collect();
     let solve_time: Vec<f64> = samples
         .iter()
-        .map(|s| s.solve_time_ns as f64 * 1e-9)
+        .map(|s| s.solve_cpu_time_ns as f64 * 1e-9)
         .collect();
     let view = TrajectoryView {
         time: &time,

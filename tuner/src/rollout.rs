@@ -2,21 +2,32 @@
 //! shared memory, through the shm-bridge [`Driver`], and saving the logs.
 //!
 //! # Workers and timing
-//! The default is one worker: one `plant-node` and one `controller-node`,
-//! movements played one after the other. On a 2-core machine the controller
-//! then has a core to itself (it is pinned to CPU 0 and the plant to CPU 1
-//! when [`RolloutOptions::pin`] is on and two CPUs exist), so the measured
-//! solve times — the `t_C` metric — are those of an unloaded controller.
-//! With `workers > 1` each worker has its own node pair under its own
-//! service prefix and the movements are shared between them; the run is
-//! faster where cores are free, but the controllers then compete for cores
-//! and `t_C` reads high. Use it for exploration, not for a final figure.
+//! A worker is one `plant-node` and one `controller-node` under its own
+//! service prefix; each worker takes the next movement not yet played when
+//! it is free. The `t_C` metric is the mean **CPU time** of the controller's
+//! thread in its solves (`CLOCK_THREAD_CPUTIME_ID`, reported beside the wall
+//! time in every command), which does not count time the thread spent
+//! preempted.
+//!
+//! - One worker (the library default, and `--workers 1`): the controller is
+//!   pinned to CPU 0 and the plant to CPU 1 when [`RolloutOptions::pin`] is
+//!   on and two CPUs exist, and both busy-poll: an unloaded controller on a
+//!   core of its own, as on a real-time target. CPU and wall time agree to
+//!   2-3 %.
+//! - Several workers (the CLI default: one per CPU): the pairs share the
+//!   cores, so both nodes of a pair wait for each other by yielding the
+//!   core instead of spinning, and a waiting node hands its core to a
+//!   computing one. On the 2-core machine two workers play the default
+//!   movement set 1.4-1.8 times as fast as one, with the same `t_C` within
+//!   the run-to-run spread (`docs/ROLLOUTS.md`); the wall time of a solve
+//!   then reads 7-13 % above its CPU time.
 //!
 //! # Log files ([`write_log_csv`])
 //! One CSV per movement; the columns are listed in `docs/ROLLOUTS.md`.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::thread::JoinHandle;
 
@@ -47,10 +58,11 @@ pub struct RolloutOptions {
     pub binary_dir: Option<PathBuf>,
     /// Extra `controller-node` arguments (tests use them for fault injection).
     pub extra_controller_args: Vec<String>,
-    /// How the controller waits for the next state: `spin-sleep` (spins
-    /// briefly after each message, then sleeps), `busy` (keeps a core) or
-    /// `auto`: `busy` when the controller is pinned to a core of its own
-    /// (one worker, two CPUs or more), else `spin-sleep`. On the 2-core
+    /// How the controller waits for the next state: `yield` (yields the
+    /// core between polls), `spin-sleep` (spins briefly after each message,
+    /// then sleeps), `busy` (keeps a core) or `auto`: `busy` when the
+    /// controller is pinned to a core of its own (one worker, two CPUs or
+    /// more), else `yield`. On the 2-core
     /// machine `busy` made a baseline evaluation 6-10 % faster and its mean
     /// solve 7-15 % shorter (`docs/ROLLOUTS.md`): a core that never idles
     /// answers faster, as a dedicated real-time core would.
@@ -119,6 +131,12 @@ pub enum RolloutError {
     },
 }
 
+/// The default number of node pairs: one per CPU. Each pair's processes
+/// wait for each other by yielding, so a pair keeps about one core busy.
+pub fn default_workers() -> usize {
+    std::thread::available_parallelism().map_or(1, usize::from)
+}
+
 /// Resolves a node program, in `dir` if given.
 pub fn node_binary(name: &str, dir: Option<&Path>) -> Result<PathBuf, DriverError> {
     match dir {
@@ -139,12 +157,12 @@ pub fn node_binary(name: &str, dir: Option<&Path>) -> Result<PathBuf, DriverErro
 
 /// The controller node's `--idle` mode for [`RolloutOptions::controller_idle`]:
 /// `auto` is `busy` when the controller has a core of its own (pinned, one
-/// worker) and `spin-sleep` otherwise; other values pass through (the node
+/// worker) and `yield` otherwise; other values pass through (the node
 /// rejects unknown ones, naming them).
 fn resolve_idle(mode: &str, pinned: bool) -> String {
     match (mode, pinned) {
         ("auto", true) => "busy".to_owned(),
-        ("auto", false) => "spin-sleep".to_owned(),
+        ("auto", false) => "yield".to_owned(),
         (other, _) => other.to_owned(),
     }
 }
@@ -179,6 +197,10 @@ fn driver_options(options: &RolloutOptions, worker: usize) -> Result<DriverOptio
     if pinned {
         driver.controller_args.extend(["--cpu".into(), "0".into()]);
         driver.plant_args.extend(["--cpu".into(), "1".into()]);
+    } else {
+        // Node pairs share the cores: a plant that spun while its
+        // controller solves would take a core from another controller.
+        driver.plant_args.extend(["--wait".into(), "yield".into()]);
     }
     driver
         .controller_args
@@ -244,7 +266,9 @@ impl Worker {
     }
 }
 
-type Job = (ControllerConfig, Arc<Vec<MovementSpec>>, Vec<usize>);
+/// A configuration, the movements, and the index of the next movement not
+/// yet taken by any worker.
+type Job = (ControllerConfig, Arc<Vec<MovementSpec>>, Arc<AtomicUsize>);
 type JobResult = Result<Vec<(usize, MovementLog)>, RolloutError>;
 
 /// A worker on its own thread (a driver's shared-memory ports stay on the
@@ -294,12 +318,25 @@ impl Rollout {
                         return;
                     }
                 };
-                while let Ok((config, movements, indices)) = job_rx.recv() {
+                while let Ok((config, movements, next)) = job_rx.recv() {
                     let result = worker.configure(&config).and_then(|()| {
-                        indices
-                            .iter()
-                            .map(|&i| Ok((i, worker.play(&movements[i])?)))
-                            .collect()
+                        // Each worker takes the next movement when it is free,
+                        // so one long movement does not leave the others idle.
+                        let mut done = Vec::new();
+                        loop {
+                            let i = next.fetch_add(1, Ordering::Relaxed);
+                            let Some(movement) = movements.get(i) else {
+                                return Ok(done);
+                            };
+                            match worker.play(movement) {
+                                Ok(log) => done.push((i, log)),
+                                Err(e) => {
+                                    // The others stop taking movements too.
+                                    next.store(movements.len(), Ordering::Relaxed);
+                                    return Err(e);
+                                }
+                            }
+                        }
                     });
                     if result_tx.send(result).is_err() {
                         return;
@@ -344,13 +381,11 @@ impl Rollout {
             return movements.iter().map(|m| worker.play(m)).collect();
         }
         let n = self.threads.len();
+        let next = Arc::new(AtomicUsize::new(0));
         for (w, thread) in self.threads.iter().enumerate() {
-            // Round robin: neighbouring movements (often of similar length)
-            // go to different workers.
-            let indices: Vec<usize> = (w..movements.len()).step_by(n).collect();
             thread
                 .jobs
-                .send((*config, Arc::clone(movements), indices))
+                .send((*config, Arc::clone(movements), Arc::clone(&next)))
                 .map_err(|_| RolloutError::WorkerLost(w))?;
         }
         let mut logs: Vec<Option<MovementLog>> = vec![None; movements.len()];
@@ -395,7 +430,7 @@ impl Drop for Rollout {
 }
 
 /// The header of a rollout CSV, in column order (see `docs/ROLLOUTS.md`).
-pub const CSV_COLUMNS: [&str; 24] = [
+pub const CSV_COLUMNS: [&str; 25] = [
     "t",
     "q1",
     "q2",
@@ -416,6 +451,7 @@ pub const CSV_COLUMNS: [&str; 24] = [
     "min_centre_distance",
     "closest_sphere",
     "solve_time_ns",
+    "solve_cpu_time_ns",
     "status",
     "sqp_iterations",
     "qp_iterations",
@@ -444,6 +480,7 @@ pub fn write_log_csv(path: &Path, log: &MovementLog) -> Result<(), RolloutError>
         row.push(s.min_centre_distance.to_string());
         row.push(s.closest_sphere.to_string());
         row.push(s.solve_time_ns.to_string());
+        row.push(s.solve_cpu_time_ns.to_string());
         row.push(s.status.to_string());
         row.push(s.sqp_iterations.to_string());
         row.push(s.qp_iterations.to_string());

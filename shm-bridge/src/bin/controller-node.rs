@@ -24,6 +24,8 @@ enum Idle {
     Busy,
     /// Spin briefly after each message, then sleep between polls.
     SpinSleep,
+    /// Yield the core between polls (node pairs sharing cores).
+    Yield,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -102,6 +104,7 @@ fn run(args: Args) -> Result<(), String> {
     let idle = match args.idle {
         Idle::Busy => IdleStrategy::BusyPoll,
         Idle::SpinSleep => IdleStrategy::SpinThenSleep,
+        Idle::Yield => IdleStrategy::Yield,
     };
     let faults = [
         args.fault_abort_after.map(Fault::AbortAfter),

@@ -12,7 +12,7 @@ use std::time::Duration;
 use clap::{Parser, ValueEnum};
 use shm_bridge::ServiceNames;
 use shm_bridge::movement::PacingMode;
-use shm_bridge::nodes::{PlantTiming, exit_with_parent, pin_to_cpu, run_plant_node};
+use shm_bridge::nodes::{IdleStrategy, PlantTiming, exit_with_parent, pin_to_cpu, run_plant_node};
 use shm_bridge::plant::{Actuator, Plant};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -21,6 +21,16 @@ enum Mode {
     Lockstep,
     /// Paced at Ts wall clock; a late command is a deadline miss.
     RealTime,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Wait {
+    /// Spin: the lowest latency, one core busy (the plant is the timing reference).
+    Busy,
+    /// Spin briefly, then sleep between polls.
+    SpinSleep,
+    /// Yield the core between polls (node pairs sharing cores).
+    Yield,
 }
 
 /// Command-line options of `plant-node`.
@@ -54,6 +64,9 @@ struct Args {
     /// Controller liveness check interval while waiting for a command (ms).
     #[arg(long, default_value_t = 20.0)]
     liveness_ms: f64,
+    /// How to wait for each command.
+    #[arg(long, value_enum, default_value_t = Wait::Busy)]
+    wait: Wait,
     /// Pin the process to this CPU.
     #[arg(long)]
     cpu: Option<usize>,
@@ -112,6 +125,11 @@ fn run(args: Args) -> Result<(), String> {
         deadline,
         unresponsive_timeout: millis("unresponsive-timeout-ms", args.unresponsive_timeout_ms)?,
         liveness_interval: millis("liveness-ms", args.liveness_ms)?,
+        command_wait: match args.wait {
+            Wait::Busy => IdleStrategy::BusyPoll,
+            Wait::SpinSleep => IdleStrategy::SpinThenSleep,
+            Wait::Yield => IdleStrategy::Yield,
+        },
         ..PlantTiming::default()
     };
     let mut plant = Plant::new(robot.model, room, actuator)?;

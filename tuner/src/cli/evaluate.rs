@@ -47,15 +47,16 @@ pub struct SetupArgs {
 /// subcommand that plays movements.
 #[derive(Clone, Debug, Args)]
 pub struct NodeArgs {
-    /// Parallel plant/controller node pairs. More than 1 is faster where
-    /// cores are free but distorts the computation-time metric t_C.
-    #[arg(long, value_name = "N", default_value_t = 1)]
-    pub workers: usize,
+    /// Parallel plant/controller node pairs (default: one per CPU). t_C is
+    /// the solves' CPU time, which sharing cores does not inflate; `1`
+    /// pins the pair to CPUs 0 and 1 (see docs/ROLLOUTS.md).
+    #[arg(long, value_name = "N")]
+    pub workers: Option<usize>,
     /// Do not pin the controller and plant nodes to CPUs 0 and 1.
     #[arg(long)]
     pub no_pin: bool,
     /// How the controller node waits for states: auto (busy when pinned
-    /// with one worker, else spin-sleep), busy or spin-sleep.
+    /// with one worker, else yield), busy, yield or spin-sleep.
     #[arg(long, value_name = "MODE", default_value = "auto")]
     pub controller_idle: String,
     /// Directory of the plant-node and controller-node programs (default:
@@ -124,7 +125,10 @@ pub fn load_setup(args: &SetupArgs, esdf_dir: &Path) -> Result<Setup, TuneError>
         robot: args.robot.clone(),
         room: args.room.clone(),
         esdf,
-        workers: args.nodes.workers,
+        workers: args
+            .nodes
+            .workers
+            .unwrap_or_else(tuner::rollout::default_workers),
         pin: !args.nodes.no_pin,
         binary_dir: args.nodes.node_dir.clone(),
         controller_idle: args.nodes.controller_idle.clone(),

@@ -622,7 +622,7 @@ fn set_result(
         for s in &log.samples {
             *status_counts.entry(status_name(s.status)).or_insert(0) += 1;
         }
-        solves.extend(commanded().map(|s| s.solve_time_ns as f64 * 1e-9));
+        solves.extend(commanded().map(|s| s.solve_cpu_time_ns as f64 * 1e-9));
         round_trips.extend(commanded().map(|s| s.round_trip_ns as f64 * 1e-9));
         let collision_samples = log.samples.iter().filter(|s| s.min_clearance < 0.0).count()
             + usize::from(log.final_min_clearance < 0.0);
@@ -639,7 +639,7 @@ fn set_result(
                 .filter(|s| s.min_centre_distance < sphere_radius)
                 .count(),
             solve_max_s: commanded()
-                .map(|s| s.solve_time_ns as f64 * 1e-9)
+                .map(|s| s.solve_cpu_time_ns as f64 * 1e-9)
                 .fold(0.0, f64::max),
             summary,
         });
