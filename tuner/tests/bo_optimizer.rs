@@ -274,16 +274,21 @@ fn bad_settings_are_named() {
     ));
 }
 
+/// Reals `x` and `y` in [0, 1].
+fn unit_square() -> Space {
+    Space::builder()
+        .real("x", 0.0, 1.0)
+        .real("y", 0.0, 1.0)
+        .build()
+        .unwrap()
+}
+
 /// Maximize x + y inside the disc of radius 0.5 centred at the origin
 /// (optimum -sqrt(0.5) at x = y = sqrt(0.125)); the disc is a black-box
 /// constraint. Points with x > 0.45 "fail": no objective, only the
 /// constraint value.
 fn constrained_run(seed: u64, budget: usize) -> (Optimizer, usize) {
-    let space = Space::builder()
-        .real("x", 0.0, 1.0)
-        .real("y", 0.0, 1.0)
-        .build()
-        .unwrap();
+    let space = unit_square();
     let settings = Settings {
         black_box_constraints: 1,
         ..quick()
@@ -391,11 +396,7 @@ fn a_linear_known_constraint_is_never_proposed_either() {
 /// `exp(4x)` (1 to 55) grows with `x`, which does not matter: returns the
 /// mean cost of the model-driven proposals and the best objective.
 fn cost_run(cost_exponent: f64, seed: u64) -> (f64, f64) {
-    let space = Space::builder()
-        .real("x", 0.0, 1.0)
-        .real("y", 0.0, 1.0)
-        .build()
-        .unwrap();
+    let space = unit_square();
     let settings = Settings {
         cost_exponent,
         ..quick()

@@ -817,19 +817,24 @@ impl Optimizer {
     ) -> Result<(Acquisition, FittedModels), GpError> {
         let groups = merge_duplicates(observed, self.settings.duplicate_tolerance);
         let warm = self.warm_start();
-        // Objective: mean objective of each group that has one.
-        let mut inputs = Vec::new();
-        let mut values = Vec::new();
-        for (u, members) in &groups {
-            let ys: Vec<f64> = members
-                .iter()
-                .filter_map(|&i| self.records[i].evaluation.objective)
-                .collect();
-            if !ys.is_empty() {
-                inputs.push(u.clone());
-                values.push(ys.iter().sum::<f64>() / ys.len() as f64);
+        // The points of the groups in which some record has a value, and
+        // the mean of those values.
+        let where_known = |value: &dyn Fn(&Record) -> Option<f64>| {
+            let mut inputs = Vec::new();
+            let mut means = Vec::new();
+            for (u, members) in &groups {
+                let known: Vec<f64> = members
+                    .iter()
+                    .filter_map(|&i| value(&self.records[i]))
+                    .collect();
+                if !known.is_empty() {
+                    inputs.push(u.clone());
+                    means.push(known.iter().sum::<f64>() / known.len() as f64);
+                }
             }
-        }
+            (inputs, means)
+        };
+        let (inputs, values) = where_known(&|r: &Record| r.evaluation.objective);
         let objective = self.fit_model(
             &inputs,
             &values,
@@ -895,20 +900,12 @@ impl Optimizer {
         let mut cost = None;
         let mut cost_hyper = None;
         if self.settings.cost_exponent > 0.0 {
-            let mut cost_inputs = Vec::new();
-            let mut log_costs = Vec::new();
-            for (u, members) in &groups {
-                let logs: Vec<f64> = members
-                    .iter()
-                    .filter_map(|&i| self.records[i].evaluation.cost)
+            let (cost_inputs, log_costs) = where_known(&|r: &Record| {
+                r.evaluation
+                    .cost
                     .filter(|c| c.is_finite() && *c > 0.0)
                     .map(f64::ln)
-                    .collect();
-                if !logs.is_empty() {
-                    cost_inputs.push(u.clone());
-                    log_costs.push(logs.iter().sum::<f64>() / logs.len() as f64);
-                }
-            }
+            });
             if cost_inputs.len() >= 2 {
                 let model = self.fit_model(
                     &cost_inputs,
