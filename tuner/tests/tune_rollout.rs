@@ -39,24 +39,40 @@ fn two_workers_play_the_same_trajectories_as_one() {
             "logs come back in movement order"
         );
         assert_eq!(a.samples.len(), b.samples.len());
-        // Up to the solver's tolerance: a controller that played a movement
-        // before is not bit-for-bit a fresh one (commands differ by ~1e-8).
-        let close = |p: &[f64; 3], q: &[f64; 3]| p.iter().zip(q).all(|(u, v)| (u - v).abs() < 1e-5);
+        // Bit for bit: a movement starts from a forgotten warm start, so
+        // what a worker's controller played before does not matter.
         for (k, (x, y)) in a.samples.iter().zip(&b.samples).enumerate() {
-            assert!(close(&x.q, &y.q), "q at sample {k}: {:?} vs {:?}", x.q, y.q);
-            assert!(
-                close(&x.command, &y.command),
-                "movement {} command at sample {k}: {:?} vs {:?}",
+            assert_eq!(
+                (x.q.map(f64::to_bits), x.command.map(f64::to_bits)),
+                (y.q.map(f64::to_bits), y.command.map(f64::to_bits)),
+                "movement {} at sample {k}: q {:?} vs {:?}, command {:?} vs {:?}",
                 a.movement_id,
+                x.q,
+                y.q,
                 x.command,
                 y.command
             );
         }
         assert_eq!(a.outcome, b.outcome);
     }
-    // A second evaluation on the same pool, with another ξ.
-    let again = pool.run(&ControllerConfig::baseline(), &movements).unwrap();
+    // A second evaluation on the same pool, with another ξ, equals that of
+    // a fresh node pair.
+    let baseline = ControllerConfig::baseline();
+    let again = pool.run(&baseline, &movements).unwrap();
+    let fresh = Rollout::spawn(&options(1, &[]))
+        .unwrap()
+        .run(&baseline, &movements)
+        .unwrap();
     assert_eq!(again.len(), 3);
+    for (a, b) in again.iter().zip(&fresh) {
+        let commands = |log: &shm_bridge::MovementLog| -> Vec<[u64; 3]> {
+            log.samples
+                .iter()
+                .map(|s| s.command.map(f64::to_bits))
+                .collect()
+        };
+        assert_eq!(commands(a), commands(b), "movement {}", a.movement_id);
+    }
 }
 
 #[test]
