@@ -243,21 +243,25 @@ pub fn run_controller_node<C: SampleController>(
         if idle_polls % 4096 == 0 && termination_requested(&node) {
             return Ok(());
         }
-        match idle {
-            IdleStrategy::BusyPoll => core::hint::spin_loop(),
-            IdleStrategy::Yield => std::thread::yield_now(),
-            IdleStrategy::SpinThenSleep => {
-                if idle_since.elapsed() > SPIN_BEFORE_SLEEP {
-                    std::thread::sleep(IDLE_SLEEP);
-                    if termination_requested(&node) {
-                        return Ok(());
-                    }
-                } else {
-                    core::hint::spin_loop();
-                }
-            }
+        if pause(idle, idle_since.elapsed()) && termination_requested(&node) {
+            return Ok(());
         }
     }
+}
+
+/// One pause of a polling loop that has waited `waited` so far, as
+/// `strategy` says; true if it slept.
+fn pause(strategy: IdleStrategy, waited: Duration) -> bool {
+    match strategy {
+        IdleStrategy::BusyPoll => core::hint::spin_loop(),
+        IdleStrategy::Yield => std::thread::yield_now(),
+        IdleStrategy::SpinThenSleep if waited > SPIN_BEFORE_SLEEP => {
+            std::thread::sleep(IDLE_SLEEP);
+            return true;
+        }
+        IdleStrategy::SpinThenSleep => core::hint::spin_loop(),
+    }
+    false
 }
 
 /// Timing settings of `plant-node`.
@@ -493,17 +497,7 @@ fn play(
                     );
                 }
             }
-            match timing.command_wait {
-                IdleStrategy::BusyPoll => core::hint::spin_loop(),
-                IdleStrategy::Yield => std::thread::yield_now(),
-                IdleStrategy::SpinThenSleep => {
-                    if now - sent > SPIN_BEFORE_SLEEP {
-                        std::thread::sleep(IDLE_SLEEP);
-                    } else {
-                        core::hint::spin_loop();
-                    }
-                }
-            }
+            pause(timing.command_wait, now - sent);
         };
         let round_trip_ns = u64::try_from(sent.elapsed().as_nanos()).unwrap_or(u64::MAX);
         if command.is_none() {
