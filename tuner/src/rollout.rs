@@ -18,7 +18,7 @@
 //!   cores, so both nodes of a pair wait for each other by yielding the
 //!   core instead of spinning, and a waiting node hands its core to a
 //!   computing one. On the 2-core machine two workers play the default
-//!   movement set 1.4-1.8 times as fast as one, with the same `t_C` within
+//!   movement set 1.3-1.5 times as fast as one, with the same `t_C` within
 //!   the run-to-run spread (`docs/ROLLOUTS.md`); the wall time of a solve
 //!   then reads 7-13 % above its CPU time.
 //!
