@@ -898,7 +898,6 @@ impl Optimizer {
         // posterior mean enters (a known-cost criterion); the model needs
         // two costs before it says anything.
         let mut cost = None;
-        let mut cost_hyper = None;
         if self.settings.cost_exponent > 0.0 {
             let (cost_inputs, log_costs) = where_known(&|r: &Record| {
                 r.evaluation
@@ -913,7 +912,6 @@ impl Optimizer {
                     warm.and_then(|w| w.cost.as_ref()),
                     rng,
                 )?;
-                cost_hyper = Some(model.hyper.clone());
                 cost = Some((model, self.settings.cost_exponent));
             }
         }
@@ -921,7 +919,7 @@ impl Optimizer {
             objective: Some(objective.hyper.clone()),
             constraints: constraint_hypers,
             success,
-            cost: cost_hyper,
+            cost: cost.as_ref().map(|(model, _)| model.hyper.clone()),
         };
         Ok((
             Acquisition {
