@@ -81,6 +81,34 @@ pub struct EsdfLayers<'a> {
     spheres: usize,
 }
 
+/// A distance query in the plane of a sphere's layer: the value, the x-y
+/// gradient and the x-y block of the Hessian `(xx, xy, yy)` (see
+/// [`EsdfLayers::distance_hessian`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct PlanarDistance {
+    pub distance: f64,
+    pub gradient: [f64; 2],
+    pub hessian: [f64; 3],
+}
+
+impl PlanarDistance {
+    /// What an unknown sphere or a non-finite point gives.
+    pub const INVALID: Self = PlanarDistance {
+        distance: INVALID_QUERY_DISTANCE,
+        gradient: [0.0; 2],
+        hessian: [0.0; 3],
+    };
+
+    /// The planar part of a 3D query (z is fixed for every sphere).
+    pub fn from_3d(distance: f64, gradient: &Vector3<f64>, hessian: &Matrix3<f64>) -> Self {
+        PlanarDistance {
+            distance,
+            gradient: [gradient.x, gradient.y],
+            hessian: [hessian[(0, 0)], hessian[(0, 1)], hessian[(1, 1)]],
+        }
+    }
+}
+
 /// The distinct sphere heights of `robot`, and each sphere's index among them.
 fn distinct_heights(robot: &RobotModel) -> ([f64; MAX_SPHERES], usize, [usize; MAX_SPHERES]) {
     let mut heights = [0.0; MAX_SPHERES];
@@ -190,24 +218,39 @@ impl<'a> EsdfLayers<'a> {
         sphere: usize,
         p: &Vector3<f64>,
     ) -> (f64, Vector3<f64>, Matrix3<f64>) {
-        let invalid = (INVALID_QUERY_DISTANCE, Vector3::zeros(), Matrix3::zeros());
+        let d = self.planar(sphere, p.x, p.y);
+        let [gx, gy] = d.gradient;
+        let [hxx, hxy, hyy] = d.hessian;
+        (
+            d.distance,
+            Vector3::new(gx, gy, 0.0),
+            Matrix3::new(hxx, hxy, 0.0, hxy, hyy, 0.0, 0.0, 0.0, 0.0),
+        )
+    }
+
+    /// [`distance_hessian`](Self::distance_hessian) in the plane only, as
+    /// the solver consumes it: the z parts are zero, and leaving them out
+    /// keeps a query's result in registers (it runs for every sphere of every
+    /// stage, 300 times per NLP evaluation at the baseline ξ).
+    #[inline]
+    pub(crate) fn planar(&self, sphere: usize, x: f64, y: f64) -> PlanarDistance {
         let Some(&layer) = self
             .layer_of_sphere
             .get(sphere)
             .filter(|_| sphere < self.spheres)
         else {
-            return invalid;
+            return PlanarDistance::INVALID;
         };
-        if !(p.x.is_finite() && p.y.is_finite()) {
-            return invalid;
+        if !(x.is_finite() && y.is_finite()) {
+            return PlanarDistance::INVALID;
         }
         let [nx, ny] = self.dims;
         let mut stencils = [AxisStencil::CONSTANT; 2];
         let mut overshoot = [0.0f64; 2];
         let mut first = [0usize; 2];
-        for axis in 0..2 {
+        for (axis, p) in [x, y].into_iter().enumerate() {
             let n = self.dims[axis];
-            let g = (p[axis] - self.origin[axis]) * self.inv_voxel;
+            let g = (p - self.origin[axis]) * self.inv_voxel;
             let clamped = g.clamp(0.0, (n - 1) as f64);
             if libm::fabs(g - clamped) > FACE_TOLERANCE {
                 overshoot[axis] = (g - clamped) * self.voxel_size;
@@ -224,37 +267,32 @@ impl<'a> EsdfLayers<'a> {
             self.sums::<1>(base, &sx, &sy, sy.len)
         };
         let Some((v, gx, gy, hxx, hxy, hyy)) = sums else {
-            return invalid;
+            return PlanarDistance::INVALID;
         };
         let scale = self.inv_voxel * self.inv_voxel;
-        let mut gradient = Vector3::new(gx * self.inv_voxel, gy * self.inv_voxel, 0.0);
-        let mut hessian = Matrix3::new(
-            hxx * scale,
-            hxy * scale,
-            0.0,
-            hxy * scale,
-            hyy * scale,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-        );
-        let mut distance = v;
+        let mut out = PlanarDistance {
+            distance: v,
+            gradient: [gx * self.inv_voxel, gy * self.inv_voxel],
+            hessian: [hxx * scale, hxy * scale, hyy * scale],
+        };
         if overshoot != [0.0; 2] {
             let out_norm = libm::hypot(overshoot[0], overshoot[1]);
             for axis in 0..2 {
                 if overshoot[axis] != 0.0 {
-                    gradient[axis] = -overshoot[axis] / out_norm;
-                    hessian.row_mut(axis).fill(0.0);
-                    hessian.column_mut(axis).fill(0.0);
+                    out.gradient[axis] = -overshoot[axis] / out_norm;
+                    // The row and column of that axis: xx, xy for x; xy, yy for y.
+                    out.hessian[axis * 2] = 0.0;
+                    out.hessian[1] = 0.0;
                 }
             }
-            distance -= out_norm;
+            out.distance -= out_norm;
         }
-        if !(distance + gradient.sum() + hessian.sum()).is_finite() {
-            return invalid;
+        let [gx, gy] = out.gradient;
+        let [hxx, hxy, hyy] = out.hessian;
+        if !(out.distance + gx + gy + hxx + hxy + hyy).is_finite() {
+            return PlanarDistance::INVALID;
         }
-        (distance, gradient, hessian)
+        out
     }
 
     /// The spline sums over rows `0..rows` of the stencil from `base`:

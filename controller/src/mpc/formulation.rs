@@ -17,7 +17,7 @@
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::esdf::EsdfView;
-use crate::esdf_layers::EsdfLayers;
+use crate::esdf_layers::{EsdfLayers, PlanarDistance};
 use crate::kinematics::{LinkFrames, sphere_centre};
 use crate::robot::{MAX_SPHERES, RobotModel};
 
@@ -225,20 +225,18 @@ pub(crate) fn sigmoid_barrier(sd: f64, c1: f64, c2: f64, c3: f64) -> (f64, f64, 
 /// x-y block of the ESDF Hessian enters). For revolute joints `i, j` of a
 /// planar chain, `∂²c/∂q_i∂q_j = −(c − o_{max(i, j)})`, `o` the joint
 /// origin; the prismatic rail contributes no second derivative.
-#[allow(clippy::too_many_arguments)]
 fn barrier_hessian(
     frames: &LinkFrames,
     link: usize,
     centre: &Vector3<f64>,
-    sd_gradient: &Vector3<f64>,
-    sd_hessian: &Matrix3<f64>,
+    sd: &PlanarDistance,
     slope: f64,
     bend: f64,
     gradient: &mut Vector3<f64>,
 ) -> Matrix3<f64> {
     let c = centre.xy();
-    let n = sd_gradient.xy();
-    let (hxx, hxy, hyy) = (sd_hessian[(0, 0)], sd_hessian[(0, 1)], sd_hessian[(1, 1)]);
+    let n = Vector2::from(sd.gradient);
+    let [hxx, hxy, hyy] = sd.hessian;
     // Columns of the planar Jacobian ∂c/∂q (see LinkFrames::point_jacobian),
     // written out: this runs for every sphere of every stage.
     let zero = Vector2::zeros();
@@ -529,14 +527,18 @@ pub(crate) fn evaluate<const N: usize>(
                         continue;
                     }
                 }
-                let (sd, sd_gradient, sd_hessian) = match (setup.layers, derivatives) {
-                    (Some(layers), _) => layers.distance_hessian(index, &centre),
-                    (None, true) => setup.esdf.distance_hessian(&centre),
+                let query = match (setup.layers, derivatives) {
+                    (Some(layers), _) => layers.planar(index, centre.x, centre.y),
+                    (None, true) => {
+                        let (sd, g, h) = setup.esdf.distance_hessian(&centre);
+                        PlanarDistance::from_3d(sd, &g, &h)
+                    }
                     (None, false) => {
                         let (sd, g) = setup.esdf.distance_gradient(&centre);
-                        (sd, g, Matrix3::zeros())
+                        PlanarDistance::from_3d(sd, &g, &Matrix3::zeros())
                     }
                 };
+                let sd = query.distance;
                 if let Some(entry) = entry {
                     *entry = [centre.x, centre.y, centre.z, sd];
                 }
@@ -547,8 +549,7 @@ pub(crate) fn evaluate<const N: usize>(
                         &frames,
                         sphere.link.index(),
                         &centre,
-                        &sd_gradient,
-                        &sd_hessian,
+                        &query,
                         slope,
                         bend,
                         &mut gradient,
@@ -914,14 +915,14 @@ mod tests {
             let frames = LinkFrames::new(&robot, q);
             let centre = sphere_centre(&frames, sphere);
             let (sd, sd_gradient, sd_hessian) = esdf.distance_hessian(&centre);
+            let query = PlanarDistance::from_3d(sd, &sd_gradient, &sd_hessian);
             let (value, slope, bend) = sigmoid_barrier(sd, c1, c2, sphere.radius);
             let mut gradient = Vector3::zeros();
             let hessian = barrier_hessian(
                 &frames,
                 sphere.link.index(),
                 &centre,
-                &sd_gradient,
-                &sd_hessian,
+                &query,
                 slope,
                 bend,
                 &mut gradient,

@@ -176,10 +176,6 @@ fn row_data<const N: usize>(qp: &QpWorkspace<N>, i: usize) -> (&[f64], f64, f64,
     (a, lower, upper, weight)
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
 /// KKT residual of the NLP at the point the QP was built at, with the given
 /// multipliers (the QP's, or those of the previous QP): the largest of
 /// - stationarity `‖∇f + Σ_i y_i·a_i + z‖_∞` (exact cost gradient, rows are
@@ -249,25 +245,20 @@ fn kkt_residual<const N: usize>(
 
 /// Predicted decrease of the merit's quadratic model along the QP step:
 /// `m(0) − m(d)`, `m(d) = ∇fᵀd + ½dᵀHd + Σ_soft ρ_i·viol_i(d)`.
+///
+/// `m(d)` is the QP's objective at its solution, which the backend reports
+/// (the built-in solver and the reference both evaluate exactly that sum), so
+/// only `m(0)`, the soft rows' violation at `d = 0`, is summed here: the
+/// dense `dᵀHd` was 3.5 % of a typical solve's instructions.
 fn predicted_decrease<const N: usize>(qp: &QpWorkspace<N>) -> f64 {
-    let n = qp.variables();
-    let d = qp.solution();
-    let h = qp.hessian();
-    let mut model = dot(qp.linear(), d);
-    for (row, di) in h.chunks_exact(n.max(1)).zip(d) {
-        model += 0.5 * di * dot(row, d);
-    }
     let mut at_zero = 0.0;
     for i in 0..qp.rows() {
         let (_, lower, upper, weight) = row_data(qp, i);
         if let Some(rho) = weight {
-            let (offset, a) = qp.row_support(i);
-            let ad = dot(a, d.get(offset..).unwrap_or(&[]));
-            model += rho * (lower - ad).max(ad - upper).max(0.0);
             at_zero += rho * lower.max(-upper).max(0.0);
         }
     }
-    at_zero - model
+    at_zero - qp.objective()
 }
 
 fn clamp_to_box(u: &[f64; 3], bound: &Vector3<f64>) -> ([f64; 3], bool) {
