@@ -277,9 +277,9 @@ impl<'a> EsdfLayers<'a> {
         };
         if overshoot != [0.0; 2] {
             let out_norm = libm::hypot(overshoot[0], overshoot[1]);
-            for axis in 0..2 {
-                if overshoot[axis] != 0.0 {
-                    out.gradient[axis] = -overshoot[axis] / out_norm;
+            for (axis, &over) in overshoot.iter().enumerate() {
+                if over != 0.0 {
+                    out.gradient[axis] = -over / out_norm;
                     // The row and column of that axis: xx, xy for x; xy, yy for y.
                     out.hessian[axis * 2] = 0.0;
                     out.hessian[1] = 0.0;
