@@ -83,7 +83,7 @@
 //!
 //! [`QpWorkspace`] holds every buffer in nested fixed arrays sized by `N`
 //! only (`[[f64; 3]; N]` flattened, since stable Rust cannot write
-//! `[f64; 3 * N]`). For `N = 40` it is 1 093 272 bytes (checked by a test
+//! `[f64; 3 * N]`). For `N = 40` it is 1 093 280 bytes (checked by a test
 //! with `core::mem::size_of`): too large for small stacks, so callers put it
 //! in a `Box` or a `static`. Matrices are stored compactly with stride n, so
 //! the solver only touches `O(n² + m n)` of it. Each row also records the
@@ -314,7 +314,10 @@ fn matrix_flat_mut<const N: usize>(v: &mut Matrix<N>) -> &mut [f64] {
     v.as_flattened_mut().as_flattened_mut().as_flattened_mut()
 }
 
-/// Scratch buffers of one solve, not meaningful between solves.
+/// Buffers of the solver. Only the factors (`cholesky`, `ldl`, `ldl_diag`,
+/// `basis`, `gram`) and the row data (`row_scale`, `row_first`, `row_end`)
+/// carry over between solves, and only while
+/// [`QpWorkspace::factors_current`] says they match the data.
 struct Scratch<const N: usize> {
     cholesky: Matrix<N>,
     ldl: Matrix<N>,
@@ -380,6 +383,13 @@ pub struct QpWorkspace<const N: usize> {
     extent_end: RowIndex<N>,
     extent_rows: usize,
     extent_stride: usize,
+    /// Whether the scratch holds the factorization of the current H, the
+    /// row data derived from the current rows, and the working set's
+    /// factors for the current working list: true after an optimal solve,
+    /// until H, a row's coefficients or the dimensions change. Then the
+    /// next solve starts from the factors instead of recomputing them (see
+    /// [`QpWorkspace::reset_limits`]).
+    factors_current: bool,
     scratch: Scratch<N>,
 }
 
@@ -423,6 +433,7 @@ impl<const N: usize> QpWorkspace<N> {
             extent_end: [[0; ROWS_PER_STAGE]; N],
             extent_rows: 0,
             extent_stride: 0,
+            factors_current: false,
             scratch: Scratch {
                 cholesky: [[[[Z; 3]; N]; 3]; N],
                 ldl: [[[[Z; 3]; N]; 3]; N],
@@ -467,15 +478,39 @@ impl<const N: usize> QpWorkspace<N> {
         }
         self.variables = n;
         self.rows = m;
+        self.factors_current = false;
         matrix_flat_mut(&mut self.hessian)[..n * n].fill(0.0);
+        self.clear_rows(n);
+        self.reset_limits();
+        Ok(())
+    }
+
+    /// Clears the data that does not enter the factorizations, keeping the
+    /// dimensions, H and the row coefficients: f zero, bounds ±inf, all rows
+    /// hard with ±inf limits. Fill them again with
+    /// [`linear_mut`](Self::linear_mut), [`bounds_mut`](Self::bounds_mut)
+    /// and [`set_row_limits`](Self::set_row_limits).
+    ///
+    /// For a sequence of QPs that share H and the rows (an SQP step that
+    /// keeps its Hessian, since the MPC's rows are linear in u): if the last
+    /// solve was optimal, the next one reuses its Cholesky factor and the
+    /// working set's factorization, and starts from that working set at
+    /// the cost of one triangular solve and a product per working
+    /// constraint, instead of a factorization and `O(n²)` per constraint.
+    pub fn reset_limits(&mut self) {
+        let (n, m) = (self.variables, self.rows);
         vec_flat_mut(&mut self.linear)[..n].fill(0.0);
         vec_flat_mut(&mut self.lower_bounds)[..n].fill(f64::NEG_INFINITY);
         vec_flat_mut(&mut self.upper_bounds)[..n].fill(f64::INFINITY);
-        self.clear_rows(n);
         self.row_lower.as_flattened_mut()[..m].fill(f64::NEG_INFINITY);
         self.row_upper.as_flattened_mut()[..m].fill(f64::INFINITY);
         self.row_weight.as_flattened_mut()[..m].fill(0.0);
-        Ok(())
+    }
+
+    /// Whether the next solve will reuse the last one's factorizations (see
+    /// [`reset_limits`](Self::reset_limits)).
+    pub fn reuses_factors(&self) -> bool {
+        self.factors_current
     }
 
     /// Zeroes every row entry that may be nonzero and sets the row stride
@@ -542,6 +577,7 @@ impl<const N: usize> QpWorkspace<N> {
     /// (only its symmetric part is used).
     pub fn hessian_mut(&mut self) -> &mut [f64] {
         let n = self.variables;
+        self.factors_current = false;
         &mut matrix_flat_mut(&mut self.hessian)[..n * n]
     }
 
@@ -575,6 +611,7 @@ impl<const N: usize> QpWorkspace<N> {
         }
         let end = end.min(n);
         let first = first.min(end);
+        self.factors_current = false;
         self.widen_extent(i, first, end);
         let all = self
             .row_coefficients
@@ -755,6 +792,7 @@ impl<const N: usize> QpWorkspace<N> {
     /// definite with a pivot margin). Uses the solver's scratch memory.
     pub fn hessian_is_positive_definite(&mut self) -> bool {
         let n = self.variables;
+        self.factors_current = false;
         cholesky(
             &matrix_flat(&self.hessian)[..n * n],
             &mut matrix_flat_mut(&mut self.scratch.cholesky)[..n * n],
@@ -836,6 +874,7 @@ impl<const N: usize> QpWorkspace<N> {
     /// Forgets the working set and multipliers, so that the next solve
     /// starts cold whatever was solved before.
     pub fn forget_working_set(&mut self) {
+        self.factors_current = false;
         self.states
             .as_flattened_mut()
             .fill(ConstraintState::Inactive);
@@ -873,6 +912,8 @@ impl<const N: usize> QpWorkspace<N> {
     /// The solve proper, on validated data.
     fn run(&mut self, settings: &QpSettings) -> Result<QpReport, QpError> {
         let (n, m) = (self.variables, self.rows);
+        let reuse = self.factors_current;
+        self.factors_current = false;
         let problem = Problem {
             n,
             m,
@@ -927,10 +968,12 @@ impl<const N: usize> QpWorkspace<N> {
                 0.0
             },
         };
-        if !cholesky(solver.problem.hessian, solver.cholesky, n) {
-            return Err(QpError::NotPositiveDefinite);
+        if !reuse {
+            if !cholesky(solver.problem.hessian, solver.cholesky, n) {
+                return Err(QpError::NotPositiveDefinite);
+            }
+            solver.prepare_rows()?;
         }
-        solver.prepare_rows()?;
         solver.slack.fill(f64::NEG_INFINITY);
         solver.stamp.fill(0.0);
         solver.previous_x.fill(0.0);
@@ -943,7 +986,11 @@ impl<const N: usize> QpWorkspace<N> {
         }
         forward_substitution(solver.cholesky, n, solver.fixed, 0);
         if settings.warm_start {
-            solver.warm_start_working(self.working_len);
+            if reuse {
+                solver.resume_working(self.working_len);
+            } else {
+                solver.warm_start_working(self.working_len);
+            }
         }
         let status = solver.iterate();
         if status != QpStatus::Optimal {
@@ -982,6 +1029,8 @@ impl<const N: usize> QpWorkspace<N> {
         self.objective = self
             .problem()
             .objective_on_ranges(self.solution(), Some(ranges));
+        // An optimal exit leaves the working list and its factors in step.
+        self.factors_current = status == QpStatus::Optimal;
         Ok(QpReport {
             status,
             iterations,
@@ -1325,6 +1374,54 @@ impl Solver<'_> {
                     self.multipliers[c] = 0.0;
                 }
             }
+        }
+    }
+
+    /// The warm start when H and the rows are those of the last (optimal)
+    /// solve: the working list, its basis and its LDLᵀ are still exact, so
+    /// only the parts that depend on f and the limits are renewed (each
+    /// multiplier clipped to its range, `v_pᵀ fixed`), and a constraint
+    /// whose limit became infinite leaves. If the list and the states
+    /// disagree (they cannot after an optimal solve), the full warm start
+    /// runs instead.
+    fn resume_working(&mut self, previous_len: usize) {
+        let n = self.problem.n;
+        let listed = previous_len.min(self.working.len()).min(n);
+        let consistent = self.working[..listed].iter().all(|&c| {
+            matches!(
+                self.states.get(c as usize),
+                Some(ConstraintState::Working(_))
+            )
+        }) && self
+            .states
+            .iter()
+            .filter(|state| matches!(state, ConstraintState::Working(_)))
+            .count()
+            == listed;
+        if !consistent {
+            self.warm_start_working(previous_len);
+            return;
+        }
+        self.working_len = listed;
+        let mut p = 0;
+        while p < self.working_len {
+            let c = self.working[p] as usize;
+            let side = match self.states[c] {
+                ConstraintState::Working(side) => side,
+                _ => Side::Upper,
+            };
+            if !self.problem.limit(c, side).is_finite() {
+                self.remove_working(p, Exit::ToZero);
+                continue;
+            }
+            self.working_multipliers[p] = clip_multiplier(
+                self.multipliers[c],
+                ConstraintState::Working(side),
+                self.problem.weight(c),
+            );
+            self.multipliers[c] = 0.0;
+            self.fixed_products[p] = dot(&self.basis[p * n..(p + 1) * n], self.fixed);
+            p += 1;
         }
     }
 

@@ -35,7 +35,7 @@ fn assert_close(actual: &[f64], expected: &[f64], tolerance: f64) {
 #[test]
 fn workspace_size_for_forty_stages_matches_the_docs() {
     // The module documentation quotes this number; keep both in sync.
-    assert_eq!(core::mem::size_of::<QpWorkspace<40>>(), 1_093_272);
+    assert_eq!(core::mem::size_of::<QpWorkspace<40>>(), 1_093_280);
 }
 
 #[test]
@@ -373,4 +373,149 @@ fn reset_clears_segments_and_rows_of_any_earlier_shape() {
     qp.reset(2, 1).unwrap();
     qp.reset(2, 3).unwrap();
     assert_eq!(row_after(&mut qp, 2), [0.0; 2]);
+}
+
+/// A random strictly convex QP with `m` sparse rows, a mix of hard and soft
+/// ones, whose limits straddle zero so that several are active.
+fn random_qp(rng: &mut rand_chacha::ChaCha8Rng, n: usize, m: usize) -> std::boxed::Box<Small> {
+    use rand::Rng;
+    let mut qp = std::boxed::Box::new(Small::new());
+    qp.reset(n, m).unwrap();
+    let b: std::vec::Vec<f64> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let h = qp.hessian_mut();
+    for i in 0..n {
+        for j in 0..n {
+            h[i * n + j] = (0..n).map(|k| b[k * n + i] * b[k * n + j]).sum::<f64>()
+                + if i == j { 0.1 } else { 0.0 };
+        }
+    }
+    for i in 0..m {
+        let first = rng.random_range(0..n);
+        let end = rng.random_range(first + 1..=n);
+        for x in qp.row_segment_mut(i, first, end) {
+            *x = rng.random_range(-2.0..2.0);
+        }
+    }
+    renew_limits(rng, &mut qp);
+    qp
+}
+
+/// New f, bounds and row limits on the same H and rows.
+fn renew_limits(rng: &mut rand_chacha::ChaCha8Rng, qp: &mut Small) {
+    use rand::Rng;
+    let (n, m) = (qp.variables(), qp.rows());
+    qp.reset_limits();
+    for f in qp.linear_mut() {
+        *f = rng.random_range(-5.0..5.0);
+    }
+    let (lb, ub) = qp.bounds_mut();
+    for j in 0..n {
+        lb[j] = rng.random_range(-2.0..-0.1);
+        ub[j] = rng.random_range(0.1..2.0);
+    }
+    for i in 0..m {
+        let lower = rng.random_range(-1.0..-0.01);
+        let upper = rng.random_range(0.01..1.0);
+        // Now and then a side is dropped, so working rows can lose their limit.
+        let (lower, upper) = match rng.random_range(0..8) {
+            0 => (f64::NEG_INFINITY, upper),
+            1 => (lower, f64::INFINITY),
+            _ => (lower, upper),
+        };
+        let softness = if i % 3 == 0 {
+            Softness::Soft { l1_weight: 3.0 }
+        } else {
+            Softness::Hard
+        };
+        qp.set_row_limits(i, lower, upper, softness).unwrap();
+    }
+}
+
+/// The same problem in a fresh workspace (no factors, no working set).
+fn fresh_copy(qp: &Small) -> std::boxed::Box<Small> {
+    let (n, m) = (qp.variables(), qp.rows());
+    let mut copy = std::boxed::Box::new(Small::new());
+    copy.reset(n, m).unwrap();
+    copy.hessian_mut().copy_from_slice(qp.hessian());
+    copy.linear_mut().copy_from_slice(qp.linear());
+    let (lb, ub) = qp.bounds();
+    let (clb, cub) = copy.bounds_mut();
+    clb.copy_from_slice(lb);
+    cub.copy_from_slice(ub);
+    for i in 0..m {
+        let (a, lower, upper, softness) = qp.row(i);
+        copy.row_mut(i).copy_from_slice(a);
+        copy.set_row_limits(i, lower, upper, softness).unwrap();
+    }
+    copy
+}
+
+#[test]
+fn a_solve_on_the_same_matrices_reuses_the_factors_and_matches_a_fresh_solve() {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let warm = QpSettings::default();
+    let (mut reused, mut with_working) = (0, 0);
+    for case in 0..300 {
+        let n = 3 + case % 10;
+        let mut qp = random_qp(&mut rng, n, 4 * n);
+        let first = qp.solve(&warm);
+        assert!(!qp.reuses_factors() || first.status == QpStatus::Optimal);
+        for round in 0..3 {
+            renew_limits(&mut rng, &mut qp);
+            let reuse = qp.reuses_factors();
+            assert_eq!(reuse, round > 0 || first.status == QpStatus::Optimal);
+            with_working += usize::from(reuse && qp.working_len > 0);
+            reused += usize::from(reuse);
+            let mut reference = fresh_copy(&qp);
+            let got = qp.solve(&warm);
+            let want = reference.solve(&warm);
+            assert_eq!(got.status, want.status, "case {case} round {round}");
+            if want.status != QpStatus::Optimal {
+                break;
+            }
+            let scale = 1.0 + want.objective.abs();
+            assert!(
+                (got.objective - want.objective).abs() <= 1e-9 * scale,
+                "case {case} round {round}: {} vs {}",
+                got.objective,
+                want.objective
+            );
+            assert_close(qp.solution(), reference.solution(), 1e-7);
+        }
+    }
+    assert!(reused > 600, "only {reused} solves reused the factors");
+    assert!(
+        with_working > 400,
+        "only {with_working} resumed a working set"
+    );
+}
+
+#[test]
+fn changing_h_or_a_row_or_the_shape_discards_the_factors() {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+    let warm = QpSettings::default();
+    let mut qp = random_qp(&mut rng, 6, 12);
+    assert_eq!(qp.solve(&warm).status, QpStatus::Optimal);
+    assert!(qp.reuses_factors());
+    qp.hessian_mut()[0] += 1.0;
+    assert!(!qp.reuses_factors());
+    assert_eq!(qp.solve(&warm).status, QpStatus::Optimal);
+    qp.row_segment_mut(0, 0, 1)[0] += 1.0;
+    assert!(!qp.reuses_factors());
+    assert_eq!(qp.solve(&warm).status, QpStatus::Optimal);
+    assert!(qp.reuses_factors());
+    qp.reset(6, 12).unwrap();
+    assert!(!qp.reuses_factors());
+    let mut qp = random_qp(&mut rng, 6, 12);
+    assert_eq!(qp.solve(&warm).status, QpStatus::Optimal);
+    assert!(qp.hessian_is_positive_definite());
+    assert!(
+        !qp.reuses_factors(),
+        "the Cholesky test overwrote the factor"
+    );
+    assert_eq!(qp.solve(&warm).status, QpStatus::Optimal);
+    qp.forget_working_set();
+    assert!(!qp.reuses_factors());
 }
