@@ -237,22 +237,7 @@ fn barrier_hessian(
     let c = centre.xy();
     let n = Vector2::from(sd.gradient);
     let [hxx, hxy, hyy] = sd.hessian;
-    // Columns of the planar Jacobian ∂c/∂q (see LinkFrames::point_jacobian),
-    // written out: this runs for every sphere of every stage.
-    let zero = Vector2::zeros();
-    let columns = [
-        frames.headings[0],
-        if link >= 1 {
-            perp(c - frames.origins[1])
-        } else {
-            zero
-        },
-        if link >= 2 {
-            perp(c - frames.origins[2])
-        } else {
-            zero
-        },
-    ];
+    let columns = centre_jacobian_columns(frames, link, centre);
     let g = Vector3::new(n.dot(&columns[0]), n.dot(&columns[1]), n.dot(&columns[2]));
     *gradient += g * slope;
     let h_times = |v: &Vector2<f64>| Vector2::new(hxx * v.x + hxy * v.y, hxy * v.x + hyy * v.y);
@@ -284,6 +269,46 @@ fn barrier_hessian(
         entry(2, 2, about_c_arm),
     );
     Matrix3::new(m00, m01, m02, m01, m11, m12, m02, m12, m22)
+}
+
+/// Columns of the planar Jacobian `∂c/∂q` of a sphere centre `c` on `link`
+/// (see `LinkFrames::point_jacobian`), written out: this runs for every
+/// sphere of every stage.
+fn centre_jacobian_columns(
+    frames: &LinkFrames,
+    link: usize,
+    centre: &Vector3<f64>,
+) -> [Vector2<f64>; 3] {
+    let c = centre.xy();
+    let zero = Vector2::zeros();
+    [
+        frames.headings[0],
+        if link >= 1 {
+            perp(c - frames.origins[1])
+        } else {
+            zero
+        },
+        if link >= 2 {
+            perp(c - frames.origins[2])
+        } else {
+            zero
+        },
+    ]
+}
+
+/// Adds one sphere's barrier gradient `B'·∇_q sd` to `gradient`: the first
+/// half of [`barrier_hessian`], for evaluations that keep the Hessian.
+fn barrier_gradient(
+    frames: &LinkFrames,
+    link: usize,
+    centre: &Vector3<f64>,
+    sd: &PlanarDistance,
+    slope: f64,
+    gradient: &mut Vector3<f64>,
+) {
+    let n = Vector2::from(sd.gradient);
+    let columns = centre_jacobian_columns(frames, link, centre);
+    *gradient += Vector3::new(n.dot(&columns[0]), n.dot(&columns[1]), n.dot(&columns[2])) * slope;
 }
 
 /// The nearest positive semidefinite matrix to the symmetric `m` (in the
@@ -487,15 +512,29 @@ fn excess(value: f64, bound: f64) -> f64 {
     f64::max(libm::fabs(value) - bound, 0.0)
 }
 
-/// Evaluates cost and constraint violations at `u` (length ≥ N_c) and, when
-/// `derivatives` is set, stores the stage data the gradient, Hessian and
-/// rows need.
+/// How much of the stage data an evaluation stores besides the values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Derivatives {
+    /// Cost and violations only.
+    None,
+    /// Also what the gradient and the rows need; the curvature blocks keep
+    /// the values of the last [`Derivatives::Hessian`] evaluation (for an
+    /// SQP step that keeps its Hessian).
+    Gradient,
+    /// Also the curvature blocks of the Hessian.
+    Hessian,
+}
+
+/// Evaluates cost and constraint violations at `u` (length ≥ N_c) and
+/// stores the stage data that `derivatives` asks for.
 pub(crate) fn evaluate<const N: usize>(
     setup: &Setup,
     u: &[[f64; 3]],
     stages: &mut Stages<N>,
-    derivatives: bool,
+    derivatives: Derivatives,
 ) -> Evaluation {
+    let curvature_wanted = derivatives == Derivatives::Hessian;
+    let derivatives = derivatives != Derivatives::None;
     let robot = setup.robot;
     let limits = &robot.limits;
     let mut tracking = 0.0;
@@ -544,7 +583,7 @@ pub(crate) fn evaluate<const N: usize>(
                 }
                 let (value, slope, bend) = sigmoid_barrier(sd, c1, c2, sphere.radius);
                 barrier += value;
-                if derivatives && (slope != 0.0 || bend != 0.0) {
+                if curvature_wanted && (slope != 0.0 || bend != 0.0) {
                     curvature += barrier_hessian(
                         &frames,
                         sphere.link.index(),
@@ -554,10 +593,21 @@ pub(crate) fn evaluate<const N: usize>(
                         bend,
                         &mut gradient,
                     );
+                } else if derivatives && slope != 0.0 {
+                    barrier_gradient(
+                        &frames,
+                        sphere.link.index(),
+                        &centre,
+                        &query,
+                        slope,
+                        &mut gradient,
+                    );
                 }
             }
             if derivatives {
                 stages.barrier_gradient[k - 1] = gradient;
+            }
+            if curvature_wanted {
                 stages.barrier_curvature[k - 1] = psd_part(&curvature);
             }
             for i in 0..3 {
@@ -735,14 +785,21 @@ pub(crate) fn hessian<const N: usize>(setup: &Setup, stages: &Stages<N>, h: &mut
 /// Fills the QP at the current point: Hessian, gradient, bounds on the step
 /// `d` and all rows, linearized so that the rows constrain `a_iᵀ·d`. Returns
 /// false if the sink refused a row (non-finite data).
+///
+/// Without `matrices`, only the gradient, the bounds and the row limits are
+/// written: the row coefficients do not depend on `u` (the constraints are
+/// linear in u), and the Hessian is the caller's to keep.
 pub(crate) fn build_qp<const N: usize>(
     setup: &Setup,
     u: &[[f64; 3]],
     stages: &Stages<N>,
     qp: &mut impl QpSink,
+    matrices: bool,
 ) -> bool {
     let nc = setup.nc;
-    hessian(setup, stages, qp.hessian_mut());
+    if matrices {
+        hessian(setup, stages, qp.hessian_mut());
+    }
     gradient(setup, stages, qp.linear_mut());
     {
         let (lb, ub) = qp.bounds_mut();
@@ -766,7 +823,11 @@ pub(crate) fn build_qp<const N: usize>(
             let r = 3 * (k - 1) + i;
             // Inputs 0..=last enter q_k (k ≥ 1), each with a nonzero count.
             let last = (k - 1).min(nc - 1);
-            let row = qp.row_segment_mut(r, i, 3 * last + i + 1);
+            let row: &mut [f64] = if matrices {
+                qp.row_segment_mut(r, i, 3 * last + i + 1)
+            } else {
+                &mut []
+            };
             let mut value = 0.0;
             for (j, uj) in u.iter().take(last + 1).enumerate() {
                 let c = setup.hold_count(k, j);
@@ -775,6 +836,7 @@ pub(crate) fn build_qp<const N: usize>(
                 }
                 value += c * uj[i];
             }
+
             let lower = (limits.position_min[i] - setup.q0[i]) / setup.ts - value;
             let upper = (limits.position_max[i] - setup.q0[i]) / setup.ts - value;
             ok &= qp.set_row_limits(r, lower, upper, rho);
@@ -784,12 +846,14 @@ pub(crate) fn build_qp<const N: usize>(
     for k in 1..nc {
         for i in 0..3 {
             let r = setup.acceleration_rows_start() + 3 * (k - 1) + i;
-            let row = qp.row_segment_mut(r, 3 * (k - 1) + i, 3 * k + i + 1);
-            if let Some(x) = row.get_mut(3) {
-                *x = 1.0;
-            }
-            if let Some(x) = row.get_mut(0) {
-                *x = -1.0;
+            if matrices {
+                let row = qp.row_segment_mut(r, 3 * (k - 1) + i, 3 * k + i + 1);
+                if let Some(x) = row.get_mut(3) {
+                    *x = 1.0;
+                }
+                if let Some(x) = row.get_mut(0) {
+                    *x = -1.0;
+                }
             }
             let step = u[k][i] - u[k - 1][i];
             let a = setup.acceleration_step[i];
@@ -805,25 +869,27 @@ pub(crate) fn build_qp<const N: usize>(
             // Entries at inputs k − 2..=k that exist; `first` is input k − 2's
             // (or the first one's) entry.
             let first = 3 * k.saturating_sub(2) + i;
-            let row = qp.row_segment_mut(r, first, 3 * k + i + 1);
             let at = |j: usize| if j < nc { u[j][i] } else { 0.0 };
             let (minus1, minus2) = match k {
                 0 => (setup.previous_in_box[i], setup.before_previous[i]),
                 1 => (at(0), setup.previous_in_box[i]),
                 _ => (at(k - 1), at(k - 2)),
             };
-            let offset = |entry: usize| entry - first;
-            if let Some(x) = row.get_mut(offset(3 * k + i)) {
-                *x = 1.0;
-            }
-            if k >= 1 {
-                if let Some(x) = row.get_mut(offset(3 * (k - 1) + i)) {
-                    *x = -2.0;
-                }
-            }
-            if k >= 2 {
-                if let Some(x) = row.get_mut(offset(3 * (k - 2) + i)) {
+            if matrices {
+                let row = qp.row_segment_mut(r, first, 3 * k + i + 1);
+                let offset = |entry: usize| entry - first;
+                if let Some(x) = row.get_mut(offset(3 * k + i)) {
                     *x = 1.0;
+                }
+                if k >= 1 {
+                    if let Some(x) = row.get_mut(offset(3 * (k - 1) + i)) {
+                        *x = -2.0;
+                    }
+                }
+                if k >= 2 {
+                    if let Some(x) = row.get_mut(offset(3 * (k - 2) + i)) {
+                        *x = 1.0;
+                    }
                 }
             }
             let jerk = at(k) - 2.0 * minus1 + minus2;
@@ -838,9 +904,11 @@ pub(crate) fn build_qp<const N: usize>(
         let velocity = jac * Vector3::from(*uk);
         for i in 0..3 {
             let r = setup.ee_rows_start() + 3 * k + i;
-            let row = qp.row_segment_mut(r, 3 * k, 3 * k + 3);
-            for (c, x) in row.iter_mut().enumerate() {
-                *x = jac[(i, c)];
+            if matrices {
+                let row = qp.row_segment_mut(r, 3 * k, 3 * k + 3);
+                for (c, x) in row.iter_mut().enumerate() {
+                    *x = jac[(i, c)];
+                }
             }
             let e = setup.robot.ee_velocity_max[i];
             ok &= qp.set_row_limits(r, -e - velocity[i], e - velocity[i], rho);
@@ -1078,14 +1146,14 @@ mod tests {
 
     fn cost(setup: &Setup, u: &[[f64; 3]]) -> f64 {
         let mut stages = Stages::<N>::new();
-        evaluate(setup, u, &mut stages, false).cost
+        evaluate(setup, u, &mut stages, Derivatives::None).cost
     }
 
     fn linearized(setup: &Setup, u: &[[f64; 3]]) -> (DenseQp, Evaluation) {
         let mut stages = Stages::<N>::new();
-        let eval = evaluate(setup, u, &mut stages, true);
+        let eval = evaluate(setup, u, &mut stages, Derivatives::Hessian);
         let mut qp = DenseQp::new(setup.variables(), setup.rows());
-        assert!(build_qp(setup, u, &stages, &mut qp));
+        assert!(build_qp(setup, u, &stages, &mut qp, true));
         (qp, eval)
     }
 
@@ -1210,7 +1278,7 @@ mod tests {
         with_setup(|setup| {
             let u = inputs();
             let mut stages = Stages::<N>::new();
-            evaluate(setup, &u, &mut stages, true);
+            evaluate(setup, &u, &mut stages, Derivatives::Hessian);
             let n = setup.variables();
             let mut fast = vec![0.0; n * n];
             hessian(setup, &stages, &mut fast);
@@ -1418,7 +1486,7 @@ mod tests {
             ];
             setup.project_hard(&mut u);
             let mut stages = Stages::<N>::new();
-            let eval = evaluate(setup, &u, &mut stages, false);
+            let eval = evaluate(setup, &u, &mut stages, Derivatives::None);
             assert!(eval.cost.is_finite());
             let mut before = setup.previous_in_box;
             for uk in &u {

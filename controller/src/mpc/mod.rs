@@ -61,6 +61,20 @@
 //! iterations from 7378 to 5332 and QP iterations from 55651 to 27443, and
 //! the 0.8 % of samples at the iteration cap to none.
 //!
+//! In the local phase (from the second SQP step on, once the KKT residual
+//! falls tenfold per step), a full step that leaves the damping as it was
+//! keeps the Hessian for the next QP (a chord step): the constraints are
+//! linear in u, so the QP's rows do not change either, and the QP solver
+//! reuses its Cholesky factor and the working set's factorization
+//! ([`crate::qp::QpWorkspace::reset_limits`]); the evaluation at the new
+//! iterate skips the curvature blocks. A kept-Hessian step that the line
+//! search shortens rebuilds the Hessian without growing the damping. The
+//! gradient, the row limits and with them the KKT test are exact at every
+//! iterate, so the solution is that of a full SQP; only the model of later
+//! steps is older. On 12 closed-loop movements it cut the mean SQP
+//! iterations per solve from 4.03 to 3.94 and the solves' instructions by
+//! 7.6 % (see `KEEP_CONTRACTION` in `sqp.rs` for the policies measured).
+//!
 //! The QP's working set is carried unshifted from one sample to the next.
 //! Shifting it by one stage with the iterate was tried and made the warm
 //! start worse (1279 → 5137 QP iterations on a free-space run): in closed

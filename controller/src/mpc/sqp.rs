@@ -8,7 +8,7 @@ use crate::kinematics::{LinkFrames, sphere_centre};
 use crate::qp::{QpBackend, QpReport, QpSettings, QpStatus, QpWorkspace, Softness};
 use crate::robot::NUM_JOINTS;
 
-use super::formulation::{self, Evaluation, QpSink, Setup, Stages, clamp};
+use super::formulation::{self, Derivatives, Evaluation, QpSink, Setup, Stages, clamp};
 use super::{
     Clock, MpcInput, MpcProblem, MpcWorkspace, NlpValues, SolveError, SolveReport, SolveStatus,
     SolverSettings, SqpObserver,
@@ -21,6 +21,23 @@ const ARMIJO_FRACTION: f64 = 1e-4;
 /// Levenberg-Marquardt damping grows, and above which it shrinks.
 const LM_POOR_RATIO: f64 = 0.25;
 const LM_GOOD_RATIO: f64 = 0.75;
+/// The first SQP iteration whose Hessian the next QP may keep. Not the
+/// first (0): it steps from the shifted warm start, far enough that its
+/// Hessian is a poor model at the next iterate (keeping it turned 2009 of
+/// 4800 closed-loop solves with two QPs into 1313, most now needing three).
+const FIRST_KEPT_HESSIAN: u32 = 1;
+
+/// A step keeps the Hessian only if the KKT residual at its QP is below
+/// this fraction of the previous QP's: the local phase, where the model
+/// barely changes from one iterate to the next. Cold starts take many large
+/// steps in which it does change; keeping it regardless made 96 of 500
+/// random cold-started baseline instances run into the iteration cap
+/// (`tuner/tests/mpc_vs_clarabel.rs`). With 0.1, on 12 closed-loop
+/// movements (4800 solves), the mean SQP iterations went from 4.03 to 3.94
+/// and p99 from 24 to 20, with 7.6 % fewer instructions over all solves
+/// (0.3: 3.92 iterations, 4.7 %).
+const KEEP_CONTRACTION: f64 = 0.1;
+
 /// Growth and shrink factor of the damping.
 const LM_FACTOR: f64 = 3.0;
 /// Smallest damping once it is switched on, and its cap (the Hessian's
@@ -140,7 +157,12 @@ pub(super) fn evaluate_at<const N: usize>(
     }
     let setup = setup(problem, input, settings);
     workspace.stages.forget_distances();
-    let eval = formulation::evaluate(&setup, u, &mut workspace.stages, build);
+    let level = if build {
+        Derivatives::Hessian
+    } else {
+        Derivatives::None
+    };
+    let eval = formulation::evaluate(&setup, u, &mut workspace.stages, level);
     if build {
         build_qp(&setup, u, &workspace.stages, &mut workspace.qp)?;
     }
@@ -159,7 +181,23 @@ fn build_qp<const N: usize>(
 ) -> Result<(), SolveError> {
     qp.reset(setup.variables(), setup.rows())
         .map_err(SolveError::QpSetup)?;
-    if formulation::build_qp(setup, u, stages, qp) {
+    if formulation::build_qp(setup, u, stages, qp, true) {
+        Ok(())
+    } else {
+        Err(SolveError::NumericalOverflow)
+    }
+}
+
+/// Renews the QP's gradient, bounds and row limits at `u`, keeping its
+/// Hessian and rows (and with them the QP's factorizations).
+fn update_qp<const N: usize>(
+    setup: &Setup,
+    u: &[[f64; 3]],
+    stages: &Stages<N>,
+    qp: &mut QpWorkspace<N>,
+) -> Result<(), SolveError> {
+    qp.reset_limits();
+    if formulation::build_qp(setup, u, stages, qp, false) {
         Ok(())
     } else {
         Err(SolveError::NumericalOverflow)
@@ -329,7 +367,7 @@ pub(super) fn solve<const N: usize>(
     }
     setup.project_hard(u);
     stages.forget_distances();
-    let mut eval: Evaluation = formulation::evaluate(&setup, u, stages, true);
+    let mut eval: Evaluation = formulation::evaluate(&setup, u, stages, Derivatives::Hessian);
     let mut merit = eval.merit(rho);
     if !merit.is_finite() {
         return Err(SolveError::NumericalOverflow);
@@ -363,8 +401,15 @@ pub(super) fn solve<const N: usize>(
     saved_rows.fill(0.0);
     saved_bounds.fill(0.0);
     let mut have_multipliers = false;
+    // Whether this iteration's QP keeps the last one's Hessian (see below).
+    let mut keep_hessian = false;
+    let mut previous_kkt = f64::INFINITY;
     loop {
-        build_qp(&setup, u, stages, qp)?;
+        if keep_hessian {
+            update_qp(&setup, u, stages, qp)?;
+        } else {
+            build_qp(&setup, u, stages, qp)?;
+        }
         if have_multipliers {
             report.kkt_residual =
                 kkt_residual(qp, saved_rows, saved_bounds, scratch.as_flattened_mut());
@@ -408,8 +453,21 @@ pub(super) fn solve<const N: usize>(
         }
         let predicted = predicted_decrease(qp).max(0.0);
         let previous_merit = merit;
+        let hessian_was_kept = keep_hessian;
+        let previous_damping = setup.regularization;
+        // A full step taken without a change of the damping may keep the
+        // Hessian for the next QP (see below); when that is likely (no
+        // damping), the full-step trial skips the curvature blocks.
+        // The residual fell fast since the last QP: the local phase, where
+        // the model barely changes from one iterate to the next.
+        let contracting = report.kkt_residual <= KEEP_CONTRACTION * previous_kkt;
+        previous_kkt = report.kkt_residual;
+        let may_keep = previous_damping == settings.regularization
+            && iteration >= FIRST_KEPT_HESSIAN
+            && contracting;
         let mut step = 1.0;
         let mut accepted = false;
+        let mut accepted_level = Derivatives::Hessian;
         for _ in 0..settings.max_line_search_steps {
             for (t, (uj, dj)) in trial.iter_mut().zip(u.iter().zip(d.chunks_exact(3))) {
                 for i in 0..3 {
@@ -417,7 +475,12 @@ pub(super) fn solve<const N: usize>(
                 }
             }
             setup.project_hard(trial);
-            let candidate = formulation::evaluate(&setup, trial, stages, true);
+            let level = if may_keep && step == 1.0 {
+                Derivatives::Gradient
+            } else {
+                Derivatives::Hessian
+            };
+            let candidate = formulation::evaluate(&setup, trial, stages, level);
             let candidate_merit = candidate.merit(rho);
             if candidate_merit.is_finite()
                 && candidate_merit <= merit - ARMIJO_FRACTION * step * predicted
@@ -425,6 +488,7 @@ pub(super) fn solve<const N: usize>(
                 eval = candidate;
                 merit = candidate_merit;
                 accepted = true;
+                accepted_level = level;
                 break;
             }
             step *= 0.5;
@@ -452,13 +516,29 @@ pub(super) fn solve<const N: usize>(
         } else {
             1.0
         };
-        if step < 1.0 || achieved < LM_POOR_RATIO {
+        let poor = step < 1.0 || achieved < LM_POOR_RATIO;
+        if poor && hessian_was_kept {
+            // The model was stale: rebuild it (below) before blaming its
+            // curvature. Growing the damping here instead left one random
+            // cold start creeping at the rounding level of a merit of 66
+            // into the iteration cap (it converges in 5 iterations now).
+        } else if poor {
             // Never below the configured floor, even one above the cap.
             let floor = settings.regularization;
             setup.regularization = (setup.regularization * LM_FACTOR)
                 .clamp(LM_DAMPING_START.max(floor), LM_DAMPING_MAX.max(floor));
         } else if achieved > LM_GOOD_RATIO {
             setup.regularization = (setup.regularization / LM_FACTOR).max(settings.regularization);
+        }
+        // Keeping the Hessian (a chord step): the model is the previous
+        // one, so the next QP reuses its factorizations and the evaluation
+        // skips the curvature, while the KKT test stays exact (the gradient
+        // and the rows are renewed). Only in the local phase, after a full
+        // step that the damping rule accepted as it was; otherwise the
+        // Hessian is rebuilt here.
+        keep_hessian = may_keep && !poor && setup.regularization == previous_damping;
+        if !keep_hessian && accepted_level != Derivatives::Hessian {
+            formulation::evaluate(&setup, trial, stages, Derivatives::Hessian);
         }
         u.copy_from_slice(trial);
         // Multipliers move with the primal step: y ← y + t·(y_QP − y).
