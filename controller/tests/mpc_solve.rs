@@ -12,7 +12,7 @@ use controller::mpc::{
     Clock, MpcInput, MpcParams, MpcWorkspace, NoClock, ParamsError, SolveError, SolveStatus,
     SolverSettings, SqpObserver, safe_command, solve, solve_with,
 };
-use controller::qp::{BuiltinQp, QpReport, QpWorkspace, Softness};
+use controller::qp::{BuiltinQp, QpReport, QpSettings, QpWorkspace, Softness};
 use mpc_support::*;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
@@ -656,4 +656,123 @@ fn after_forget_warm_start_a_solve_is_that_of_a_fresh_workspace() {
             _ => {}
         }
     }
+}
+
+/// Checks every QP that reuses the last one's factors (a kept Hessian)
+/// against a fresh workspace solving the same data.
+struct ReuseChecker {
+    fresh: Box<QpWorkspace<40>>,
+    reused: usize,
+    solved: usize,
+    reuse_next: bool,
+}
+
+impl SqpObserver<40> for ReuseChecker {
+    fn qp_built(&mut self, _iteration: u32, qp: &QpWorkspace<40>) {
+        self.reuse_next = qp.reuses_factors();
+    }
+    fn qp_solved(&mut self, iteration: u32, qp: &QpWorkspace<40>, report: &QpReport) {
+        self.solved += 1;
+        if !self.reuse_next {
+            return;
+        }
+        self.reused += 1;
+        assert!(iteration >= 1, "the first QP of a solve builds its Hessian");
+        let (n, m) = (qp.variables(), qp.rows());
+        let fresh = &mut self.fresh;
+        fresh.reset(n, m).unwrap();
+        fresh.forget_working_set();
+        fresh.hessian_mut().copy_from_slice(qp.hessian());
+        fresh.linear_mut().copy_from_slice(qp.linear());
+        let (lb, ub) = qp.bounds();
+        let (flb, fub) = fresh.bounds_mut();
+        flb.copy_from_slice(lb);
+        fub.copy_from_slice(ub);
+        for i in 0..m {
+            let (a, lower, upper, softness) = qp.row(i);
+            fresh.row_mut(i).copy_from_slice(a);
+            fresh.set_row_limits(i, lower, upper, softness).unwrap();
+        }
+        let defaults = SolverSettings::default();
+        let want = fresh.solve(&QpSettings {
+            max_iterations: defaults.max_qp_iterations,
+            tolerance: defaults.qp_tolerance,
+            warm_start: true,
+        });
+        assert_eq!(report.status, want.status);
+        let scale = 1.0 + want.objective.abs();
+        assert!(
+            (report.objective - want.objective).abs() <= 1e-9 * scale,
+            "objective {} vs {}",
+            report.objective,
+            want.objective
+        );
+        for (x, y) in qp.solution().iter().zip(fresh.solution()) {
+            assert!((x - y).abs() <= 1e-7, "{x} vs {y}");
+        }
+    }
+}
+
+#[test]
+fn kept_hessian_steps_solve_the_qp_a_fresh_workspace_solves_and_still_converge() {
+    // The reference QP workspace is about 1 MB, which `Box::new` may build
+    // on the stack first in unoptimised builds.
+    std::thread::Builder::new()
+        .stack_size(64 << 20)
+        .spawn(kept_hessian_closed_loop)
+        .unwrap()
+        .join()
+        .unwrap();
+}
+
+fn kept_hessian_closed_loop() {
+    let robot = robot();
+    let table = room_table();
+    let settings = SolverSettings::default();
+    let mut ws = workspace();
+    let mut checker = ReuseChecker {
+        fresh: Box::new(QpWorkspace::new()),
+        reused: 0,
+        solved: 0,
+        reuse_next: false,
+    };
+    let mut converged = 0;
+    for params in [MpcParams::baseline(), MpcParams::paper_tuned()] {
+        let problem = problem(&robot, &table, params);
+        ws.forget_warm_start();
+        // Toward the wall and along it: the barrier and the limits change
+        // the plan from sample to sample.
+        let mut input = at_rest([3.0, 0.0, 0.0], [0.25, 0.05, 0.2]);
+        for step in 0..200 {
+            let (u, report) = solve_with(
+                &problem,
+                &input,
+                &settings,
+                &mut *ws,
+                &mut BuiltinQp,
+                &mut NoClock,
+                &mut checker,
+            )
+            .unwrap();
+            if report.status == SolveStatus::Converged {
+                assert!(report.kkt_residual <= settings.tolerance, "step {step}");
+                converged += 1;
+            }
+            input.command_before_previous = input.previous_command;
+            input.previous_command = u;
+            for i in 0..3 {
+                input.q[i] += robot.sample_time * u[i];
+            }
+        }
+    }
+    // 395 with and without kept Hessians when this was written; the rest hit
+    // the iteration cap where the user pushes into the wall.
+    assert!(converged >= 390, "only {converged} of 400 converged");
+    // 564 of 1649 when this was written.
+    assert!(
+        checker.reused * 5 >= checker.solved,
+        "only {} of {} QPs kept the Hessian",
+        checker.reused,
+        checker.solved
+    );
 }
