@@ -317,7 +317,8 @@ fn matrix_flat_mut<const N: usize>(v: &mut Matrix<N>) -> &mut [f64] {
 /// Buffers of the solver. Only the factors (`cholesky`, `ldl`, `ldl_diag`,
 /// `basis`, `gram`) and the row data (`row_scale`, `row_first`, `row_end`)
 /// carry over between solves, and only while
-/// [`QpWorkspace::factors_current`] says they match the data.
+/// [`QpWorkspace::factors_current`] and [`QpWorkspace::rows_current`] say
+/// they match the data.
 struct Scratch<const N: usize> {
     cholesky: Matrix<N>,
     ldl: Matrix<N>,
@@ -390,6 +391,10 @@ pub struct QpWorkspace<const N: usize> {
     /// next solve starts from the factors instead of recomputing them (see
     /// [`QpWorkspace::reset_limits`]).
     factors_current: bool,
+    /// Whether `row_scale`, `row_first` and `row_end` in the scratch were
+    /// computed from the current rows (by a solve that accepted them): true
+    /// until a row's coefficients or the dimensions change.
+    rows_current: bool,
     scratch: Scratch<N>,
 }
 
@@ -434,6 +439,7 @@ impl<const N: usize> QpWorkspace<N> {
             extent_rows: 0,
             extent_stride: 0,
             factors_current: false,
+            rows_current: false,
             scratch: Scratch {
                 cholesky: [[[[Z; 3]; N]; 3]; N],
                 ldl: [[[[Z; 3]; N]; 3]; N],
@@ -478,11 +484,21 @@ impl<const N: usize> QpWorkspace<N> {
         }
         self.variables = n;
         self.rows = m;
+        self.rows_current = false;
+        self.clear_rows(n);
+        self.reset_except_rows();
+        Ok(())
+    }
+
+    /// [`reset`](Self::reset) for the same dimensions that keeps the row
+    /// coefficients: H zero and everything [`reset_limits`](Self::reset_limits)
+    /// clears. For a sequence of QPs with the same rows and a new H (an SQP
+    /// on linear constraints): the next solve skips the rows' scan.
+    pub fn reset_except_rows(&mut self) {
+        let n = self.variables;
         self.factors_current = false;
         matrix_flat_mut(&mut self.hessian)[..n * n].fill(0.0);
-        self.clear_rows(n);
         self.reset_limits();
-        Ok(())
     }
 
     /// Clears the data that does not enter the factorizations, keeping the
@@ -612,6 +628,7 @@ impl<const N: usize> QpWorkspace<N> {
         let end = end.min(n);
         let first = first.min(end);
         self.factors_current = false;
+        self.rows_current = false;
         self.widen_extent(i, first, end);
         let all = self
             .row_coefficients
@@ -972,8 +989,11 @@ impl<const N: usize> QpWorkspace<N> {
             if !cholesky(solver.problem.hessian, solver.cholesky, n) {
                 return Err(QpError::NotPositiveDefinite);
             }
+        }
+        if !self.rows_current {
             solver.prepare_rows()?;
         }
+        self.rows_current = true;
         solver.slack.fill(f64::NEG_INFINITY);
         solver.stamp.fill(0.0);
         solver.previous_x.fill(0.0);

@@ -782,22 +782,38 @@ pub(crate) fn hessian<const N: usize>(setup: &Setup, stages: &Stages<N>, h: &mut
     }
 }
 
+/// What is written besides the gradient, the bounds and the row limits:
+/// the row coefficients do not depend on `u` (the constraints are linear in
+/// u, and the end-effector rows use `J_e(q_0)`), so within one solve they
+/// are written once; a kept Hessian is not written either.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct QpParts {
+    pub hessian: bool,
+    pub rows: bool,
+}
+
+impl QpParts {
+    /// Everything.
+    pub const ALL: Self = QpParts {
+        hessian: true,
+        rows: true,
+    };
+}
+
 /// Fills the QP at the current point: Hessian, gradient, bounds on the step
-/// `d` and all rows, linearized so that the rows constrain `a_iᵀ·d`. Returns
-/// false if the sink refused a row (non-finite data).
-///
-/// Without `matrices`, only the gradient, the bounds and the row limits are
-/// written: the row coefficients do not depend on `u` (the constraints are
-/// linear in u), and the Hessian is the caller's to keep.
+/// `d` and all rows, linearized so that the rows constrain `a_iᵀ·d` (of the
+/// Hessian and the row coefficients, what `parts` asks for). Returns false
+/// if the sink refused a row (non-finite data).
 pub(crate) fn build_qp<const N: usize>(
     setup: &Setup,
     u: &[[f64; 3]],
     stages: &Stages<N>,
     qp: &mut impl QpSink,
-    matrices: bool,
+    parts: QpParts,
 ) -> bool {
     let nc = setup.nc;
-    if matrices {
+    let write_rows = parts.rows;
+    if parts.hessian {
         hessian(setup, stages, qp.hessian_mut());
     }
     gradient(setup, stages, qp.linear_mut());
@@ -823,7 +839,7 @@ pub(crate) fn build_qp<const N: usize>(
             let r = 3 * (k - 1) + i;
             // Inputs 0..=last enter q_k (k ≥ 1), each with a nonzero count.
             let last = (k - 1).min(nc - 1);
-            let row: &mut [f64] = if matrices {
+            let row: &mut [f64] = if write_rows {
                 qp.row_segment_mut(r, i, 3 * last + i + 1)
             } else {
                 &mut []
@@ -846,7 +862,7 @@ pub(crate) fn build_qp<const N: usize>(
     for k in 1..nc {
         for i in 0..3 {
             let r = setup.acceleration_rows_start() + 3 * (k - 1) + i;
-            if matrices {
+            if write_rows {
                 let row = qp.row_segment_mut(r, 3 * (k - 1) + i, 3 * k + i + 1);
                 if let Some(x) = row.get_mut(3) {
                     *x = 1.0;
@@ -875,7 +891,7 @@ pub(crate) fn build_qp<const N: usize>(
                 1 => (at(0), setup.previous_in_box[i]),
                 _ => (at(k - 1), at(k - 2)),
             };
-            if matrices {
+            if write_rows {
                 let row = qp.row_segment_mut(r, first, 3 * k + i + 1);
                 let offset = |entry: usize| entry - first;
                 if let Some(x) = row.get_mut(offset(3 * k + i)) {
@@ -904,7 +920,7 @@ pub(crate) fn build_qp<const N: usize>(
         let velocity = jac * Vector3::from(*uk);
         for i in 0..3 {
             let r = setup.ee_rows_start() + 3 * k + i;
-            if matrices {
+            if write_rows {
                 let row = qp.row_segment_mut(r, 3 * k, 3 * k + 3);
                 for (c, x) in row.iter_mut().enumerate() {
                     *x = jac[(i, c)];
@@ -1153,7 +1169,7 @@ mod tests {
         let mut stages = Stages::<N>::new();
         let eval = evaluate(setup, u, &mut stages, Derivatives::Hessian);
         let mut qp = DenseQp::new(setup.variables(), setup.rows());
-        assert!(build_qp(setup, u, &stages, &mut qp, true));
+        assert!(build_qp(setup, u, &stages, &mut qp, QpParts::ALL));
         (qp, eval)
     }
 

@@ -8,7 +8,7 @@ use crate::kinematics::{LinkFrames, sphere_centre};
 use crate::qp::{QpBackend, QpReport, QpSettings, QpStatus, QpWorkspace, Softness};
 use crate::robot::NUM_JOINTS;
 
-use super::formulation::{self, Derivatives, Evaluation, QpSink, Setup, Stages, clamp};
+use super::formulation::{self, Derivatives, Evaluation, QpParts, QpSink, Setup, Stages, clamp};
 use super::{
     Clock, MpcInput, MpcProblem, MpcWorkspace, NlpValues, SolveError, SolveReport, SolveStatus,
     SolverSettings, SqpObserver,
@@ -181,23 +181,34 @@ fn build_qp<const N: usize>(
 ) -> Result<(), SolveError> {
     qp.reset(setup.variables(), setup.rows())
         .map_err(SolveError::QpSetup)?;
-    if formulation::build_qp(setup, u, stages, qp, true) {
+    if formulation::build_qp(setup, u, stages, qp, QpParts::ALL) {
         Ok(())
     } else {
         Err(SolveError::NumericalOverflow)
     }
 }
 
-/// Renews the QP's gradient, bounds and row limits at `u`, keeping its
-/// Hessian and rows (and with them the QP's factorizations).
+/// Renews the QP built at an earlier iterate of the same solve for `u`:
+/// gradient, bounds and row limits, and with `hessian` the Hessian; the row
+/// coefficients stay (they do not depend on u), and without `hessian` so do
+/// the QP's factorizations.
 fn update_qp<const N: usize>(
     setup: &Setup,
     u: &[[f64; 3]],
     stages: &Stages<N>,
     qp: &mut QpWorkspace<N>,
+    hessian: bool,
 ) -> Result<(), SolveError> {
-    qp.reset_limits();
-    if formulation::build_qp(setup, u, stages, qp, false) {
+    if hessian {
+        qp.reset_except_rows();
+    } else {
+        qp.reset_limits();
+    }
+    let parts = QpParts {
+        hessian,
+        rows: false,
+    };
+    if formulation::build_qp(setup, u, stages, qp, parts) {
         Ok(())
     } else {
         Err(SolveError::NumericalOverflow)
@@ -405,10 +416,10 @@ pub(super) fn solve<const N: usize>(
     let mut keep_hessian = false;
     let mut previous_kkt = f64::INFINITY;
     loop {
-        if keep_hessian {
-            update_qp(&setup, u, stages, qp)?;
-        } else {
+        if report.sqp_iterations == 0 {
             build_qp(&setup, u, stages, qp)?;
+        } else {
+            update_qp(&setup, u, stages, qp, !keep_hessian)?;
         }
         if have_multipliers {
             report.kkt_residual =

@@ -381,6 +381,22 @@ fn random_qp(rng: &mut rand_chacha::ChaCha8Rng, n: usize, m: usize) -> std::boxe
     use rand::Rng;
     let mut qp = std::boxed::Box::new(Small::new());
     qp.reset(n, m).unwrap();
+    random_hessian(rng, &mut qp);
+    for i in 0..m {
+        let first = rng.random_range(0..n);
+        let end = rng.random_range(first + 1..=n);
+        for x in qp.row_segment_mut(i, first, end) {
+            *x = rng.random_range(-2.0..2.0);
+        }
+    }
+    fill_limits(rng, &mut qp);
+    qp
+}
+
+/// A random positive definite H into `qp`.
+fn random_hessian(rng: &mut rand_chacha::ChaCha8Rng, qp: &mut Small) {
+    use rand::Rng;
+    let n = qp.variables();
     let b: std::vec::Vec<f64> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
     let h = qp.hessian_mut();
     for i in 0..n {
@@ -389,22 +405,18 @@ fn random_qp(rng: &mut rand_chacha::ChaCha8Rng, n: usize, m: usize) -> std::boxe
                 + if i == j { 0.1 } else { 0.0 };
         }
     }
-    for i in 0..m {
-        let first = rng.random_range(0..n);
-        let end = rng.random_range(first + 1..=n);
-        for x in qp.row_segment_mut(i, first, end) {
-            *x = rng.random_range(-2.0..2.0);
-        }
-    }
-    renew_limits(rng, &mut qp);
-    qp
 }
 
 /// New f, bounds and row limits on the same H and rows.
 fn renew_limits(rng: &mut rand_chacha::ChaCha8Rng, qp: &mut Small) {
+    qp.reset_limits();
+    fill_limits(rng, qp);
+}
+
+/// Random f, bounds and row limits.
+fn fill_limits(rng: &mut rand_chacha::ChaCha8Rng, qp: &mut Small) {
     use rand::Rng;
     let (n, m) = (qp.variables(), qp.rows());
-    qp.reset_limits();
     for f in qp.linear_mut() {
         *f = rng.random_range(-5.0..5.0);
     }
@@ -492,6 +504,36 @@ fn a_solve_on_the_same_matrices_reuses_the_factors_and_matches_a_fresh_solve() {
 }
 
 #[test]
+fn a_new_hessian_on_the_same_rows_matches_a_fresh_solve() {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+    let warm = QpSettings::default();
+    let mut compared = 0;
+    for case in 0..200 {
+        let n = 3 + case % 10;
+        let mut qp = random_qp(&mut rng, n, 4 * n);
+        qp.solve(&warm);
+        for _ in 0..3 {
+            qp.reset_except_rows();
+            assert!(!qp.reuses_factors());
+            random_hessian(&mut rng, &mut qp);
+            fill_limits(&mut rng, &mut qp);
+            let mut reference = fresh_copy(&qp);
+            let got = qp.solve(&warm);
+            let want = reference.solve(&warm);
+            assert_eq!(got.status, want.status, "case {case}");
+            if want.status == QpStatus::Optimal {
+                let scale = 1.0 + want.objective.abs();
+                assert!((got.objective - want.objective).abs() <= 1e-9 * scale);
+                assert_close(qp.solution(), reference.solution(), 1e-7);
+                compared += 1;
+            }
+        }
+    }
+    assert!(compared > 400, "only {compared} optimal solves compared");
+}
+
+#[test]
 fn changing_h_or_a_row_or_the_shape_discards_the_factors() {
     use rand::SeedableRng;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
@@ -506,6 +548,14 @@ fn changing_h_or_a_row_or_the_shape_discards_the_factors() {
     assert!(!qp.reuses_factors());
     assert_eq!(qp.solve(&warm).status, QpStatus::Optimal);
     assert!(qp.reuses_factors());
+    // A row whose nonzero range grows: the row data must be rescanned.
+    for x in qp.row_segment_mut(1, 0, 6) {
+        *x = 1.0;
+    }
+    let mut reference = fresh_copy(&qp);
+    assert_eq!(qp.solve(&warm).status, QpStatus::Optimal);
+    assert_eq!(reference.solve(&warm).status, QpStatus::Optimal);
+    assert_close(qp.solution(), reference.solution(), 1e-9);
     qp.reset(6, 12).unwrap();
     assert!(!qp.reuses_factors());
     let mut qp = random_qp(&mut rng, 6, 12);
