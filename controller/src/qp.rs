@@ -985,10 +985,8 @@ impl<const N: usize> QpWorkspace<N> {
                 0.0
             },
         };
-        if !reuse {
-            if !cholesky(solver.problem.hessian, solver.cholesky, n) {
-                return Err(QpError::NotPositiveDefinite);
-            }
+        if !reuse && !cholesky(solver.problem.hessian, solver.cholesky, n) {
+            return Err(QpError::NotPositiveDefinite);
         }
         if !self.rows_current {
             solver.prepare_rows()?;
