@@ -322,20 +322,26 @@ mod tests {
 
     #[test]
     fn cholesky_reconstructs_and_solves() {
+        // Odd and even sizes: pivots are taken in pairs, the last one alone.
+        for n in 1..=6 {
+            let h = spd(n);
+            let mut l = [f64::NAN; 36];
+            assert!(cholesky(&h, &mut l, n));
+            for i in 0..n {
+                for j in 0..n {
+                    // H = Uᵀ U with U upper triangular.
+                    let utu: f64 = (0..n).map(|t| l[t * n + i] * l[t * n + j]).sum();
+                    assert!((utu - h[i * n + j]).abs() < 1e-12, "n {n} ({i},{j})");
+                    if j < i {
+                        assert_eq!(l[i * n + j], 0.0);
+                    }
+                }
+            }
+        }
         let n = 6;
         let h = spd(n);
         let mut l = [f64::NAN; 36];
         assert!(cholesky(&h, &mut l, n));
-        for i in 0..n {
-            for j in 0..n {
-                // H = Uᵀ U with U upper triangular.
-                let utu: f64 = (0..n).map(|t| l[t * n + i] * l[t * n + j]).sum();
-                assert!((utu - h[i * n + j]).abs() < 1e-12, "({i},{j})");
-                if j < i {
-                    assert_eq!(l[i * n + j], 0.0);
-                }
-            }
-        }
         // H x = b via the two substitutions.
         let b = [1.0, -2.0, 0.5, 3.0, 0.0, -1.0];
         let mut x = b;
@@ -363,6 +369,15 @@ mod tests {
         assert!(!cholesky(&singular, &mut l, 2));
         assert!(!cholesky(&nan, &mut l, 2));
         assert!(cholesky(&[4.0, 1.0, 1.0, 3.0], &mut l, 2));
+        // Indefinite only at the third pivot, the one taken alone.
+        let third = [1.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0];
+        let mut l3 = [0.0; 9];
+        assert!(!cholesky(&third, &mut l3, 3));
+        assert!(cholesky(
+            &[2.0, 0.0, 1.0, 0.0, 2.0, 1.0, 1.0, 1.0, 2.0],
+            &mut l3,
+            3
+        ));
     }
 
     #[test]
