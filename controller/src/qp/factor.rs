@@ -23,6 +23,8 @@ const CHOLESKY_RELATIVE_PIVOT: f64 = 1e-14;
 /// `false` if a pivot is not positive (relative to its diagonal entry) or
 /// not finite.
 pub(crate) fn cholesky(h: &[f64], u: &mut [f64], n: usize) -> bool {
+    // The trailing-row loops run to the end of the slice.
+    let u = &mut u[..n * n];
     for i in 0..n {
         u[i * n..i * n + i].fill(0.0);
         for j in i..n {
