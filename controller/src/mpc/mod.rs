@@ -67,13 +67,12 @@
 //! linear in u, so the QP's rows do not change either, and the QP solver
 //! reuses its Cholesky factor and the working set's factorization
 //! ([`crate::qp::QpWorkspace::reset_limits`]); the evaluation at the new
-//! iterate skips the curvature blocks. A kept-Hessian step that the line
-//! search shortens rebuilds the Hessian without growing the damping. The
-//! gradient, the row limits and with them the KKT test are exact at every
-//! iterate, so the solution is that of a full SQP; only the model of later
-//! steps is older. On 12 closed-loop movements it cut the mean SQP
-//! iterations per solve from 4.03 to 3.94 and the solves' instructions by
-//! 7.6 % (see `KEEP_CONTRACTION` in `sqp.rs` for the policies measured).
+//! iterate skips the curvature blocks. The gradient, the row limits and
+//! with them the KKT test are exact at every iterate, so the solution is
+//! that of a full SQP; only the model of later steps is older. On the
+//! closed-loop benchmark the SQP and QP iteration counts stayed as they were
+//! (3.63 and 17.2 per solve) and the solves took 6 % fewer instructions
+//! (see `KEEP_CONTRACTION` in `sqp.rs` for the policies measured).
 //!
 //! The QP's working set is carried unshifted from one sample to the next.
 //! Shifting it by one stage with the iterate was tried and made the warm
@@ -124,7 +123,9 @@
 //! failure, when the line search cannot decrease the merit, or when the
 //! time budget would be exceeded by one more iteration of the mean length so
 //! far (measured with a caller's [`Clock`]). It always returns the best
-//! iterate found (the merit decreases monotonically) and its `u_0`.
+//! iterate found (the merit decreases monotonically, up to its rounding:
+//! the line search accepts a trial within `1e-12·|merit|` of the required
+//! decrease, since below that it would compare noise) and its `u_0`.
 //!
 //! After a step the KKT residual is first measured at the new iterate with
 //! the multipliers of the QP that led there (moved by the step length), as

@@ -32,11 +32,22 @@ const FIRST_KEPT_HESSIAN: u32 = 1;
 /// barely changes from one iterate to the next. Cold starts take many large
 /// steps in which it does change; keeping it regardless made 96 of 500
 /// random cold-started baseline instances run into the iteration cap
-/// (`tuner/tests/mpc_vs_clarabel.rs`). With 0.1, on 12 closed-loop
-/// movements (4800 solves), the mean SQP iterations went from 4.03 to 3.94
-/// and p99 from 24 to 20, with 7.6 % fewer instructions over all solves
-/// (0.3: 3.92 iterations, 4.7 %).
+/// (`tuner/tests/mpc_vs_clarabel.rs`). With 0.1 the closed-loop benchmark
+/// (16 000 solves at the baseline ξ) takes 3.63 SQP and 17.2 QP iterations
+/// per solve, against 3.62 and 17.7 with a new Hessian every step, in 6 %
+/// fewer instructions (0.03 gave the same iterations; 0.5 and 0.3 let
+/// random cold starts into the cap again).
 const KEEP_CONTRACTION: f64 = 0.1;
+
+/// Relative size of the merit's rounding error (a sum of a few hundred
+/// terms, and `ρ·violation` with ρ = 1e4 can dominate it). Near a solution
+/// the predicted decrease falls below it and the Armijo test compares
+/// rounding noise: the line search then halved the step to nothing, the
+/// damping grew on the "poor" step, and one random cold start (merit 66,
+/// KKT residual 3e-4) crept into the iteration cap instead of converging
+/// in 4 iterations. A trial whose merit is within this of the required
+/// decrease is accepted.
+const MERIT_ROUNDING: f64 = 1e-12;
 
 /// Growth and shrink factor of the damping.
 const LM_FACTOR: f64 = 3.0;
@@ -464,7 +475,6 @@ pub(super) fn solve<const N: usize>(
         }
         let predicted = predicted_decrease(qp).max(0.0);
         let previous_merit = merit;
-        let hessian_was_kept = keep_hessian;
         let previous_damping = setup.regularization;
         // A full step taken without a change of the damping may keep the
         // Hessian for the next QP (see below); when that is likely (no
@@ -493,8 +503,11 @@ pub(super) fn solve<const N: usize>(
             };
             let candidate = formulation::evaluate(&setup, trial, stages, level);
             let candidate_merit = candidate.merit(rho);
+            // Differences below the merit's rounding are no evidence
+            // either way (see MERIT_ROUNDING).
+            let allowance = MERIT_ROUNDING * merit.abs().max(1.0);
             if candidate_merit.is_finite()
-                && candidate_merit <= merit - ARMIJO_FRACTION * step * predicted
+                && candidate_merit <= merit - ARMIJO_FRACTION * step * predicted + allowance
             {
                 eval = candidate;
                 merit = candidate_merit;
@@ -522,18 +535,14 @@ pub(super) fn solve<const N: usize>(
         // a quarter of the prediction), the convex model lacks curvature
         // and the steps zig-zag; damp the next one. A well-predicted full
         // step relaxes the damping towards the configured floor.
-        let achieved = if predicted > 0.0 {
+        // A prediction within the merit's rounding says nothing about the model.
+        let achieved = if predicted > MERIT_ROUNDING * previous_merit.abs().max(1.0) {
             (previous_merit - merit) / (step * predicted)
         } else {
             1.0
         };
         let poor = step < 1.0 || achieved < LM_POOR_RATIO;
-        if poor && hessian_was_kept {
-            // The model was stale: rebuild it (below) before blaming its
-            // curvature. Growing the damping here instead left one random
-            // cold start creeping at the rounding level of a merit of 66
-            // into the iteration cap (it converges in 5 iterations now).
-        } else if poor {
+        if poor {
             // Never below the configured floor, even one above the cap.
             let floor = settings.regularization;
             setup.regularization = (setup.regularization * LM_FACTOR)
