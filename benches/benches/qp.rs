@@ -25,26 +25,6 @@ const PROBLEMS: usize = 16;
 
 type Workspace = QpWorkspace<N>;
 
-/// Copies the problem data of `source` into `target` (same dimensions keep
-/// `target`'s working set, as in the SQP).
-fn copy_problem(source: &Workspace, target: &mut Workspace) {
-    let (n, m) = (source.variables(), source.rows());
-    target.reset(n, m).expect("same capacity");
-    target.hessian_mut().copy_from_slice(source.hessian());
-    target.linear_mut().copy_from_slice(source.linear());
-    let (lb, ub) = source.bounds();
-    let (target_lb, target_ub) = target.bounds_mut();
-    target_lb.copy_from_slice(lb);
-    target_ub.copy_from_slice(ub);
-    for i in 0..m {
-        let (a, lower, upper, softness) = source.row(i);
-        target.row_mut(i).copy_from_slice(a);
-        target
-            .set_row_limits(i, lower, upper, softness)
-            .expect("valid source");
-    }
-}
-
 /// The problems of one regime: `(original, perturbed)` pairs, the
 /// perturbed one with f scaled by 1 + 1e-3 as a next SQP iterate might.
 fn problems(free: bool) -> Vec<(Box<Workspace>, Box<Workspace>)> {
@@ -59,7 +39,9 @@ fn problems(free: bool) -> Vec<(Box<Workspace>, Box<Workspace>)> {
             mpc_shaped_qp(&mut original, &mut ChaCha8Rng::seed_from_u64(seed), &shape)
                 .expect("shape fits the capacity");
             let mut perturbed = Box::new(Workspace::new());
-            copy_problem(&original, &mut perturbed);
+            perturbed
+                .copy_problem_from(&original)
+                .expect("same capacity");
             for v in perturbed.linear_mut() {
                 *v *= 1.0 + 1e-3;
             }
@@ -94,7 +76,8 @@ fn qp_solvers(c: &mut Criterion) {
             b.iter(|| {
                 flip = !flip;
                 for ((original, perturbed), qp) in set.iter().zip(scratch.iter_mut()) {
-                    copy_problem(if flip { perturbed } else { original }, qp);
+                    qp.copy_problem_from(if flip { perturbed } else { original })
+                        .expect("same capacity");
                     black_box(BuiltinQp.solve(qp, &warm));
                 }
             })
@@ -102,7 +85,7 @@ fn qp_solvers(c: &mut Criterion) {
         group.bench_function(BenchmarkId::new("copy_only", "data"), |b| {
             b.iter(|| {
                 for ((original, _), qp) in set.iter().zip(scratch.iter_mut()) {
-                    copy_problem(original, qp);
+                    qp.copy_problem_from(original).expect("same capacity");
                     black_box(qp.rows());
                 }
             })

@@ -656,6 +656,30 @@ impl<const N: usize> QpWorkspace<N> {
         (first, all.get(i * n + first..i * n + end).unwrap_or(&[]))
     }
 
+    /// Makes this workspace hold the problem `source` holds: dimensions, H,
+    /// f, bounds and every row's coefficients, limits and softness (a
+    /// reference solve of the same QP, or a copy to compare against). Like
+    /// [`reset`](Self::reset), it keeps the working set only if the
+    /// dimensions are unchanged, and starts without factors.
+    pub fn copy_problem_from(&mut self, source: &QpWorkspace<N>) -> Result<(), QpError> {
+        let (n, m) = (source.variables(), source.rows());
+        self.reset(n, m)?;
+        self.hessian_mut().copy_from_slice(source.hessian());
+        self.linear_mut().copy_from_slice(source.linear());
+        let (lb, ub) = source.bounds();
+        let (own_lb, own_ub) = self.bounds_mut();
+        own_lb.copy_from_slice(lb);
+        own_ub.copy_from_slice(ub);
+        for i in 0..m {
+            let (offset, a) = source.row_support(i);
+            self.row_segment_mut(i, offset, offset + a.len())
+                .copy_from_slice(a);
+            let (_, lower, upper, softness) = source.row(i);
+            self.set_row_limits(i, lower, upper, softness)?;
+        }
+        Ok(())
+    }
+
     /// Sets the limits and softness of row i. Either limit may be infinite
     /// (`lower = −inf` / `upper = +inf`); equal limits make an equality row.
     pub fn set_row_limits(

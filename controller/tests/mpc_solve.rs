@@ -678,21 +678,9 @@ impl SqpObserver<40> for ReuseChecker {
         }
         self.reused += 1;
         assert!(iteration >= 1, "the first QP of a solve builds its Hessian");
-        let (n, m) = (qp.variables(), qp.rows());
         let fresh = &mut self.fresh;
-        fresh.reset(n, m).unwrap();
+        fresh.copy_problem_from(qp).unwrap();
         fresh.forget_working_set();
-        fresh.hessian_mut().copy_from_slice(qp.hessian());
-        fresh.linear_mut().copy_from_slice(qp.linear());
-        let (lb, ub) = qp.bounds();
-        let (flb, fub) = fresh.bounds_mut();
-        flb.copy_from_slice(lb);
-        fub.copy_from_slice(ub);
-        for i in 0..m {
-            let (a, lower, upper, softness) = qp.row(i);
-            fresh.row_mut(i).copy_from_slice(a);
-            fresh.set_row_limits(i, lower, upper, softness).unwrap();
-        }
         let defaults = SolverSettings::default();
         let want = fresh.solve(&QpSettings {
             max_iterations: defaults.max_qp_iterations,

@@ -445,20 +445,8 @@ fn fill_limits(rng: &mut rand_chacha::ChaCha8Rng, qp: &mut Small) {
 
 /// The same problem in a fresh workspace (no factors, no working set).
 fn fresh_copy(qp: &Small) -> std::boxed::Box<Small> {
-    let (n, m) = (qp.variables(), qp.rows());
     let mut copy = std::boxed::Box::new(Small::new());
-    copy.reset(n, m).unwrap();
-    copy.hessian_mut().copy_from_slice(qp.hessian());
-    copy.linear_mut().copy_from_slice(qp.linear());
-    let (lb, ub) = qp.bounds();
-    let (clb, cub) = copy.bounds_mut();
-    clb.copy_from_slice(lb);
-    cub.copy_from_slice(ub);
-    for i in 0..m {
-        let (a, lower, upper, softness) = qp.row(i);
-        copy.row_mut(i).copy_from_slice(a);
-        copy.set_row_limits(i, lower, upper, softness).unwrap();
-    }
+    copy.copy_problem_from(qp).unwrap();
     copy
 }
 
@@ -568,4 +556,22 @@ fn changing_h_or_a_row_or_the_shape_discards_the_factors() {
     assert_eq!(qp.solve(&warm).status, QpStatus::Optimal);
     qp.forget_working_set();
     assert!(!qp.reuses_factors());
+}
+
+#[test]
+fn copy_problem_from_reproduces_every_datum() {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(14);
+    let source = random_qp(&mut rng, 7, 20);
+    let mut copy = std::boxed::Box::new(Small::new());
+    // Start from another shape, so that nothing is left over by chance.
+    copy.reset(3, 5).unwrap();
+    copy.copy_problem_from(&source).unwrap();
+    assert_eq!((copy.variables(), copy.rows()), (7, 20));
+    assert_eq!(copy.hessian(), source.hessian());
+    assert_eq!(copy.linear(), source.linear());
+    assert_eq!(copy.bounds(), source.bounds());
+    for i in 0..20 {
+        assert_eq!(copy.row(i), source.row(i), "row {i}");
+    }
 }
