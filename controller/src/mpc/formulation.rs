@@ -566,7 +566,7 @@ pub(crate) fn evaluate<const N: usize>(
                         continue;
                     }
                 }
-                let query = match (setup.layers, derivatives) {
+                let query = match (setup.layers, curvature_wanted) {
                     (Some(layers), _) => layers.planar(index, centre.x, centre.y),
                     (None, true) => {
                         let (sd, g, h) = setup.esdf.distance_hessian(&centre);

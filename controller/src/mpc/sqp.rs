@@ -476,11 +476,10 @@ pub(super) fn solve<const N: usize>(
         let predicted = predicted_decrease(qp).max(0.0);
         let previous_merit = merit;
         let previous_damping = setup.regularization;
-        // A full step taken without a change of the damping may keep the
-        // Hessian for the next QP (see below); when that is likely (no
-        // damping), the full-step trial skips the curvature blocks.
-        // The residual fell fast since the last QP: the local phase, where
-        // the model barely changes from one iterate to the next.
+        // In the local phase (the residual fell fast since the last QP), a
+        // full step that leaves the damping as it was keeps the Hessian for
+        // the next QP (see below). When that is likely (no damping), the
+        // full-step trial skips the curvature blocks.
         let contracting = report.kkt_residual <= KEEP_CONTRACTION * previous_kkt;
         previous_kkt = report.kkt_residual;
         let may_keep = previous_damping == settings.regularization
