@@ -52,7 +52,9 @@
 //! exact L1 penalty costs nothing but a box on the multipliers.
 //!
 //! Linear algebra: `H = L Lᵀ` once per solve (stored as the row-major upper
-//! factor `Lᵀ`, so all triangular loops are contiguous); each working
+//! factor `Lᵀ`, so all triangular loops are contiguous; after an optimal
+//! solve, a next one on the same H and rows keeps it and the working set's
+//! factors, see [`QpWorkspace::reset_limits`]); each working
 //! constraint keeps `v_i = L⁻¹ a_i` (computed once, when it enters), and the
 //! working-set matrix `M = V Vᵀ = A_W H⁻¹ A_Wᵀ` is kept both explicitly and
 //! as an LDLᵀ factorization updated by row appends and by deletions with a
