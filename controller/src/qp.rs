@@ -397,6 +397,11 @@ pub struct QpWorkspace<const N: usize> {
     /// computed from the current rows (by a solve that accepted them): true
     /// until a row's coefficients or the dimensions change.
     rows_current: bool,
+    /// Whether the scratch's Cholesky factor is that of the current H
+    /// because [`QpWorkspace::hessian_is_positive_definite`] just computed
+    /// it: the next solve then skips the factorization. False once H changes
+    /// or a solve has started.
+    cholesky_current: bool,
     scratch: Scratch<N>,
 }
 
@@ -442,6 +447,7 @@ impl<const N: usize> QpWorkspace<N> {
             extent_stride: 0,
             factors_current: false,
             rows_current: false,
+            cholesky_current: false,
             scratch: Scratch {
                 cholesky: [[[[Z; 3]; N]; 3]; N],
                 ldl: [[[[Z; 3]; N]; 3]; N],
@@ -499,6 +505,7 @@ impl<const N: usize> QpWorkspace<N> {
     pub fn reset_except_rows(&mut self) {
         let n = self.variables;
         self.factors_current = false;
+        self.cholesky_current = false;
         matrix_flat_mut(&mut self.hessian)[..n * n].fill(0.0);
         self.reset_limits();
     }
@@ -596,6 +603,7 @@ impl<const N: usize> QpWorkspace<N> {
     pub fn hessian_mut(&mut self) -> &mut [f64] {
         let n = self.variables;
         self.factors_current = false;
+        self.cholesky_current = false;
         &mut matrix_flat_mut(&mut self.hessian)[..n * n]
     }
 
@@ -832,15 +840,19 @@ impl<const N: usize> QpWorkspace<N> {
     }
 
     /// Whether H passes the solver's Cholesky test (symmetric part positive
-    /// definite with a pivot margin). Uses the solver's scratch memory.
+    /// definite with a pivot margin). Uses the solver's scratch memory; if
+    /// it passes, the next solve uses the factor it computed instead of
+    /// factorizing H again (so a caller that must know before solving, such
+    /// as an SQP choosing its Hessian model, pays for one factorization).
     pub fn hessian_is_positive_definite(&mut self) -> bool {
         let n = self.variables;
         self.factors_current = false;
-        cholesky(
+        self.cholesky_current = cholesky(
             &matrix_flat(&self.hessian)[..n * n],
             &mut matrix_flat_mut(&mut self.scratch.cholesky)[..n * n],
             n,
-        )
+        );
+        self.cholesky_current
     }
 
     /// Solves the QP with the built-in dual active-set method.
@@ -956,7 +968,9 @@ impl<const N: usize> QpWorkspace<N> {
     fn run(&mut self, settings: &QpSettings) -> Result<QpReport, QpError> {
         let (n, m) = (self.variables, self.rows);
         let reuse = self.factors_current;
+        let factored = reuse || self.cholesky_current;
         self.factors_current = false;
+        self.cholesky_current = false;
         let problem = Problem {
             n,
             m,
@@ -1011,7 +1025,7 @@ impl<const N: usize> QpWorkspace<N> {
                 0.0
             },
         };
-        if !reuse && !cholesky(solver.problem.hessian, solver.cholesky, n) {
+        if !factored && !cholesky(solver.problem.hessian, solver.cholesky, n) {
             return Err(QpError::NotPositiveDefinite);
         }
         if !self.rows_current {

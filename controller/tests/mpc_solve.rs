@@ -24,11 +24,21 @@ fn joint_velocity(q: [f64; 3], v: [f64; 3]) -> [f64; 3] {
     (jac.try_inverse().unwrap() * Vector3::from(v)).into()
 }
 
+/// The formulation tracks exactly where nothing else binds. How closely a
+/// solve shows it depends on where its KKT test stops it: the velocity
+/// error is about the residual over the tracking curvature (`2·αQ·|J_e|²`,
+/// order 1), so with the default tolerance 1e-5 it is within 1e-5 (one of
+/// these instances stops after one Newton step at 1.7e-6), and a solve
+/// asked for 1e-7 shows it within 1e-6.
 #[test]
 fn tracks_the_reference_exactly_far_from_obstacles() {
     let robot = robot();
     let table = room_table();
     let mut ws = workspace();
+    let tight = SolverSettings {
+        tolerance: 1e-7,
+        ..SolverSettings::default()
+    };
     for params in [MpcParams::baseline(), MpcParams::paper_tuned()] {
         let problem = problem(&robot, &table, params);
         for (q, reference) in [
@@ -52,15 +62,17 @@ fn tracks_the_reference_exactly_far_from_obstacles() {
                 previous_command: steady,
                 command_before_previous: steady,
             };
-            ws.forget_warm_start();
-            let (u, report) =
-                solve(&problem, &input, &SolverSettings::default(), &mut *ws).unwrap();
-            assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
-            let v = ee_pose_jacobian(&robot, &q).1 * Vector3::from(u);
-            assert!(
-                (v - Vector3::from(reference)).amax() < 1e-6,
-                "q {q:?}: {v} vs {reference:?}"
-            );
+            for (settings, within) in [(SolverSettings::default(), 1e-5), (tight, 1e-6)] {
+                ws.forget_warm_start();
+                let (u, report) = solve(&problem, &input, &settings, &mut *ws).unwrap();
+                assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
+                let v = ee_pose_jacobian(&robot, &q).1 * Vector3::from(u);
+                assert!(
+                    (v - Vector3::from(reference)).amax() < within,
+                    "q {q:?}, tolerance {}: {v} vs {reference:?} ({report:?})",
+                    settings.tolerance
+                );
+            }
         }
     }
 }

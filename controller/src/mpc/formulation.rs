@@ -51,6 +51,9 @@ pub(crate) struct Setup<'a> {
     pub soft_penalty: f64,
     /// Levenberg-Marquardt term added to the Hessian diagonal.
     pub regularization: f64,
+    /// Whether the QP's Hessian includes the tracking residual's curvature
+    /// ([`SolverSettings::exact_tracking_hessian`](super::SolverSettings)).
+    pub exact_tracking: bool,
     pub velocity_max: Vector3<f64>,
     /// a_max·Ts: the largest velocity change per step.
     pub acceleration_step: Vector3<f64>,
@@ -95,6 +98,7 @@ impl<'a> Setup<'a> {
             before_previous: in_box(before_previous),
             soft_penalty,
             regularization,
+            exact_tracking: true,
             velocity_max,
             acceleration_step: Vector3::from(limits.acceleration_max) * ts,
             jerk_step: Vector3::from(limits.jerk_max) * (ts * ts),
@@ -446,6 +450,36 @@ pub(crate) fn ee_jacobian_rate(
     )
 }
 
+/// The tracking residual's second-order terms at one stage, for the exact
+/// Hessian of `‖J_e(q)·v − ẋ_d‖²_W` (the Gauss-Newton model keeps only
+/// `2·[∂(J_e v)/∂q, J_e]ᵀ·W·[…]`). With `w = 2·W·(J_e·v − ẋ_d)`, returns
+/// `Σ_i w_i·∂²(J_e v)_i/∂q²` (3×3, symmetric) and `Σ_i w_i·∂J_e,i·/∂q`
+/// (rows: the q derivative, columns: the component of v).
+///
+/// Continuing [`ee_jacobian_rate`]: its columns for q2 and q3 are `−a·v2 −
+/// b·v3` and `−b·(v2 + v3)`, and differentiating them again with
+/// `∂a/∂q2 = perp(a)`, `∂a/∂q3 = ∂b/∂q2 = ∂b/∂q3 = perp(b)` gives the
+/// second derivatives; the rail translates everything (no q1 terms) and the
+/// θ row is constant, so only the planar part of `w` enters.
+pub(crate) fn tracking_second_order(
+    robot: &RobotModel,
+    frames: &LinkFrames,
+    v: &Vector3<f64>,
+    w: &Vector3<f64>,
+) -> (Matrix3<f64>, Matrix3<f64>) {
+    let p = frames.point(2, robot.c_arm_reach, 0.0);
+    let a = p - frames.origins[1];
+    let b = p - frames.origins[2];
+    let w = w.xy();
+    let (wa, wb) = (w.dot(&a), w.dot(&b));
+    let (w_perp_a, w_perp_b) = (w.dot(&perp(a)), w.dot(&perp(b)));
+    let q2q2 = -(w_perp_a * v.y + w_perp_b * v.z);
+    let q2q3 = -w_perp_b * (v.y + v.z);
+    let curvature = Matrix3::new(0.0, 0.0, 0.0, 0.0, q2q2, q2q3, 0.0, q2q3, q2q3);
+    let coupling = Matrix3::new(0.0, 0.0, 0.0, 0.0, -wa, -wb, 0.0, -wb, -wb);
+    (curvature, coupling)
+}
+
 /// Per-stage data of one evaluation, sized by the capacity `N`.
 pub(crate) struct Stages<const N: usize> {
     /// `J_e(q_k)` for `k < N_c`.
@@ -455,6 +489,13 @@ pub(crate) struct Stages<const N: usize> {
     ee_jacobian_rate: [Matrix3<f64>; N],
     /// `J_e(q_k)·u_k` for `k < N_c`.
     ee_velocity: [Vector3<f64>; N],
+    /// `Ts²·Σ_i w_i·∂²(J_e u_k)_i/∂q²` at `q_k`, for `k < N_c` (see
+    /// [`tracking_second_order`]): the residual's curvature between any two
+    /// earlier inputs.
+    tracking_curvature: [Matrix3<f64>; N],
+    /// `Ts·Σ_i w_i·∂J_e,i·/∂q` at `q_k`, for `k < N_c`: the residual's
+    /// curvature between an earlier input (rows) and `u_k` (columns).
+    tracking_coupling: [Matrix3<f64>; N],
     /// `Σ_m B'_m·∇_q sd_m` at `q_k`, index `k − 1` for `k = 1..N_p`.
     barrier_gradient: [Vector3<f64>; N],
     /// The positive semidefinite part of the exact Hessian of `Σ_m B_m` in
@@ -472,6 +513,8 @@ impl<const N: usize> Stages<N> {
             ee_jacobian: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
             ee_jacobian_rate: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
             ee_velocity: [Vector3::new(0.0, 0.0, 0.0); N],
+            tracking_curvature: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
+            tracking_coupling: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
             barrier_gradient: [Vector3::new(0.0, 0.0, 0.0); N],
             barrier_curvature: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
             distance_cache: [[[0.0, 0.0, 0.0, f64::NEG_INFINITY]; MAX_SPHERES]; N],
@@ -650,6 +693,12 @@ pub(crate) fn evaluate<const N: usize>(
                 stages.ee_velocity[k] = velocity;
                 stages.ee_jacobian_rate[k] = ee_jacobian_rate(robot, &frames, &held) * setup.ts;
             }
+            if curvature_wanted {
+                let w = error.component_mul(&Vector3::from(setup.tracking_weights)) * 2.0;
+                let (curvature, coupling) = tracking_second_order(robot, &frames, &held, &w);
+                stages.tracking_curvature[k] = curvature * (setup.ts * setup.ts);
+                stages.tracking_coupling[k] = coupling * setup.ts;
+            }
             before_that = before;
             before = held;
         }
@@ -732,15 +781,24 @@ pub(crate) fn gradient<const N: usize>(setup: &Setup, stages: &Stages<N>, g: &mu
     }
 }
 
-/// Writes the convexified Gauss-Newton Hessian (plus the Levenberg-Marquardt
-/// term) into `h`, `n × n` row-major, `n = 3·N_c`.
+/// Writes the model Hessian (plus the Levenberg-Marquardt term) into `h`,
+/// `n × n` row-major, `n = 3·N_c`: the tracking term's Gauss-Newton part,
+/// with `exact_tracking` also its residual part (then the tracking term's
+/// Hessian is exact), and the barrier's convexified curvature.
 ///
 /// Every block `(j, l)` with `j < l` is the same matrix `X_l`, so the fill is
 /// `O(N_c²)` block copies after `O(N_p)` suffix sums:
 /// `X_l = 2·A_lᵀ·αQ·J_l + Σ_{k>l} 2·A_kᵀ·αQ·A_k + γ·Σ_k c(k, j)·c(k, l)·M_k`,
 /// and the diagonal block has `2·J_lᵀ·αQ·J_l` in place of the first term,
-/// with `γ = (1 − α)·Ts²`.
-pub(crate) fn hessian<const N: usize>(setup: &Setup, stages: &Stages<N>, h: &mut [f64]) {
+/// with `γ = (1 − α)·Ts²`. The residual part adds `C_l + Σ_{k>l} R_k` to
+/// `X_l` and `Σ_{k>l} R_k` to the diagonal block (`R`, `C`: the stages'
+/// `tracking_curvature` and `tracking_coupling`), so it keeps the pattern.
+pub(crate) fn hessian<const N: usize>(
+    setup: &Setup,
+    stages: &Stages<N>,
+    h: &mut [f64],
+    exact_tracking: bool,
+) {
     let nc = setup.nc;
     let np = setup.np;
     let n = 3 * nc;
@@ -757,6 +815,8 @@ pub(crate) fn hessian<const N: usize>(setup: &Setup, stages: &Stages<N>, h: &mut
         suffix += m;
     }
     let mut tracking_suffix = Matrix3::zeros();
+    let mut residual_suffix = Matrix3::zeros();
+    let residual = if exact_tracking { 1.0 } else { 0.0 };
     let lm = Matrix3::identity() * setup.regularization;
     for l in (0..nc).rev() {
         let (barrier_off, barrier_diag) = if l + 1 == nc {
@@ -768,10 +828,15 @@ pub(crate) fn hessian<const N: usize>(setup: &Setup, stages: &Stages<N>, h: &mut
         let jac = &stages.ee_jacobian[l];
         let rate = &stages.ee_jacobian_rate[l];
         let qj = q * jac;
-        let diag = jac.transpose() * qj + tracking_suffix + barrier_diag * gamma + lm;
+        let diag =
+            jac.transpose() * qj + tracking_suffix + residual_suffix + barrier_diag * gamma + lm;
         // Symmetric in exact arithmetic; make it so in floating point too.
         let diag = (diag + diag.transpose()) * 0.5;
-        let off = rate.transpose() * qj + tracking_suffix + barrier_off * gamma;
+        let off = rate.transpose() * qj
+            + tracking_suffix
+            + residual_suffix
+            + stages.tracking_coupling[l] * residual
+            + barrier_off * gamma;
         add_block(h, n, l, l, &diag);
         let off_t = off.transpose();
         for j in 0..l {
@@ -779,6 +844,7 @@ pub(crate) fn hessian<const N: usize>(setup: &Setup, stages: &Stages<N>, h: &mut
             add_block(h, n, l, j, &off_t);
         }
         tracking_suffix += rate.transpose() * q * rate;
+        residual_suffix += stages.tracking_curvature[l] * residual;
     }
 }
 
@@ -814,7 +880,7 @@ pub(crate) fn build_qp<const N: usize>(
     let nc = setup.nc;
     let write_rows = parts.rows;
     if parts.hessian {
-        hessian(setup, stages, qp.hessian_mut());
+        hessian(setup, stages, qp.hessian_mut(), setup.exact_tracking);
     }
     gradient(setup, stages, qp.linear_mut());
     {
@@ -1273,17 +1339,26 @@ mod tests {
         true
     }
 
+    /// Both models are symmetric; Gauss-Newton's is positive definite
+    /// everywhere (the exact one only where the residual is small).
     #[test]
-    fn hessian_is_symmetric_positive_definite() {
+    fn hessian_is_symmetric_and_gauss_newton_positive_definite() {
         with_setup(|setup| {
-            let (qp, _) = linearized(setup, &inputs());
+            let mut stages = Stages::<N>::new();
+            evaluate(setup, &inputs(), &mut stages, Derivatives::Hessian);
             let n = setup.variables();
-            for i in 0..n {
-                for j in 0..n {
-                    assert_eq!(qp.h[i * n + j], qp.h[j * n + i]);
+            for exact in [false, true] {
+                let mut h = vec![0.0; n * n];
+                hessian(setup, &stages, &mut h, exact);
+                for i in 0..n {
+                    for j in 0..n {
+                        assert_eq!(h[i * n + j], h[j * n + i]);
+                    }
+                }
+                if !exact {
+                    assert!(is_spd(&h, n));
                 }
             }
-            assert!(is_spd(&qp.h, n));
         });
     }
 
@@ -1297,9 +1372,9 @@ mod tests {
             evaluate(setup, &u, &mut stages, Derivatives::Hessian);
             let n = setup.variables();
             let mut fast = vec![0.0; n * n];
-            hessian(setup, &stages, &mut fast);
+            hessian(setup, &stages, &mut fast, true);
             let mut dense = vec![0.0; n * n];
-            let mut add_outer = |row: &[f64], w: f64| {
+            let add_outer = |dense: &mut [f64], row: &[f64], w: f64| {
                 for a in 0..n {
                     for b in 0..n {
                         dense[a * n + b] += w * row[a] * row[b];
@@ -1318,7 +1393,19 @@ mod tests {
                             };
                         }
                     }
-                    add_outer(&g, 2.0 * setup.tracking_weights[i]);
+                    add_outer(&mut dense, &g, 2.0 * setup.tracking_weights[i]);
+                }
+                // The residual part: R_k between inputs before k, C_k
+                // between an input before k and u_k.
+                for a in 0..3 * k {
+                    for b in 0..3 * k {
+                        dense[a * n + b] += stages.tracking_curvature[k][(a % 3, b % 3)];
+                    }
+                    for c in 0..3 {
+                        let coupling = stages.tracking_coupling[k][(a % 3, c)];
+                        dense[a * n + 3 * k + c] += coupling;
+                        dense[(3 * k + c) * n + a] += coupling;
+                    }
                 }
             }
             for k in 1..=setup.np {
@@ -1397,6 +1484,64 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// Far from any residual-free plan (the reference is not the velocity of
+    /// these inputs), the Gauss-Newton model misses the residual's curvature
+    /// and the exact model matches second differences of the cost.
+    #[test]
+    fn exact_tracking_hessian_matches_differences_at_a_large_residual() {
+        let robot = robot();
+        let bytes = table();
+        let esdf = EsdfView::from_bytes(&bytes).unwrap();
+        let mut params = params();
+        params.barrier_steepness = 50.0; // the wall is ≥ 1 m away: B ≈ 1e-20
+        let history = [0.05, 0.1, -0.05];
+        let setup = Setup::new(
+            &robot,
+            &esdf,
+            None,
+            &params,
+            [1.0, 0.4, -0.8],
+            [0.2, -0.3, 0.4],
+            history,
+            history,
+            1e4,
+            0.0,
+        );
+        let u: Vec<[f64; 3]> = (0..setup.nc)
+            .map(|k| {
+                let k = k as f64;
+                [0.05 + 0.01 * k, 0.1 - 0.02 * k, -0.05 + 0.03 * k]
+            })
+            .collect();
+        let mut stages = Stages::<N>::new();
+        evaluate(&setup, &u, &mut stages, Derivatives::Hessian);
+        let n = setup.variables();
+        let step = 1e-4;
+        let worst_error = |exact: bool| {
+            let mut h = vec![0.0; n * n];
+            hessian(&setup, &stages, &mut h, exact);
+            let mut worst = 0.0f64;
+            for a in 0..n {
+                for b in 0..n {
+                    let pp = cost(&setup, &perturbed(&perturbed(&u, a, step), b, step));
+                    let pm = cost(&setup, &perturbed(&perturbed(&u, a, step), b, -step));
+                    let mp = cost(&setup, &perturbed(&perturbed(&u, a, -step), b, step));
+                    let mm = cost(&setup, &perturbed(&perturbed(&u, a, -step), b, -step));
+                    let fd = (pp - pm - mp + mm) / (4.0 * step * step);
+                    worst = worst.max((h[a * n + b] - fd).abs());
+                }
+            }
+            worst
+        };
+        let exact = worst_error(true);
+        let gauss_newton = worst_error(false);
+        assert!(exact < 1e-5, "exact model off by {exact}");
+        assert!(
+            gauss_newton > 1e-3,
+            "Gauss-Newton off by only {gauss_newton}"
+        );
     }
 
     /// Each row's coefficients are the derivative of its constraint function

@@ -14,11 +14,23 @@
 //! The dynamics are linear, so the states can be eliminated exactly
 //! ("condensing"): `q_k` is an affine function of `u` and the QP has only
 //! 3·N_c variables. All nonlinearity sits in the cost (through `J_e(q_k)` and
-//! the barrier); every constraint is linear in u. That makes a
-//! Gauss-Newton SQP on a small dense QP the natural method:
+//! the barrier); every constraint is linear in u. That makes an SQP on a
+//! small dense QP the natural method:
 //! - tracking is a least-squares term, so the Gauss-Newton Hessian `2·GᵀQG`
 //!   (including the dependence of `J_e` on earlier inputs through `q_k`) is
-//!   PSD and exact at zero residual; the gradient is exact;
+//!   PSD and exact at zero residual; the gradient is exact. The residual is
+//!   not small wherever the limits keep the robot from following the user,
+//!   and near the C-arm's singularity (the arm across the rail, where rail
+//!   and arm move the end effector alike) Gauss-Newton is nearly flat along
+//!   the self-motion: the SQP crept along it for 20-30 iterations, which was
+//!   the whole tail of the closed-loop benchmark. So the QP gets the exact
+//!   tracking Hessian, with the residual's curvature (`Σ_i w_i·∇²(J_e u_k)_i`,
+//!   closed form, same block pattern), wherever the whole Hessian is then
+//!   positive definite, and Gauss-Newton elsewhere (about one QP in nine;
+//!   the test is the QP's own Cholesky factorization, which it then
+//!   reuses). At the baseline ξ's closed loop: 3.02 instead of 3.64 SQP
+//!   iterations per solve, p99 14 instead of 20, and 10 % fewer
+//!   instructions ([`SolverSettings::exact_tracking_hessian`] turns it off);
 //! - the barrier's curvature is exact and then convexified per stage: the
 //!   Hessian of `Σ_m B(sd_m(q_k))` in `q_k` (sigmoid curvature, the ESDF
 //!   spline's Hessian and the kinematic chain's second derivatives), with
@@ -40,8 +52,8 @@
 //! merit `cost + ρ·Σ soft violations`. The first iterate is the previous
 //! solution shifted by one step (or the previous command held).
 //!
-//! The Gauss-Newton model neglects the tracking residual's curvature and
-//! the barrier's concave parts. Where they matter (the user pushes into an
+//! The convex model still neglects the barrier's concave parts, and the
+//! tracking residual's curvature wherever the exact Hessian is indefinite. Where they matter (the user pushes into an
 //! obstacle, or two ways around it compete) the plain SQP zig-zags: the
 //! step `u_0` flipped sign from one iteration to the next, the KKT residual
 //! stalled near 1e-5 and solves ran into the 30-iteration cap. The damping
@@ -137,7 +149,8 @@
 //! the heap with [`MpcWorkspace::init_in_place`], or in a static). Nearly
 //! all of it is the [`QpWorkspace<N>`] with its dense `3N × 3N` matrices and
 //! `12N × 3N` rows (about 1.1 MB for `N = 40`, see [`crate::qp`]); for
-//! `N = 40` its own storage takes 39688 bytes on top (stage Jacobians,
+//! `N = 40` its own storage takes 45448 bytes on top (stage Jacobians and
+//! tracking curvature blocks,
 //! barrier curvature blocks, cached sphere distances, iterates, multipliers
 //! and the warm start), checked with
 //! `size_of` by the test `workspace_size_is_documented`. Size it with the
@@ -213,6 +226,11 @@ pub struct SolverSettings {
     pub max_line_search_steps: u32,
     /// Start from the shifted previous solution and the QP's last working set.
     pub warm_start: bool,
+    /// Give the QP the exact Hessian of the tracking term (with the
+    /// residual's curvature) wherever the whole Hessian is then positive
+    /// definite, and the Gauss-Newton model elsewhere; `false` for
+    /// Gauss-Newton always (see the module documentation).
+    pub exact_tracking_hessian: bool,
 }
 
 impl Default for SolverSettings {
@@ -220,7 +238,8 @@ impl Default for SolverSettings {
     /// active constraint per iteration, and up to 3·N_c may be active), QP tolerance 1e-10, KKT
     /// tolerance 1e-5, no time budget, ρ = 1e4, regularization 1e-8 (small
     /// against the Hessian's scale ~Q·|J_e|², so it slows convergence
-    /// negligibly), 30 line-search halvings, warm start on.
+    /// negligibly), 30 line-search halvings, warm start on, the exact
+    /// tracking Hessian where it is positive definite.
     fn default() -> Self {
         SolverSettings {
             max_sqp_iterations: 30,
@@ -232,6 +251,7 @@ impl Default for SolverSettings {
             regularization: 1e-8,
             max_line_search_steps: 30,
             warm_start: true,
+            exact_tracking_hessian: true,
         }
     }
 }

@@ -132,7 +132,7 @@ pub(super) fn setup<'a>(
     input: &MpcInput,
     settings: &SolverSettings,
 ) -> Setup<'a> {
-    Setup::new(
+    let mut setup = Setup::new(
         problem.robot,
         &problem.esdf,
         problem.layers.as_ref(),
@@ -143,7 +143,9 @@ pub(super) fn setup<'a>(
         input.command_before_previous,
         settings.soft_penalty,
         settings.regularization,
-    )
+    );
+    setup.exact_tracking = settings.exact_tracking_hessian;
+    setup
 }
 
 /// Evaluates the NLP at `u` and, with `qp`, builds the QP there.
@@ -192,10 +194,31 @@ fn build_qp<const N: usize>(
 ) -> Result<(), SolveError> {
     qp.reset(setup.variables(), setup.rows())
         .map_err(SolveError::QpSetup)?;
-    if formulation::build_qp(setup, u, stages, qp, QpParts::ALL) {
-        Ok(())
-    } else {
-        Err(SolveError::NumericalOverflow)
+    if !formulation::build_qp(setup, u, stages, qp, QpParts::ALL) {
+        return Err(SolveError::NumericalOverflow);
+    }
+    settle_hessian_model(setup, stages, qp);
+    Ok(())
+}
+
+/// Falls back to the Gauss-Newton model where the exact tracking Hessian
+/// the QP was just given is not positive definite: the QP must be convex.
+/// The test is the built-in solver's Cholesky factorization, which its
+/// next solve then reuses, so the exact model costs no second one.
+///
+/// Why exact: near the C-arm's singularity (the arm across the rail) the
+/// Gauss-Newton model is nearly flat along the self-motion, and the SQP
+/// crept along it for 20-30 iterations, the whole tail of the closed-loop
+/// benchmark. With the residual's curvature the baseline ξ's closed loop
+/// took 3.02 instead of 3.64 SQP iterations per solve (p99 14 instead of
+/// 20) although about one Hessian in nine falls back (`benches/README.md`).
+fn settle_hessian_model<const N: usize>(
+    setup: &Setup,
+    stages: &Stages<N>,
+    qp: &mut QpWorkspace<N>,
+) {
+    if setup.exact_tracking && !qp.hessian_is_positive_definite() {
+        formulation::hessian(setup, stages, qp.hessian_mut(), false);
     }
 }
 
@@ -219,11 +242,13 @@ fn update_qp<const N: usize>(
         hessian,
         rows: false,
     };
-    if formulation::build_qp(setup, u, stages, qp, parts) {
-        Ok(())
-    } else {
-        Err(SolveError::NumericalOverflow)
+    if !formulation::build_qp(setup, u, stages, qp, parts) {
+        return Err(SolveError::NumericalOverflow);
     }
+    if hessian {
+        settle_hessian_model(setup, stages, qp);
+    }
+    Ok(())
 }
 
 /// `(lower, upper)` of row `i` at `d = 0`, and its L1 weight if soft.

@@ -521,6 +521,44 @@ fn a_new_hessian_on_the_same_rows_matches_a_fresh_solve() {
     assert!(compared > 400, "only {compared} optimal solves compared");
 }
 
+/// The factor `hessian_is_positive_definite` computes is the next solve's,
+/// unless H changes in between.
+#[test]
+fn the_positive_definite_test_hands_its_factor_to_the_next_solve_only() {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+    let warm = QpSettings::default();
+    let mut compared = 0;
+    for case in 0..200 {
+        let n = 3 + case % 10;
+        let mut qp = random_qp(&mut rng, n, 4 * n);
+        qp.solve(&warm);
+        let change_after_test = case % 2 == 1;
+        qp.reset_except_rows();
+        random_hessian(&mut rng, &mut qp);
+        fill_limits(&mut rng, &mut qp);
+        assert!(qp.hessian_is_positive_definite(), "case {case}");
+        if change_after_test {
+            // A different H after the test: its factor must not be used.
+            random_hessian(&mut rng, &mut qp);
+        }
+        let mut reference = fresh_copy(&qp);
+        let got = qp.solve(&warm);
+        let want = reference.solve(&warm);
+        assert_eq!(got.status, want.status, "case {case}");
+        if want.status == QpStatus::Optimal {
+            let scale = 1.0 + want.objective.abs();
+            assert!(
+                (got.objective - want.objective).abs() <= 1e-9 * scale,
+                "case {case}"
+            );
+            assert_close(qp.solution(), reference.solution(), 1e-7);
+            compared += 1;
+        }
+    }
+    assert!(compared > 150, "only {compared} optimal solves compared");
+}
+
 #[test]
 fn changing_h_or_a_row_or_the_shape_discards_the_factors() {
     use rand::SeedableRng;
