@@ -25,7 +25,9 @@
 //! the defaults; `WORST_CASE_ONLY=baseline` (or `tuned`) runs one ξ;
 //! `WORST_CASE_TIME_BUDGET_US=150` gives every solve that time budget
 //! (`SolverSettings::time_budget_ns`, one pass, no clarabel);
-//! `WORST_CASE_PARAMS=Np,Nc,Qx,Qy,Qθ,c1,c2` adds a third ξ.
+//! `WORST_CASE_PARAMS=Np,Nc,Qx,Qy,Qθ,c1,c2` adds a third ξ;
+//! `WORST_CASE_GAUSS_NEWTON=1` solves with the Gauss-Newton tracking
+//! Hessian only (`SolverSettings::exact_tracking_hessian` off).
 //! `WORST_CASE_PROFILE=typical` (or `tail`) replays that class
 //! of instances through `profiled_solve` after the measurement, for
 //! `valgrind --tool=callgrind --toggle-collect='*profiled_solve*'`.
@@ -181,7 +183,11 @@ fn main() {
     let stride = env_usize("WORST_CASE_CLARABEL_STRIDE", 20);
     let mut passes = env_usize("WORST_CASE_PASSES", 3).max(1);
     let mut stride = stride;
-    let mut settings = SolverSettings::default();
+    let mut settings = SolverSettings {
+        // The model before the exact tracking Hessian, for comparisons.
+        exact_tracking_hessian: std::env::var_os("WORST_CASE_GAUSS_NEWTON").is_none(),
+        ..SolverSettings::default()
+    };
     if let Some(budget_us) = std::env::var("WORST_CASE_TIME_BUDGET_US")
         .ok()
         .and_then(|v| v.parse::<u64>().ok())

@@ -776,3 +776,66 @@ fn kept_hessian_closed_loop() {
         checker.solved
     );
 }
+
+/// The damping of each solve's first QP.
+#[derive(Default)]
+struct FirstDamping(Vec<f64>);
+
+impl SqpObserver<40> for FirstDamping {
+    fn line_search_done(
+        &mut self,
+        iteration: u32,
+        _kkt_residual: f64,
+        _step: Option<f64>,
+        _merit: f64,
+        damping: f64,
+    ) {
+        if iteration == 0 {
+            self.0.push(damping);
+        }
+    }
+}
+
+#[test]
+fn a_warm_started_solve_starts_from_the_last_damping_and_a_fresh_one_from_the_floor() {
+    let robot = robot();
+    let table = room_table();
+    let settings = SolverSettings::default();
+    let problem = problem(&robot, &table, MpcParams::baseline());
+    let mut ws = workspace();
+    // Near the singularity (the arm across the rail), with a reference the
+    // limits keep the robot from following: the model is nearly flat along
+    // the self-motion and the solves need damping.
+    let run = |ws: &mut MpcWorkspace<40>, steps: usize| {
+        let mut observer = FirstDamping::default();
+        let mut input = at_rest([3.0, -1.5, 0.3], [-0.05, -0.19, 0.24]);
+        for _ in 0..steps {
+            let (u, _) = solve_with(
+                &problem,
+                &input,
+                &settings,
+                ws,
+                &mut BuiltinQp,
+                &mut NoClock,
+                &mut observer,
+            )
+            .unwrap();
+            input.command_before_previous = input.previous_command;
+            input.previous_command = u;
+            for i in 0..3 {
+                input.q[i] += robot.sample_time * u[i];
+            }
+        }
+        observer.0
+    };
+    let first = run(&mut ws, 200);
+    let carried = first
+        .iter()
+        .filter(|&&d| d > settings.regularization)
+        .count();
+    assert!(carried > 0, "no solve started damped: {first:?}");
+    assert_eq!(first[0], settings.regularization);
+    ws.forget_warm_start();
+    let again = run(&mut ws, 1);
+    assert_eq!(again[0], settings.regularization);
+}

@@ -61,7 +61,9 @@
 //! line search had to shorten, or one that achieved less than a quarter of
 //! the predicted merit decrease, it grows threefold (from at least 0.1, at
 //! most 1e3); after a full step achieving more than three quarters it
-//! shrinks threefold, down to [`SolverSettings::regularization`]. H stays
+//! shrinks threefold, down to [`SolverSettings::regularization`]. A
+//! warm-started solve starts from the damping the last one ended with
+//! (consecutive samples pose nearly the same problem). H stays
 //! SPD and the convergence test uses the exact gradient, so the solution is
 //! unchanged; only the path is. (Factor 3 rather than the first version's
 //! 10: with 10 the damping of some cold starts oscillated between two
@@ -149,7 +151,7 @@
 //! the heap with [`MpcWorkspace::init_in_place`], or in a static). Nearly
 //! all of it is the [`QpWorkspace<N>`] with its dense `3N × 3N` matrices and
 //! `12N × 3N` rows (about 1.1 MB for `N = 40`, see [`crate::qp`]); for
-//! `N = 40` its own storage takes 45448 bytes on top (stage Jacobians and
+//! `N = 40` its own storage takes 45456 bytes on top (stage Jacobians and
 //! tracking curvature blocks,
 //! barrier curvature blocks, cached sphere distances, iterates, multipliers
 //! and the warm start), checked with
@@ -473,6 +475,9 @@ pub struct MpcWorkspace<const N: usize> {
     warm: [[f64; 3]; N],
     /// `N_c` of the stored warm start, 0 for none.
     warm_len: usize,
+    /// The Levenberg-Marquardt damping the last solve ended with, where the
+    /// next warm-started solve starts.
+    warm_damping: f64,
     scratch: [[f64; 3]; N],
     saved_row_multipliers: [[f64; ROWS_PER_STAGE]; N],
     saved_bound_multipliers: [[f64; 3]; N],
@@ -495,6 +500,7 @@ impl<const N: usize> MpcWorkspace<N> {
             trial: [[0.0; 3]; N],
             warm: [[0.0; 3]; N],
             warm_len: 0,
+            warm_damping: 0.0,
             scratch: [[0.0; 3]; N],
             saved_row_multipliers: [[0.0; ROWS_PER_STAGE]; N],
             saved_bound_multipliers: [[0.0; 3]; N],

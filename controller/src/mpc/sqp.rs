@@ -386,6 +386,7 @@ pub(super) fn solve<const N: usize>(
         trial,
         warm,
         warm_len,
+        warm_damping,
         scratch,
         saved_row_multipliers,
         saved_bound_multipliers,
@@ -409,6 +410,14 @@ pub(super) fn solve<const N: usize>(
         for k in 0..nc {
             u[k] = warm[(k + 1).min(nc - 1)];
         }
+        // The damping carries over with the plan: consecutive samples pose
+        // nearly the same problem, and where the last one needed damping
+        // (near the singularity, the model flat along the self-motion) an
+        // undamped first step ran to the velocity box and back, three QPs of
+        // about 50 iterations each. Carried, the closed loop at the baseline
+        // ξ took 2.66 instead of 3.02 SQP iterations per solve (p99 12
+        // instead of 14); carrying a third or a tenth of it gave 2.73 and 2.87.
+        setup.regularization = warm_damping.max(settings.regularization);
     } else {
         u.fill(setup.previous_in_box.into());
     }
@@ -598,6 +607,7 @@ pub(super) fn solve<const N: usize>(
     report.max_constraint_violation = eval.max_violation;
     let (command, clamped) = clamp_to_box(&u[0], &setup.velocity_max);
     report.command_clamped = clamped;
+    *warm_damping = setup.regularization;
     if u.iter().flatten().all(|x| x.is_finite()) {
         warm.copy_from_slice(u);
         *warm_len = nc;
