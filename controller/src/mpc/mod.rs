@@ -224,7 +224,8 @@ pub struct SolverSettings {
     /// Levenberg-Marquardt term added to the Hessian diagonal: the floor
     /// of the adaptive damping (see the module documentation).
     pub regularization: f64,
-    /// Halvings of the step the line search tries before giving up.
+    /// Trials of the line search before it gives up: the full step, then
+    /// steps each a tenth to a half of the last (interpolated).
     pub max_line_search_steps: u32,
     /// Start from the shifted previous solution and the QP's last working set.
     pub warm_start: bool,
@@ -240,7 +241,7 @@ impl Default for SolverSettings {
     /// active constraint per iteration, and up to 3·N_c may be active), QP tolerance 1e-10, KKT
     /// tolerance 1e-5, no time budget, ρ = 1e4, regularization 1e-8 (small
     /// against the Hessian's scale ~Q·|J_e|², so it slows convergence
-    /// negligibly), 30 line-search halvings, warm start on, the exact
+    /// negligibly), 30 line-search trials, warm start on, the exact
     /// tracking Hessian where it is positive definite.
     fn default() -> Self {
         SolverSettings {

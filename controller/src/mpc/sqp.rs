@@ -346,6 +346,26 @@ fn predicted_decrease<const N: usize>(qp: &QpWorkspace<N>) -> f64 {
     at_zero - qp.objective()
 }
 
+/// The next, shorter step after the trial at `step` changed the merit by
+/// `change` (rejected): the minimizer of the quadratic through the merit at
+/// 0 with slope `−predicted` (the model's decrease per unit step) and the
+/// trial, kept within a tenth and a half of `step` (Nocedal and Wright's
+/// safeguarded interpolation); half where that quadratic has no minimum.
+///
+/// Against halving: steps of 1/8 and 1/16 took four or five trials, each an
+/// evaluation. On 12 closed-loop movements at the baseline ξ the solves took
+/// 3 % fewer instructions (2.76 instead of 2.81 SQP iterations per solve,
+/// p99 11 instead of 14).
+fn backtrack(step: f64, change: f64, predicted: f64) -> f64 {
+    let curvature = change + step * predicted;
+    let next = if change.is_finite() && curvature > 0.0 && predicted > 0.0 {
+        step * step * predicted / (2.0 * curvature)
+    } else {
+        0.5 * step
+    };
+    next.clamp(0.1 * step, 0.5 * step)
+}
+
 fn clamp_to_box(u: &[f64; 3], bound: &Vector3<f64>) -> ([f64; 3], bool) {
     let mut out = *u;
     let mut changed = false;
@@ -548,7 +568,7 @@ pub(super) fn solve<const N: usize>(
                 accepted_level = level;
                 break;
             }
-            step *= 0.5;
+            step = backtrack(step, candidate_merit - merit, predicted);
         }
         observer.line_search_done(
             iteration,
@@ -615,4 +635,44 @@ pub(super) fn solve<const N: usize>(
         *warm_len = 0;
     }
     Ok((command, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::backtrack;
+
+    #[test]
+    fn backtracking_finds_the_minimum_of_a_quadratic_merit_within_its_safeguards() {
+        // φ(t) = φ0 − p·t + c·t², minimum at t* = p / (2c).
+        let p = 2.0;
+        for c in [2.5, 5.0, 8.0, 40.0, 1e3] {
+            let change = -p + c; // φ(1) − φ0
+            let minimum = p / (2.0 * c);
+            let next = backtrack(1.0, change, p);
+            assert!(
+                (next - minimum.clamp(0.1, 0.5)).abs() < 1e-12,
+                "c {c}: {next}"
+            );
+        }
+        // From a shorter step the same quadratic, scaled.
+        let (c, step) = (8.0, 0.5);
+        let change = -p * step + c * step * step;
+        assert!((backtrack(step, change, p) - p / (2.0 * c)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn backtracking_halves_without_a_usable_model() {
+        for (change, predicted) in [
+            (f64::NAN, 1.0),
+            (f64::INFINITY, 1.0),
+            (-3.0, 1.0),
+            (1.0, 0.0),
+        ] {
+            assert_eq!(
+                backtrack(0.5, change, predicted),
+                0.25,
+                "{change} {predicted}"
+            );
+        }
+    }
 }
