@@ -112,7 +112,8 @@ pub const MPC_SOLVE_ITERATION_LIMIT: i32 = 1;
 pub const MPC_SOLVE_TIME_BUDGET: i32 = 2;
 /// A QP subproblem failed ([`MpcReport::qp_failure`] tells how).
 pub const MPC_SOLVE_QP_FAILURE: i32 = 3;
-/// The line search found no decrease of the merit function.
+/// The line search found no decrease of the merit function, or only poor
+/// steps with the damping at its cap; the command is the best iterate's.
 pub const MPC_SOLVE_LINE_SEARCH_FAILURE: i32 = 4;
 /// No solve happened: the last [`mpc_solve`] returned an error.
 pub const MPC_SOLVE_NOT_SOLVED: i32 = 5;

@@ -74,7 +74,8 @@ pub enum CommandStatus {
     /// The solver stopped because one more iteration would exceed its time
     /// budget; `u` is its best iterate.
     TimeBudget = 5,
-    /// The line search found no decrease; `u` is the best iterate.
+    /// The line search found no decrease (or only poor steps with the
+    /// damping at its cap); `u` is the best iterate.
     LineSearchFailure = 6,
 }
 

@@ -29,7 +29,7 @@
 //!   positive definite, and Gauss-Newton elsewhere (about one QP in nine;
 //!   the test is the QP's own Cholesky factorization, which it then
 //!   reuses). At the baseline ξ's closed loop: 3.02 instead of 3.64 SQP
-//!   iterations per solve, p99 14 instead of 20, and 10 % fewer
+//!   iterations per solve, p99 14 instead of 20, and 14 % fewer
 //!   instructions ([`SolverSettings::exact_tracking_hessian`] turns it off);
 //! - the barrier's curvature is exact and then convexified per stage: the
 //!   Hessian of `Σ_m B(sd_m(q_k))` in `q_k` (sigmoid curvature, the ESDF
@@ -134,7 +134,8 @@
 //! Lagrangian with the exact gradient and the QP multipliers, hard
 //! violation, complementarity) at the iterate is below
 //! [`SolverSettings::tolerance`]; otherwise at the SQP iteration cap, on a QP
-//! failure, when the line search cannot decrease the merit, or when the
+//! failure, when the line search cannot decrease the merit (or a step is
+//! still poor with the damping at its cap), or when the
 //! time budget would be exceeded by one more iteration of the mean length so
 //! far (measured with a caller's [`Clock`]). It always returns the best
 //! iterate found (the merit decreases monotonically, up to its rounding:
@@ -299,7 +300,10 @@ pub enum SolveStatus {
     /// The QP subproblem did not solve; the best iterate so far is returned.
     QpFailure(QpStatus),
     /// No step along the QP direction decreased the merit function (at a
-    /// non-smooth point of the ESDF, or at the limit of floating point).
+    /// non-smooth point of the ESDF, or at the limit of floating point), or
+    /// the steps stayed poor with the damping at its cap, so that further
+    /// iterations would not move the iterate (a joint at its limit, the KKT
+    /// residual stuck just above the tolerance). The iterate is the best found.
     LineSearchFailure,
 }
 

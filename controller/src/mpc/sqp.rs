@@ -480,6 +480,13 @@ pub(super) fn solve<const N: usize>(
     // Whether this iteration's QP keeps the last one's Hessian (see below).
     let mut keep_hessian = false;
     let mut previous_kkt = f64::INFINITY;
+    // Set after a poor step taken at the damping's cap: the solve then stops
+    // at the next iterate unless that converged. Such solves (a joint at its
+    // limit, the KKT residual stuck at 1.1e-5 against a tolerance of 1e-5,
+    // steps of 1e-8 that the line search cut a thousandfold) ground on to
+    // the 30-iteration cap, 17 iterations after the damping got there: 4 ms
+    // of the tuned ξ's closed loop for a command that no longer changed.
+    let mut stalled = false;
     loop {
         if report.sqp_iterations == 0 {
             build_qp(&setup, u, stages, qp)?;
@@ -497,6 +504,10 @@ pub(super) fn solve<const N: usize>(
         let iteration = report.sqp_iterations;
         if iteration >= settings.max_sqp_iterations {
             report.status = SolveStatus::IterationLimit;
+            break;
+        }
+        if stalled {
+            report.status = SolveStatus::LineSearchFailure;
             break;
         }
         if let (Some(budget), true) = (settings.time_budget_ns, iteration > 0) {
@@ -598,8 +609,13 @@ pub(super) fn solve<const N: usize>(
         if poor {
             // Never below the configured floor, even one above the cap.
             let floor = settings.regularization;
-            setup.regularization = (setup.regularization * LM_FACTOR)
-                .clamp(LM_DAMPING_START.max(floor), LM_DAMPING_MAX.max(floor));
+            let cap = LM_DAMPING_MAX.max(floor);
+            // A poor step at the cap: the model cannot be made to predict
+            // the merit, and the steps are too short to matter (see
+            // `stalled`).
+            stalled = setup.regularization >= cap;
+            setup.regularization =
+                (setup.regularization * LM_FACTOR).clamp(LM_DAMPING_START.max(floor), cap);
         } else if achieved > LM_GOOD_RATIO {
             setup.regularization = (setup.regularization / LM_FACTOR).max(settings.regularization);
         }
