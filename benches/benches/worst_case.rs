@@ -26,8 +26,8 @@
 //! `WORST_CASE_TIME_BUDGET_US=150` gives every solve that time budget
 //! (`SolverSettings::time_budget_ns`, one pass, no clarabel);
 //! `WORST_CASE_PARAMS=Np,Nc,Qx,Qy,Qθ,c1,c2` adds a third ξ;
-//! `WORST_CASE_GAUSS_NEWTON=1` solves with the Gauss-Newton tracking
-//! Hessian only (`SolverSettings::exact_tracking_hessian` off).
+//! `WORST_CASE_HESSIAN=exact-tracking` (or `gauss-newton`) caps the QP's
+//! Hessian model (`SolverSettings::hessian_model`; default `exact`).
 //! `WORST_CASE_PROFILE=typical` (or `tail`) replays that class
 //! of instances through `profiled_solve` after the measurement, for
 //! `valgrind --tool=callgrind --toggle-collect='*profiled_solve*'`.
@@ -39,8 +39,8 @@ use std::time::Instant;
 
 use common::{N, Sample};
 use controller::mpc::{
-    MpcParams, MpcProblem, MpcWorkspace, NoClock, NoObserver, SolveReport, SolveStatus,
-    SolverSettings, solve, solve_with,
+    HessianModel, MpcParams, MpcProblem, MpcWorkspace, NoClock, NoObserver, SolveReport,
+    SolveStatus, SolverSettings, solve, solve_with,
 };
 use tuner::reference::ClarabelQp;
 
@@ -183,11 +183,16 @@ fn main() {
     let stride = env_usize("WORST_CASE_CLARABEL_STRIDE", 20);
     let mut passes = env_usize("WORST_CASE_PASSES", 3).max(1);
     let mut stride = stride;
-    let mut settings = SolverSettings {
-        // The model before the exact tracking Hessian, for comparisons.
-        exact_tracking_hessian: std::env::var_os("WORST_CASE_GAUSS_NEWTON").is_none(),
-        ..SolverSettings::default()
-    };
+    let mut settings = SolverSettings::default();
+    // Coarser Hessian models, for comparisons.
+    match std::env::var("WORST_CASE_HESSIAN").as_deref() {
+        Ok("gauss-newton") => settings.hessian_model = HessianModel::GaussNewton,
+        Ok("exact-tracking") => settings.hessian_model = HessianModel::ExactTracking,
+        Ok("exact") | Err(_) => {}
+        Ok(other) => {
+            panic!("WORST_CASE_HESSIAN: {other:?} is not exact, exact-tracking or gauss-newton")
+        }
+    }
     if let Some(budget_us) = std::env::var("WORST_CASE_TIME_BUDGET_US")
         .ok()
         .and_then(|v| v.parse::<u64>().ok())

@@ -23,6 +23,23 @@ use crate::robot::{MAX_SPHERES, RobotModel};
 
 use super::params::MpcParams;
 
+/// How much of the cost's curvature the QP's Hessian holds. The SQP builds
+/// the most exact one [`SolverSettings::hessian_model`](super::SolverSettings)
+/// allows and steps down this list while the Hessian is not positive
+/// definite (the QP must be convex).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HessianModel {
+    /// The exact Hessian of the cost: the tracking term's, with the
+    /// residual's curvature, and the barrier's, each stage's as it is.
+    Exact,
+    /// The tracking term's exact Hessian and the barrier's curvature with
+    /// each stage's negative eigenvalues set to zero.
+    ExactTracking,
+    /// The tracking term's Gauss-Newton part and the barrier's projected
+    /// curvature: positive semidefinite by construction.
+    GaussNewton,
+}
+
 /// Everything about one solve that does not change between SQP iterations.
 pub(crate) struct Setup<'a> {
     pub robot: &'a RobotModel,
@@ -51,9 +68,9 @@ pub(crate) struct Setup<'a> {
     pub soft_penalty: f64,
     /// Levenberg-Marquardt term added to the Hessian diagonal.
     pub regularization: f64,
-    /// Whether the QP's Hessian includes the tracking residual's curvature
-    /// ([`SolverSettings::exact_tracking_hessian`](super::SolverSettings)).
-    pub exact_tracking: bool,
+    /// The most exact model the QP's Hessian is built with
+    /// ([`SolverSettings::hessian_model`](super::SolverSettings)).
+    pub hessian_model: HessianModel,
     pub velocity_max: Vector3<f64>,
     /// a_max·Ts: the largest velocity change per step.
     pub acceleration_step: Vector3<f64>,
@@ -98,7 +115,7 @@ impl<'a> Setup<'a> {
             before_previous: in_box(before_previous),
             soft_penalty,
             regularization,
-            exact_tracking: true,
+            hessian_model: HessianModel::Exact,
             velocity_max,
             acceleration_step: Vector3::from(limits.acceleration_max) * ts,
             jerk_step: Vector3::from(limits.jerk_max) * (ts * ts),
@@ -501,6 +518,13 @@ pub(crate) struct Stages<const N: usize> {
     /// The positive semidefinite part of the exact Hessian of `Σ_m B_m` in
     /// `q` at `q_k` (see [`barrier_hessian`]), index `k − 1`.
     barrier_curvature: [Matrix3<f64>; N],
+    /// The exact Hessian of `Σ_m B_m` in `q` at `q_k`, symmetrized, index
+    /// `k − 1` (what `barrier_curvature` projects).
+    barrier_curvature_exact: [Matrix3<f64>; N],
+    /// Whether the projection changed any stage of the last Hessian-level
+    /// evaluation (if not, [`HessianModel::Exact`] is
+    /// [`HessianModel::ExactTracking`]).
+    barrier_clipped: bool,
     /// Per stage `k − 1` and sphere: the centre `(x, y, z)` and ESDF distance
     /// of the last lookup there, or a distance of `−inf` for none (see
     /// [`DISTANCE_LIPSCHITZ`]).
@@ -517,8 +541,16 @@ impl<const N: usize> Stages<N> {
             tracking_coupling: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
             barrier_gradient: [Vector3::new(0.0, 0.0, 0.0); N],
             barrier_curvature: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
+            barrier_curvature_exact: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
+            barrier_clipped: false,
             distance_cache: [[[0.0, 0.0, 0.0, f64::NEG_INFINITY]; MAX_SPHERES]; N],
         }
+    }
+
+    /// Whether the barrier's projection changed any stage's curvature at the
+    /// last Hessian-level evaluation.
+    pub fn barrier_clipped(&self) -> bool {
+        self.barrier_clipped
     }
 
     /// Forgets the cached distances: the ESDF or the robot may differ from
@@ -590,6 +622,7 @@ pub(crate) fn evaluate<const N: usize>(
     let c1 = setup.barrier_scale;
     let c2 = setup.barrier_steepness;
     let mut start_jacobian = Matrix3::zeros();
+    let mut clipped = false;
     for k in 0..=setup.np {
         let frames = LinkFrames::new(robot, &[q.x, q.y, q.z]);
         if k >= 1 {
@@ -651,7 +684,16 @@ pub(crate) fn evaluate<const N: usize>(
                 stages.barrier_gradient[k - 1] = gradient;
             }
             if curvature_wanted {
-                stages.barrier_curvature[k - 1] = psd_part(&curvature);
+                let exact = (curvature + curvature.transpose()) * 0.5;
+                let exact = if exact.iter().all(|x| x.is_finite()) {
+                    exact
+                } else {
+                    Matrix3::zeros()
+                };
+                let projected = psd_part(&curvature);
+                clipped |= projected != exact;
+                stages.barrier_curvature[k - 1] = projected;
+                stages.barrier_curvature_exact[k - 1] = exact;
             }
             for i in 0..3 {
                 let out = f64::max(
@@ -703,6 +745,9 @@ pub(crate) fn evaluate<const N: usize>(
             before = held;
         }
         q += held * setup.ts;
+    }
+    if curvature_wanted {
+        stages.barrier_clipped = clipped;
     }
     Evaluation {
         cost: tracking + setup.barrier_weight * barrier,
@@ -781,10 +826,11 @@ pub(crate) fn gradient<const N: usize>(setup: &Setup, stages: &Stages<N>, g: &mu
     }
 }
 
-/// Writes the model Hessian (plus the Levenberg-Marquardt term) into `h`,
-/// `n × n` row-major, `n = 3·N_c`: the tracking term's Gauss-Newton part,
-/// with `exact_tracking` also its residual part (then the tracking term's
-/// Hessian is exact), and the barrier's convexified curvature.
+/// Writes the Hessian of `model` (plus the Levenberg-Marquardt term) into
+/// `h`, `n × n` row-major, `n = 3·N_c`: the tracking term's Gauss-Newton
+/// part, unless Gauss-Newton also its residual part (then the tracking
+/// term's Hessian is exact), and the barrier's curvature, projected per
+/// stage unless exact.
 ///
 /// Every block `(j, l)` with `j < l` is the same matrix `X_l`, so the fill is
 /// `O(N_c²)` block copies after `O(N_p)` suffix sums:
@@ -797,32 +843,41 @@ pub(crate) fn hessian<const N: usize>(
     setup: &Setup,
     stages: &Stages<N>,
     h: &mut [f64],
-    exact_tracking: bool,
+    model: HessianModel,
 ) {
     let nc = setup.nc;
     let np = setup.np;
     let n = 3 * nc;
     let q = Matrix3::from_diagonal(&Vector3::from(setup.tracking_weights)) * 2.0;
     let gamma = setup.barrier_weight * setup.ts * setup.ts;
+    let barrier_curvature = if model == HessianModel::Exact {
+        &stages.barrier_curvature_exact
+    } else {
+        &stages.barrier_curvature
+    };
     let mut held_once = Matrix3::zeros();
     let mut held_twice = Matrix3::zeros();
     let mut suffix = Matrix3::zeros();
     for k in nc..=np {
         let c = (k + 1 - nc) as f64;
-        let m = &stages.barrier_curvature[k - 1];
+        let m = &barrier_curvature[k - 1];
         held_once += m * c;
         held_twice += m * (c * c);
         suffix += m;
     }
     let mut tracking_suffix = Matrix3::zeros();
     let mut residual_suffix = Matrix3::zeros();
-    let residual = if exact_tracking { 1.0 } else { 0.0 };
+    let residual = if model == HessianModel::GaussNewton {
+        0.0
+    } else {
+        1.0
+    };
     let lm = Matrix3::identity() * setup.regularization;
     for l in (0..nc).rev() {
         let (barrier_off, barrier_diag) = if l + 1 == nc {
             (held_once, held_twice)
         } else {
-            suffix += stages.barrier_curvature[l];
+            suffix += barrier_curvature[l];
             (suffix, suffix)
         };
         let jac = &stages.ee_jacobian[l];
@@ -880,7 +935,7 @@ pub(crate) fn build_qp<const N: usize>(
     let nc = setup.nc;
     let write_rows = parts.rows;
     if parts.hessian {
-        hessian(setup, stages, qp.hessian_mut(), setup.exact_tracking);
+        hessian(setup, stages, qp.hessian_mut(), setup.hessian_model);
     }
     gradient(setup, stages, qp.linear_mut());
     {
@@ -1347,15 +1402,19 @@ mod tests {
             let mut stages = Stages::<N>::new();
             evaluate(setup, &inputs(), &mut stages, Derivatives::Hessian);
             let n = setup.variables();
-            for exact in [false, true] {
+            for model in [
+                HessianModel::GaussNewton,
+                HessianModel::ExactTracking,
+                HessianModel::Exact,
+            ] {
                 let mut h = vec![0.0; n * n];
-                hessian(setup, &stages, &mut h, exact);
+                hessian(setup, &stages, &mut h, model);
                 for i in 0..n {
                     for j in 0..n {
                         assert_eq!(h[i * n + j], h[j * n + i]);
                     }
                 }
-                if !exact {
+                if model == HessianModel::GaussNewton {
                     assert!(is_spd(&h, n));
                 }
             }
@@ -1371,65 +1430,106 @@ mod tests {
             let mut stages = Stages::<N>::new();
             evaluate(setup, &u, &mut stages, Derivatives::Hessian);
             let n = setup.variables();
-            let mut fast = vec![0.0; n * n];
-            hessian(setup, &stages, &mut fast, true);
-            let mut dense = vec![0.0; n * n];
-            let add_outer = |dense: &mut [f64], row: &[f64], w: f64| {
-                for a in 0..n {
-                    for b in 0..n {
-                        dense[a * n + b] += w * row[a] * row[b];
-                    }
-                }
-            };
-            for k in 0..setup.nc {
-                for i in 0..3 {
-                    let mut g = vec![0.0; n];
-                    for j in 0..=k {
-                        for c in 0..3 {
-                            g[3 * j + c] = if j == k {
-                                stages.ee_jacobian[k][(i, c)]
-                            } else {
-                                stages.ee_jacobian_rate[k][(i, c)]
-                            };
+            for model in [HessianModel::ExactTracking, HessianModel::Exact] {
+                let barrier = if model == HessianModel::Exact {
+                    &stages.barrier_curvature_exact
+                } else {
+                    &stages.barrier_curvature
+                };
+                let mut fast = vec![0.0; n * n];
+                hessian(setup, &stages, &mut fast, model);
+                let mut dense = vec![0.0; n * n];
+                let add_outer = |dense: &mut [f64], row: &[f64], w: f64| {
+                    for a in 0..n {
+                        for b in 0..n {
+                            dense[a * n + b] += w * row[a] * row[b];
                         }
                     }
-                    add_outer(&mut dense, &g, 2.0 * setup.tracking_weights[i]);
-                }
-                // The residual part: R_k between inputs before k, C_k
-                // between an input before k and u_k.
-                for a in 0..3 * k {
-                    for b in 0..3 * k {
-                        dense[a * n + b] += stages.tracking_curvature[k][(a % 3, b % 3)];
+                };
+                for k in 0..setup.nc {
+                    for i in 0..3 {
+                        let mut g = vec![0.0; n];
+                        for j in 0..=k {
+                            for c in 0..3 {
+                                g[3 * j + c] = if j == k {
+                                    stages.ee_jacobian[k][(i, c)]
+                                } else {
+                                    stages.ee_jacobian_rate[k][(i, c)]
+                                };
+                            }
+                        }
+                        add_outer(&mut dense, &g, 2.0 * setup.tracking_weights[i]);
                     }
-                    for c in 0..3 {
-                        let coupling = stages.tracking_coupling[k][(a % 3, c)];
-                        dense[a * n + 3 * k + c] += coupling;
-                        dense[(3 * k + c) * n + a] += coupling;
+                    // The residual part: R_k between inputs before k, C_k
+                    // between an input before k and u_k.
+                    for a in 0..3 * k {
+                        for b in 0..3 * k {
+                            dense[a * n + b] += stages.tracking_curvature[k][(a % 3, b % 3)];
+                        }
+                        for c in 0..3 {
+                            let coupling = stages.tracking_coupling[k][(a % 3, c)];
+                            dense[a * n + 3 * k + c] += coupling;
+                            dense[(3 * k + c) * n + a] += coupling;
+                        }
                     }
                 }
-            }
-            for k in 1..=setup.np {
-                // M_k is a sum of outer products; use its symmetric square
-                // root through the dense form Σ_{a,b} directly.
-                let m = stages.barrier_curvature[k - 1];
+                for k in 1..=setup.np {
+                    // M_k is a sum of outer products; use its symmetric square
+                    // root through the dense form Σ_{a,b} directly.
+                    let m = barrier[k - 1];
+                    for a in 0..n {
+                        for b in 0..n {
+                            let ca = setup.hold_count(k, a / 3);
+                            let cb = setup.hold_count(k, b / 3);
+                            dense[a * n + b] += setup.barrier_weight
+                                * setup.ts
+                                * setup.ts
+                                * ca
+                                * cb
+                                * m[(a % 3, b % 3)];
+                        }
+                    }
+                }
                 for a in 0..n {
-                    for b in 0..n {
-                        let ca = setup.hold_count(k, a / 3);
-                        let cb = setup.hold_count(k, b / 3);
-                        dense[a * n + b] += setup.barrier_weight
-                            * setup.ts
-                            * setup.ts
-                            * ca
-                            * cb
-                            * m[(a % 3, b % 3)];
-                    }
+                    dense[a * n + a] += setup.regularization;
+                }
+                for (x, y) in fast.iter().zip(&dense) {
+                    assert!(
+                        (x - y).abs() < 1e-12 * (1.0 + y.abs()),
+                        "{model:?}: {x} vs {y}"
+                    );
                 }
             }
+        });
+    }
+
+    /// Near the obstacles the exact model is the cost's Hessian, barrier
+    /// included: compare with second differences of the cost.
+    #[test]
+    fn exact_hessian_matches_differences_near_obstacles() {
+        with_setup(|setup| {
+            let u = inputs();
+            let mut stages = Stages::<N>::new();
+            evaluate(setup, &u, &mut stages, Derivatives::Hessian);
+            let n = setup.variables();
+            let mut h = vec![0.0; n * n];
+            hessian(setup, &stages, &mut h, HessianModel::Exact);
+            let step = 1e-4;
+            let scale = h.iter().fold(0.0f64, |m, x| m.max(x.abs()));
             for a in 0..n {
-                dense[a * n + a] += setup.regularization;
-            }
-            for (x, y) in fast.iter().zip(&dense) {
-                assert!((x - y).abs() < 1e-12 * (1.0 + y.abs()), "{x} vs {y}");
+                for b in 0..n {
+                    let pp = cost(setup, &perturbed(&perturbed(&u, a, step), b, step));
+                    let pm = cost(setup, &perturbed(&perturbed(&u, a, step), b, -step));
+                    let mp = cost(setup, &perturbed(&perturbed(&u, a, -step), b, step));
+                    let mm = cost(setup, &perturbed(&perturbed(&u, a, -step), b, -step));
+                    let fd = (pp - pm - mp + mm) / (4.0 * step * step);
+                    // The Levenberg-Marquardt term is on the diagonal only.
+                    let model = h[a * n + b] - if a == b { setup.regularization } else { 0.0 };
+                    assert!(
+                        (model - fd).abs() < 1e-5 * scale,
+                        "({a}, {b}): {model} vs {fd} (scale {scale})"
+                    );
+                }
             }
         });
     }
@@ -1519,9 +1619,9 @@ mod tests {
         evaluate(&setup, &u, &mut stages, Derivatives::Hessian);
         let n = setup.variables();
         let step = 1e-4;
-        let worst_error = |exact: bool| {
+        let worst_error = |model| {
             let mut h = vec![0.0; n * n];
-            hessian(&setup, &stages, &mut h, exact);
+            hessian(&setup, &stages, &mut h, model);
             let mut worst = 0.0f64;
             for a in 0..n {
                 for b in 0..n {
@@ -1535,8 +1635,8 @@ mod tests {
             }
             worst
         };
-        let exact = worst_error(true);
-        let gauss_newton = worst_error(false);
+        let exact = worst_error(HessianModel::ExactTracking);
+        let gauss_newton = worst_error(HessianModel::GaussNewton);
         assert!(exact < 1e-5, "exact model off by {exact}");
         assert!(
             gauss_newton > 1e-3,

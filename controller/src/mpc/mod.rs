@@ -26,11 +26,10 @@
 //!   the whole tail of the closed-loop benchmark. So the QP gets the exact
 //!   tracking Hessian, with the residual's curvature (`Σ_i w_i·∇²(J_e u_k)_i`,
 //!   closed form, same block pattern), wherever the whole Hessian is then
-//!   positive definite, and Gauss-Newton elsewhere (about one QP in nine;
-//!   the test is the QP's own Cholesky factorization, which it then
-//!   reuses). At the baseline ξ's closed loop: 3.02 instead of 3.64 SQP
-//!   iterations per solve, p99 14 instead of 20, and 14 % fewer
-//!   instructions ([`SolverSettings::exact_tracking_hessian`] turns it off);
+//!   positive definite, and Gauss-Newton elsewhere (the test is the QP's
+//!   own Cholesky factorization, which it then reuses). At the baseline ξ's
+//!   closed loop: 3.02 instead of 3.64 SQP iterations per solve, p99 14
+//!   instead of 20, and 14 % fewer instructions;
 //! - the barrier's curvature is exact and then convexified per stage: the
 //!   Hessian of `Σ_m B(sd_m(q_k))` in `q_k` (sigmoid curvature, the ESDF
 //!   spline's Hessian and the kinematic chain's second derivatives), with
@@ -38,7 +37,16 @@
 //!   Gauss-Newton model `max(B'', 0)·∇sd ∇sdᵀ` it keeps the curvature that
 //!   rotating links and curved obstacles add: on the closed-loop benchmark
 //!   it halved the solves at the iteration cap (282 → 137 of 16 000) and cut
-//!   p99 from 5.7 to 2.9 ms (same build otherwise);
+//!   p99 from 5.7 to 2.9 ms (same build otherwise). Where the projection
+//!   changed a stage, the QP first gets the unprojected curvature: a
+//!   clipped negative eigenvalue makes the model too curved and the steps
+//!   too short (a linear rate of 0.76 over 20 full steps, traced at the
+//!   tuned ξ). The exact Hessian is positive definite in four QPs of five;
+//!   otherwise the SQP steps down [`HessianModel`] (exact tracking with the
+//!   projected barrier, then Gauss-Newton). On 12 closed-loop movements:
+//!   2.81 → 2.56 SQP iterations per solve at the baseline ξ, 2.88 → 2.51 at
+//!   the tuned ξ, −1 % and −7 % instructions
+//!   ([`SolverSettings::hessian_model`] caps the model);
 //! - a small Levenberg-Marquardt term makes the Hessian positive definite,
 //!   and grows where the model is poor (see below).
 //!
@@ -152,10 +160,10 @@
 //! the heap with [`MpcWorkspace::init_in_place`], or in a static). Nearly
 //! all of it is the [`QpWorkspace<N>`] with its dense `3N × 3N` matrices and
 //! `12N × 3N` rows (about 1.1 MB for `N = 40`, see [`crate::qp`]); for
-//! `N = 40` its own storage takes 45456 bytes on top (stage Jacobians and
-//! tracking curvature blocks,
-//! barrier curvature blocks, cached sphere distances, iterates, multipliers
-//! and the warm start), checked with
+//! `N = 40` its own storage takes 48344 bytes on top (stage Jacobians,
+//! tracking curvature blocks, barrier curvature blocks exact and projected,
+//! cached sphere distances, iterates, multipliers and the warm start),
+//! checked with
 //! `size_of` by the test `workspace_size_is_documented`. Size it with the
 //! largest horizon used.
 
@@ -163,6 +171,7 @@ mod formulation;
 mod params;
 mod sqp;
 
+pub use formulation::HessianModel;
 pub use params::{DEFAULT_BLENDING, MpcParams, ParamsError};
 
 use core::mem::MaybeUninit;
@@ -230,11 +239,11 @@ pub struct SolverSettings {
     pub max_line_search_steps: u32,
     /// Start from the shifted previous solution and the QP's last working set.
     pub warm_start: bool,
-    /// Give the QP the exact Hessian of the tracking term (with the
-    /// residual's curvature) wherever the whole Hessian is then positive
-    /// definite, and the Gauss-Newton model elsewhere; `false` for
-    /// Gauss-Newton always (see the module documentation).
-    pub exact_tracking_hessian: bool,
+    /// The most exact Hessian model the QP gets; where its Hessian is not
+    /// positive definite the SQP steps down the list of [`HessianModel`]
+    /// (see the module documentation). [`HessianModel::GaussNewton`] is the
+    /// model of earlier versions.
+    pub hessian_model: HessianModel,
 }
 
 impl Default for SolverSettings {
@@ -243,7 +252,7 @@ impl Default for SolverSettings {
     /// tolerance 1e-5, no time budget, ρ = 1e4, regularization 1e-8 (small
     /// against the Hessian's scale ~Q·|J_e|², so it slows convergence
     /// negligibly), 30 line-search trials, warm start on, the exact
-    /// tracking Hessian where it is positive definite.
+    /// Hessian where it is positive definite.
     fn default() -> Self {
         SolverSettings {
             max_sqp_iterations: 30,
@@ -255,7 +264,7 @@ impl Default for SolverSettings {
             regularization: 1e-8,
             max_line_search_steps: 30,
             warm_start: true,
-            exact_tracking_hessian: true,
+            hessian_model: HessianModel::Exact,
         }
     }
 }

@@ -8,7 +8,9 @@ use crate::kinematics::{LinkFrames, sphere_centre};
 use crate::qp::{QpBackend, QpReport, QpSettings, QpStatus, QpWorkspace, Softness};
 use crate::robot::NUM_JOINTS;
 
-use super::formulation::{self, Derivatives, Evaluation, QpParts, QpSink, Setup, Stages, clamp};
+use super::formulation::{
+    self, Derivatives, Evaluation, HessianModel, QpParts, QpSink, Setup, Stages, clamp,
+};
 use super::{
     Clock, MpcInput, MpcProblem, MpcWorkspace, NlpValues, SolveError, SolveReport, SolveStatus,
     SolverSettings, SqpObserver,
@@ -144,7 +146,7 @@ pub(super) fn setup<'a>(
         settings.soft_penalty,
         settings.regularization,
     );
-    setup.exact_tracking = settings.exact_tracking_hessian;
+    setup.hessian_model = settings.hessian_model;
     setup
 }
 
@@ -201,24 +203,36 @@ fn build_qp<const N: usize>(
     Ok(())
 }
 
-/// Falls back to the Gauss-Newton model where the exact tracking Hessian
-/// the QP was just given is not positive definite: the QP must be convex.
-/// The test is the built-in solver's Cholesky factorization, which its
-/// next solve then reuses, so the exact model costs no second one.
+/// Steps down the [`HessianModel`]s from the one the QP was just given
+/// until its Hessian is positive definite: the QP must be convex. The test
+/// is the built-in solver's Cholesky factorization, which its next solve
+/// then reuses, so the model that passes costs no second one.
 ///
 /// Why exact: near the C-arm's singularity (the arm across the rail) the
 /// Gauss-Newton model is nearly flat along the self-motion, and the SQP
 /// crept along it for 20-30 iterations, the whole tail of the closed-loop
-/// benchmark. With the residual's curvature the baseline ξ's closed loop
-/// took 3.02 instead of 3.64 SQP iterations per solve (p99 14 instead of
-/// 20) although about one Hessian in nine falls back (`benches/README.md`).
+/// benchmark; and where the barrier's curvature is negative, its
+/// projection makes the model too curved and the steps too short (a linear
+/// rate of 0.76 over 20 full steps, traced at the tuned ξ). On 12
+/// closed-loop movements (callgrind, `benches/README.md`) the exact
+/// tracking Hessian took the baseline ξ from 4.00 to 2.81 SQP iterations
+/// per solve (with the damping carried over); the exact barrier then took
+/// it to 2.56 and the tuned ξ from 2.88 to 2.51, −1 % and −7 %
+/// instructions: the exact Hessian passes in four QPs of five, and of the
+/// rest two in three need Gauss-Newton.
 fn settle_hessian_model<const N: usize>(
     setup: &Setup,
     stages: &Stages<N>,
     qp: &mut QpWorkspace<N>,
 ) {
-    if setup.exact_tracking && !qp.hessian_is_positive_definite() {
-        formulation::hessian(setup, stages, qp.hessian_mut(), false);
+    let mut model = setup.hessian_model;
+    while model != HessianModel::GaussNewton && !qp.hessian_is_positive_definite() {
+        model = match model {
+            // Without a clipped stage the two are the same matrix.
+            HessianModel::Exact if stages.barrier_clipped() => HessianModel::ExactTracking,
+            _ => HessianModel::GaussNewton,
+        };
+        formulation::hessian(setup, stages, qp.hessian_mut(), model);
     }
 }
 
