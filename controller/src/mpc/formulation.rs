@@ -1300,6 +1300,12 @@ mod tests {
         p
     }
 
+    /// `∂²cost/∂u_a∂u_b` by central second differences with step `h`.
+    fn second_difference(setup: &Setup, u: &[[f64; 3]], a: usize, b: usize, h: f64) -> f64 {
+        let at = |sa: f64, sb: f64| cost(setup, &perturbed(&perturbed(u, a, sa * h), b, sb * h));
+        (at(1.0, 1.0) - at(1.0, -1.0) - at(-1.0, 1.0) + at(-1.0, -1.0)) / (4.0 * h * h)
+    }
+
     #[test]
     fn barrier_derivatives_match_differences_and_stay_finite() {
         for sd in [-0.3, 0.2, 0.4, 0.45, 1.0] {
@@ -1518,11 +1524,7 @@ mod tests {
             let scale = h.iter().fold(0.0f64, |m, x| m.max(x.abs()));
             for a in 0..n {
                 for b in 0..n {
-                    let pp = cost(setup, &perturbed(&perturbed(&u, a, step), b, step));
-                    let pm = cost(setup, &perturbed(&perturbed(&u, a, step), b, -step));
-                    let mp = cost(setup, &perturbed(&perturbed(&u, a, -step), b, step));
-                    let mm = cost(setup, &perturbed(&perturbed(&u, a, -step), b, -step));
-                    let fd = (pp - pm - mp + mm) / (4.0 * step * step);
+                    let fd = second_difference(setup, &u, a, b, step);
                     // The Levenberg-Marquardt term is on the diagonal only.
                     let model = h[a * n + b] - if a == b { setup.regularization } else { 0.0 };
                     assert!(
@@ -1572,11 +1574,7 @@ mod tests {
         let h = 1e-4;
         for a in 0..n {
             for b in 0..n {
-                let pp = cost(&setup, &perturbed(&perturbed(&u, a, h), b, h));
-                let pm = cost(&setup, &perturbed(&perturbed(&u, a, h), b, -h));
-                let mp = cost(&setup, &perturbed(&perturbed(&u, a, -h), b, h));
-                let mm = cost(&setup, &perturbed(&perturbed(&u, a, -h), b, -h));
-                let fd = (pp - pm - mp + mm) / (4.0 * h * h);
+                let fd = second_difference(&setup, &u, a, b, h);
                 assert!(
                     (qp.h[a * n + b] - fd).abs() < 1e-5,
                     "({a}, {b}): {} vs {fd}",
@@ -1625,11 +1623,7 @@ mod tests {
             let mut worst = 0.0f64;
             for a in 0..n {
                 for b in 0..n {
-                    let pp = cost(&setup, &perturbed(&perturbed(&u, a, step), b, step));
-                    let pm = cost(&setup, &perturbed(&perturbed(&u, a, step), b, -step));
-                    let mp = cost(&setup, &perturbed(&perturbed(&u, a, -step), b, step));
-                    let mm = cost(&setup, &perturbed(&perturbed(&u, a, -step), b, -step));
-                    let fd = (pp - pm - mp + mm) / (4.0 * step * step);
+                    let fd = second_difference(&setup, &u, a, b, step);
                     worst = worst.max((h[a * n + b] - fd).abs());
                 }
             }

@@ -491,6 +491,25 @@ fn a_solve_on_the_same_matrices_reuses_the_factors_and_matches_a_fresh_solve() {
     );
 }
 
+/// Solves `qp` and a fresh copy of its data and asserts the same outcome;
+/// returns whether both were optimal (and so compared in full).
+fn solve_matches_a_fresh_copy(qp: &mut Small, settings: &QpSettings, case: usize) -> bool {
+    let mut reference = fresh_copy(qp);
+    let got = qp.solve(settings);
+    let want = reference.solve(settings);
+    assert_eq!(got.status, want.status, "case {case}");
+    if want.status != QpStatus::Optimal {
+        return false;
+    }
+    let scale = 1.0 + want.objective.abs();
+    assert!(
+        (got.objective - want.objective).abs() <= 1e-9 * scale,
+        "case {case}"
+    );
+    assert_close(qp.solution(), reference.solution(), 1e-7);
+    true
+}
+
 #[test]
 fn a_new_hessian_on_the_same_rows_matches_a_fresh_solve() {
     use rand::SeedableRng;
@@ -506,16 +525,7 @@ fn a_new_hessian_on_the_same_rows_matches_a_fresh_solve() {
             assert!(!qp.reuses_factors());
             random_hessian(&mut rng, &mut qp);
             fill_limits(&mut rng, &mut qp);
-            let mut reference = fresh_copy(&qp);
-            let got = qp.solve(&warm);
-            let want = reference.solve(&warm);
-            assert_eq!(got.status, want.status, "case {case}");
-            if want.status == QpStatus::Optimal {
-                let scale = 1.0 + want.objective.abs();
-                assert!((got.objective - want.objective).abs() <= 1e-9 * scale);
-                assert_close(qp.solution(), reference.solution(), 1e-7);
-                compared += 1;
-            }
+            compared += usize::from(solve_matches_a_fresh_copy(&mut qp, &warm, case));
         }
     }
     assert!(compared > 400, "only {compared} optimal solves compared");
@@ -542,19 +552,7 @@ fn the_positive_definite_test_hands_its_factor_to_the_next_solve_only() {
             // A different H after the test: its factor must not be used.
             random_hessian(&mut rng, &mut qp);
         }
-        let mut reference = fresh_copy(&qp);
-        let got = qp.solve(&warm);
-        let want = reference.solve(&warm);
-        assert_eq!(got.status, want.status, "case {case}");
-        if want.status == QpStatus::Optimal {
-            let scale = 1.0 + want.objective.abs();
-            assert!(
-                (got.objective - want.objective).abs() <= 1e-9 * scale,
-                "case {case}"
-            );
-            assert_close(qp.solution(), reference.solution(), 1e-7);
-            compared += 1;
-        }
+        compared += usize::from(solve_matches_a_fresh_copy(&mut qp, &warm, case));
     }
     assert!(compared > 150, "only {compared} optimal solves compared");
 }
