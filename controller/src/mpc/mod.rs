@@ -60,9 +60,10 @@
 //! merit `cost + ρ·Σ soft violations`. The first iterate is the previous
 //! solution shifted by one step (or the previous command held).
 //!
-//! The convex model still neglects the barrier's concave parts, and the
-//! tracking residual's curvature wherever the exact Hessian is indefinite. Where they matter (the user pushes into an
-//! obstacle, or two ways around it compete) the plain SQP zig-zags: the
+//! Where the exact Hessian is indefinite, the convex model neglects the
+//! barrier's concave parts and possibly the tracking residual's curvature.
+//! Where they matter (the user pushes into an obstacle, or two ways around
+//! it compete) the plain SQP zig-zags: the
 //! step `u_0` flipped sign from one iteration to the next, the KKT residual
 //! stalled near 1e-5 and solves ran into the 30-iteration cap. The damping
 //! therefore adapts as in Levenberg-Marquardt methods: after a step the
