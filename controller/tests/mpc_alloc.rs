@@ -65,11 +65,7 @@ fn solving_does_not_allocate() {
         for _ in 0..30 {
             let result = solve(&problem, &input, &settings, &mut *ws);
             if let Ok((u, _)) = result {
-                input.command_before_previous = input.previous_command;
-                input.previous_command = u;
-                for i in 0..3 {
-                    input.q[i] += robot.sample_time * u[i];
-                }
+                apply_command(&mut input, &robot, u);
             }
             results.push(result.is_ok());
         }

@@ -222,11 +222,7 @@ fn closed_loop_toward_a_wall_slows_down_and_keeps_clearance() {
             );
             let v = ee_pose_jacobian(&robot, &input.q).1 * Vector3::from(u);
             speeds.push(v.x);
-            input.command_before_previous = input.previous_command;
-            input.previous_command = u;
-            for i in 0..3 {
-                input.q[i] += robot.sample_time * u[i];
-            }
+            apply_command(&mut input, &robot, u);
             let c = clearance(&robot, &problem.esdf, &input.q);
             assert!(
                 c >= 0.0,
@@ -566,11 +562,7 @@ fn warm_start_reaches_the_same_solution() {
     let settings = SolverSettings::default();
     for _ in 0..20 {
         let (u, _) = solve(&problem, &input, &settings, &mut *ws).unwrap();
-        input.command_before_previous = input.previous_command;
-        input.previous_command = u;
-        for i in 0..3 {
-            input.q[i] += robot.sample_time * u[i];
-        }
+        apply_command(&mut input, &robot, u);
     }
     let (warm, warm_report) = solve(&problem, &input, &settings, &mut *ws).unwrap();
     assert_eq!(ws.last_solution().len(), 13);
@@ -758,11 +750,7 @@ fn kept_hessian_closed_loop() {
                 assert!(report.kkt_residual <= settings.tolerance, "step {step}");
                 converged += 1;
             }
-            input.command_before_previous = input.previous_command;
-            input.previous_command = u;
-            for i in 0..3 {
-                input.q[i] += robot.sample_time * u[i];
-            }
+            apply_command(&mut input, &robot, u);
         }
     }
     // 395 with and without kept Hessians when this was written; the rest hit
@@ -820,11 +808,7 @@ fn a_warm_started_solve_starts_from_the_last_damping_and_a_fresh_one_from_the_fl
                 &mut observer,
             )
             .unwrap();
-            input.command_before_previous = input.previous_command;
-            input.previous_command = u;
-            for i in 0..3 {
-                input.q[i] += robot.sample_time * u[i];
-            }
+            apply_command(&mut input, &robot, u);
         }
         observer.0
     };

@@ -107,6 +107,16 @@ pub fn workspace() -> Box<MpcWorkspace<N>> {
     unsafe { slot.assume_init() }
 }
 
+/// One step of the integrator plant under command `u`: `q += Ts·u`, and the
+/// command history moves on (the closed loop of the tests).
+pub fn apply_command(input: &mut MpcInput, robot: &RobotModel, u: [f64; 3]) {
+    input.command_before_previous = input.previous_command;
+    input.previous_command = u;
+    for i in 0..3 {
+        input.q[i] += robot.sample_time * u[i];
+    }
+}
+
 /// An input at rest at `q` with reference `reference`.
 pub fn at_rest(q: [f64; 3], reference: [f64; 3]) -> MpcInput {
     MpcInput {
