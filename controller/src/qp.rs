@@ -239,7 +239,8 @@ pub enum QpError {
     },
     /// H failed the Cholesky test (not positive definite).
     NotPositiveDefinite,
-    /// The iteration produced a non-finite number (data of extreme magnitude).
+    /// The iteration produced a non-finite number, or the objective at the
+    /// solution overflowed (data of extreme magnitude).
     NumericalFailure,
 }
 
@@ -1087,6 +1088,12 @@ impl<const N: usize> QpWorkspace<N> {
         self.objective = self
             .problem()
             .objective_on_ranges(self.solution(), Some(ranges));
+        // Finite x of extreme magnitude can still overflow the objective
+        // (`½·2·x² + f·x` at f = 1e300 is ∞ − ∞): the data is beyond what
+        // doubles can solve, and a NaN objective must not pass as optimal.
+        if !self.objective.is_finite() {
+            return Err(QpError::NumericalFailure);
+        }
         // An optimal exit leaves the working list and its factors in step.
         self.factors_current = status == QpStatus::Optimal;
         Ok(QpReport {

@@ -118,3 +118,21 @@ proptest! {
         }
     }
 }
+
+/// The case proptest found: x = −f/H = −5e299 is finite, but the objective
+/// `½·2·x² + f·x` is ∞ − ∞. It must not be reported as an optimal NaN.
+#[test]
+fn an_objective_that_overflows_is_a_numerical_failure_not_an_optimum() {
+    use controller::qp::QpError;
+    let mut qp = Box::new(QpWorkspace::<N>::new());
+    qp.reset(1, 0).expect("one variable fits");
+    qp.hessian_mut()[0] = 2.0;
+    qp.linear_mut()[0] = 1e300;
+    let (lower, upper) = qp.bounds_mut();
+    lower[0] = f64::NEG_INFINITY;
+    upper[0] = 0.0;
+    let report = qp.solve(&QpSettings::default());
+    assert_eq!(report.status, QpStatus::NotConvex);
+    assert_eq!(qp.last_error(), Some(QpError::NumericalFailure));
+    assert!(qp.solution().iter().all(|v| v.is_finite()));
+}
