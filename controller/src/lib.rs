@@ -17,6 +17,7 @@ pub mod capi;
 pub mod esdf;
 pub mod esdf_layers;
 pub mod kinematics;
+mod math;
 pub mod mpc;
 pub mod qp;
 pub mod robot;

@@ -225,11 +225,12 @@ pub(crate) fn sigmoid_barrier(sd: f64, c1: f64, c2: f64, c3: f64) -> (f64, f64, 
         return (0.0, 0.0, 0.0);
     }
     // p = 1 / (1 + e^z) and 1 − p, each from e^{-|z|} ∈ (0, 1].
-    let e = libm::exp(-libm::fabs(z));
+    let e = crate::math::exp(-libm::fabs(z));
+    let inverse = 1.0 / (1.0 + e);
     let (p, one_minus_p) = if z > 0.0 {
-        (e / (1.0 + e), 1.0 / (1.0 + e))
+        (e * inverse, inverse)
     } else {
-        (1.0 / (1.0 + e), e / (1.0 + e))
+        (inverse, e * inverse)
     };
     let spread = p * one_minus_p;
     (
