@@ -756,9 +756,11 @@ fn kept_hessian_closed_loop() {
     // 395 with and without kept Hessians when this was written; the rest hit
     // the iteration cap where the user pushes into the wall.
     assert!(converged >= 390, "only {converged} of 400 converged");
-    // 564 of 1649 when this was written.
+    // 564 of 1649 when this was written, 200 of 1417 since the warm start is
+    // the previous plan unshifted (fewer solves need a third QP). At least
+    // 100, so that the comparison above is made often.
     assert!(
-        checker.reused * 5 >= checker.solved,
+        checker.reused >= 100,
         "only {} of {} QPs kept the Hessian",
         checker.reused,
         checker.solved

@@ -74,8 +74,10 @@ fn a_poor_step_at_the_damping_cap_ends_the_solve() {
     let ts = model.sample_time;
     let mut watch = CapWatch::default();
     let mut stopped = 0;
-    // Movements 8 and 19 hold solves that stalled with a joint at its limit.
-    for movement in [&movements[8], &movements[19]] {
+    // Movement 16 holds a solve that stalled with a joint at its limit
+    // (movements 8 and 19 did, before the warm start was the unshifted plan).
+    {
+        let movement = &movements[16];
         workspace.reset();
         let mut input = MpcInput {
             q: movement.initial_q,

@@ -58,7 +58,8 @@
 //! a few hundred rows, few active) and re-solves cheaply from a warm start.
 //! Steps are globalized by a backtracking Armijo line search on the exact L1
 //! merit `cost + ρ·Σ soft violations`. The first iterate is the previous
-//! solution shifted by one step (or the previous command held).
+//! solution as it was, not shifted by one step (or the previous command
+//! held): see below.
 //!
 //! Where the exact Hessian is indefinite, the convex model neglects the
 //! barrier's concave parts and possibly the tracking residual's curvature.
@@ -97,12 +98,16 @@
 //! (3.63 and 17.2 per solve) and the solves took 6 % fewer instructions
 //! (see `KEEP_CONTRACTION` in `sqp.rs` for the policies measured).
 //!
-//! The QP's working set is carried unshifted from one sample to the next.
-//! Shifting it by one stage with the iterate was tried and made the warm
-//! start worse (1279 → 5137 QP iterations on a free-space run): in closed
-//! loop the optimal plan is close to stationary in horizon-relative time
-//! (limits at the end of the horizon, the held last input), so the same
-//! indices are mostly right.
+//! The iterate and the QP's working set are carried unshifted from one
+//! sample to the next. Shifting the working set by one stage was tried and
+//! made the warm start worse (1279 → 5137 QP iterations on a free-space
+//! run): in closed loop the optimal plan is close to stationary in
+//! horizon-relative time (limits at the end of the horizon, the held last
+//! input), so the same indices are mostly right. The same holds for the
+//! iterate: shifted, its error sat at the end of the control horizon and a
+//! typical solve needed a second QP; unshifted, the closed loop at the
+//! baseline ξ takes 1.62 instead of 2.35 SQP iterations per solve and the
+//! median solve is one QP (`benches/README.md`).
 //!
 //! # Constraints
 //! - velocity `|u_k| ≤ v_max`: variable bounds, hard;
@@ -238,7 +243,7 @@ pub struct SolverSettings {
     /// Trials of the line search before it gives up: the full step, then
     /// steps each a tenth to a half of the last (interpolated).
     pub max_line_search_steps: u32,
-    /// Start from the shifted previous solution and the QP's last working set.
+    /// Start from the previous solution (unshifted) and the QP's last working set.
     pub warm_start: bool,
     /// The most exact Hessian model the QP gets; where its Hessian is not
     /// positive definite the SQP steps down the list of [`HessianModel`]

@@ -24,9 +24,11 @@ const ARMIJO_FRACTION: f64 = 1e-4;
 const LM_POOR_RATIO: f64 = 0.25;
 const LM_GOOD_RATIO: f64 = 0.75;
 /// The first SQP iteration whose Hessian the next QP may keep. Not the
-/// first (0): it steps from the shifted warm start, far enough that its
-/// Hessian is a poor model at the next iterate (keeping it turned 2009 of
-/// 4800 closed-loop solves with two QPs into 1313, most now needing three).
+/// first (0): it steps from the warm start, far enough that its Hessian is
+/// a poor model at the next iterate (keeping it turned 2009 of 4800
+/// closed-loop solves with two QPs into 1313, most now needing three; with
+/// the unshifted warm start, 12 movements at the tuned ξ took 2.05 instead
+/// of 1.92 SQP iterations per solve).
 const FIRST_KEPT_HESSIAN: u32 = 1;
 
 /// A step keeps the Hessian only if the KKT residual at its QP is below
@@ -438,12 +440,19 @@ pub(super) fn solve<const N: usize>(
             },
         ));
     };
-    // Initial iterate: the previous solution shifted by one step, or the
-    // previous command held, made hard-feasible.
+    // Initial iterate: the previous solution as it was (not shifted by one
+    // step), or the previous command held, made hard-feasible. In closed
+    // loop the optimal plan is close to stationary in horizon-relative time:
+    // the shifted plan's largest error sat at the end of the control horizon
+    // (the last input, held to N_p, differs from the one before it), where
+    // the first QP then stepped by 0.02-0.04 rad/s and the next iterate's
+    // KKT residual was 5e-5..2e-4, above the tolerance. Unshifted, the
+    // closed loop at the baseline ξ (40 movements) takes 1.62 instead of
+    // 2.35 SQP iterations per solve (median one QP, p99 6 instead of 9);
+    // blends between the two (the unshifted weight rising along the
+    // horizon) came in between.
     if settings.warm_start && *warm_len == nc {
-        for k in 0..nc {
-            u[k] = warm[(k + 1).min(nc - 1)];
-        }
+        u.copy_from_slice(warm);
         // The damping carries over with the plan: consecutive samples pose
         // nearly the same problem, and where the last one needed damping
         // (near the singularity, the model flat along the self-motion) an
