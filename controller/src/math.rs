@@ -99,8 +99,9 @@ mod tests {
 
     #[test]
     fn the_split_of_ln2_is_exact_where_it_must_be() {
-        // k·LN2_HI must be exact for |k| ≤ 1076 < 2¹¹.
-        assert!(LN2_HI.to_bits().trailing_zeros() >= 11 + 1);
+        // k·LN2_HI is exact for |k| ≤ 1076 < 2¹¹ if at most 53 − 11 of its
+        // significand bits are set.
+        assert!(LN2_HI.to_bits().trailing_zeros() >= 11);
         assert_eq!(LN2_HI + LN2_LO, core::f64::consts::LN_2);
         assert!(LN2_LO.abs() < 1e-9);
     }
