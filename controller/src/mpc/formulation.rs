@@ -516,16 +516,13 @@ pub(crate) struct Stages<const N: usize> {
     tracking_coupling: [Matrix3<f64>; N],
     /// `Σ_m B'_m·∇_q sd_m` at `q_k`, index `k − 1` for `k = 1..N_p`.
     barrier_gradient: [Vector3<f64>; N],
-    /// The positive semidefinite part of the exact Hessian of `Σ_m B_m` in
-    /// `q` at `q_k` (see [`barrier_hessian`]), index `k − 1`.
+    /// The exact Hessian of `Σ_m B_m` in `q` at `q_k` (see
+    /// [`barrier_hessian`]), symmetrized, index `k − 1`. The models other
+    /// than [`HessianModel::Exact`] take its positive semidefinite part
+    /// ([`psd_part`]) when the Hessian is built: four QPs in five keep the
+    /// exact one, and projecting every stage of every Hessian-level
+    /// evaluation was 3 % of the closed loop's solve time (`perf`).
     barrier_curvature: [Matrix3<f64>; N],
-    /// The exact Hessian of `Σ_m B_m` in `q` at `q_k`, symmetrized, index
-    /// `k − 1` (what `barrier_curvature` projects).
-    barrier_curvature_exact: [Matrix3<f64>; N],
-    /// Whether the projection changed any stage of the last Hessian-level
-    /// evaluation (if not, [`HessianModel::Exact`] is
-    /// [`HessianModel::ExactTracking`]).
-    barrier_clipped: bool,
     /// Per stage `k − 1` and sphere: the centre `(x, y, z)` and ESDF distance
     /// of the last lookup there, or a distance of `−inf` for none (see
     /// [`DISTANCE_LIPSCHITZ`]).
@@ -542,16 +539,18 @@ impl<const N: usize> Stages<N> {
             tracking_coupling: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
             barrier_gradient: [Vector3::new(0.0, 0.0, 0.0); N],
             barrier_curvature: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
-            barrier_curvature_exact: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
-            barrier_clipped: false,
             distance_cache: [[[0.0, 0.0, 0.0, f64::NEG_INFINITY]; MAX_SPHERES]; N],
         }
     }
 
-    /// Whether the barrier's projection changed any stage's curvature at the
-    /// last Hessian-level evaluation.
-    pub fn barrier_clipped(&self) -> bool {
-        self.barrier_clipped
+    /// Whether projecting the barrier's curvature changes any of stages
+    /// `1..=np` of the last Hessian-level evaluation (if not,
+    /// [`HessianModel::Exact`] is [`HessianModel::ExactTracking`]).
+    pub fn barrier_clipped(&self, np: usize) -> bool {
+        self.barrier_curvature
+            .iter()
+            .take(np)
+            .any(|m| psd_part(m) != *m)
     }
 
     /// Forgets the cached distances: the ESDF or the robot may differ from
@@ -623,7 +622,6 @@ pub(crate) fn evaluate<const N: usize>(
     let c1 = setup.barrier_scale;
     let c2 = setup.barrier_steepness;
     let mut start_jacobian = Matrix3::zeros();
-    let mut clipped = false;
     for k in 0..=setup.np {
         let frames = LinkFrames::new(robot, &[q.x, q.y, q.z]);
         if k >= 1 {
@@ -686,15 +684,11 @@ pub(crate) fn evaluate<const N: usize>(
             }
             if curvature_wanted {
                 let exact = (curvature + curvature.transpose()) * 0.5;
-                let exact = if exact.iter().all(|x| x.is_finite()) {
+                stages.barrier_curvature[k - 1] = if exact.iter().all(|x| x.is_finite()) {
                     exact
                 } else {
                     Matrix3::zeros()
                 };
-                let projected = psd_part(&curvature);
-                clipped |= projected != exact;
-                stages.barrier_curvature[k - 1] = projected;
-                stages.barrier_curvature_exact[k - 1] = exact;
             }
             for i in 0..3 {
                 let out = f64::max(
@@ -746,9 +740,6 @@ pub(crate) fn evaluate<const N: usize>(
             before = held;
         }
         q += held * setup.ts;
-    }
-    if curvature_wanted {
-        stages.barrier_clipped = clipped;
     }
     Evaluation {
         cost: tracking + setup.barrier_weight * barrier,
@@ -851,17 +842,20 @@ pub(crate) fn hessian<const N: usize>(
     let n = 3 * nc;
     let q = Matrix3::from_diagonal(&Vector3::from(setup.tracking_weights)) * 2.0;
     let gamma = setup.barrier_weight * setup.ts * setup.ts;
-    let barrier_curvature = if model == HessianModel::Exact {
-        &stages.barrier_curvature_exact
-    } else {
-        &stages.barrier_curvature
+    let barrier_curvature = |i: usize| {
+        let exact = &stages.barrier_curvature[i];
+        if model == HessianModel::Exact {
+            *exact
+        } else {
+            psd_part(exact)
+        }
     };
     let mut held_once = Matrix3::zeros();
     let mut held_twice = Matrix3::zeros();
     let mut suffix = Matrix3::zeros();
     for k in nc..=np {
         let c = (k + 1 - nc) as f64;
-        let m = &barrier_curvature[k - 1];
+        let m = barrier_curvature(k - 1);
         held_once += m * c;
         held_twice += m * (c * c);
         suffix += m;
@@ -878,7 +872,7 @@ pub(crate) fn hessian<const N: usize>(
         let (barrier_off, barrier_diag) = if l + 1 == nc {
             (held_once, held_twice)
         } else {
-            suffix += barrier_curvature[l];
+            suffix += barrier_curvature(l);
             (suffix, suffix)
         };
         let jac = &stages.ee_jacobian[l];
@@ -1438,11 +1432,17 @@ mod tests {
             evaluate(setup, &u, &mut stages, Derivatives::Hessian);
             let n = setup.variables();
             for model in [HessianModel::ExactTracking, HessianModel::Exact] {
-                let barrier = if model == HessianModel::Exact {
-                    &stages.barrier_curvature_exact
-                } else {
-                    &stages.barrier_curvature
-                };
+                let barrier: Vec<Matrix3<f64>> = stages
+                    .barrier_curvature
+                    .iter()
+                    .map(|m| {
+                        if model == HessianModel::Exact {
+                            *m
+                        } else {
+                            psd_part(m)
+                        }
+                    })
+                    .collect();
                 let mut fast = vec![0.0; n * n];
                 hessian(setup, &stages, &mut fast, model);
                 let mut dense = vec![0.0; n * n];

@@ -231,7 +231,7 @@ fn settle_hessian_model<const N: usize>(
     while model != HessianModel::GaussNewton && !qp.hessian_is_positive_definite() {
         model = match model {
             // Without a clipped stage the two are the same matrix.
-            HessianModel::Exact if stages.barrier_clipped() => HessianModel::ExactTracking,
+            HessianModel::Exact if stages.barrier_clipped(setup.np) => HessianModel::ExactTracking,
             _ => HessianModel::GaussNewton,
         };
         formulation::hessian(setup, stages, qp.hessian_mut(), model);
@@ -510,11 +510,15 @@ pub(super) fn solve<const N: usize>(
     // the 30-iteration cap, 17 iterations after the damping got there: 4 ms
     // of the tuned ξ's closed loop for a command that no longer changed.
     let mut stalled = false;
+    // Whether the stages hold the curvature at `u` (the last evaluation
+    // there was at the Hessian level).
+    let mut curvature_current = true;
     loop {
+        let deferred = report.sqp_iterations > 0 && !keep_hessian && !curvature_current;
         if report.sqp_iterations == 0 {
             build_qp(&setup, u, stages, qp)?;
         } else {
-            update_qp(&setup, u, stages, qp, !keep_hessian)?;
+            update_qp(&setup, u, stages, qp, !keep_hessian && !deferred)?;
         }
         if have_multipliers {
             report.kkt_residual =
@@ -540,6 +544,13 @@ pub(super) fn solve<const N: usize>(
                 report.status = SolveStatus::TimeBudget;
                 break;
             }
+        }
+        if deferred {
+            // The step was evaluated without curvature in the hope that
+            // the KKT test ends the solve; it did not, so the next
+            // QP needs the Hessian here after all.
+            formulation::evaluate(&setup, u, stages, Derivatives::Hessian);
+            update_qp(&setup, u, stages, qp, true)?;
         }
         observer.qp_built(iteration, qp);
         let qp_report: QpReport = backend.solve(qp, &qp_settings);
@@ -647,11 +658,10 @@ pub(super) fn solve<const N: usize>(
         // skips the curvature, while the KKT test stays exact (the gradient
         // and the rows are renewed). Only in the local phase, after a full
         // step that the damping rule accepted as it was; otherwise the
-        // Hessian is rebuilt here.
+        // Hessian is rebuilt at the next iterate, and where that trial was
+        // evaluated without curvature, only once its KKT test has failed.
         keep_hessian = may_keep && !poor && setup.regularization == previous_damping;
-        if !keep_hessian && accepted_level != Derivatives::Hessian {
-            formulation::evaluate(&setup, trial, stages, Derivatives::Hessian);
-        }
+        curvature_current = accepted_level == Derivatives::Hessian;
         u.copy_from_slice(trial);
         // Multipliers move with the primal step: y ← y + t·(y_QP − y).
         for (saved, fresh) in saved_rows.iter_mut().zip(qp.row_multipliers()) {
