@@ -240,8 +240,8 @@ pub(crate) fn sigmoid_barrier(sd: f64, c1: f64, c2: f64, c3: f64) -> (f64, f64, 
     )
 }
 
-/// Adds one sphere's barrier gradient `B'·∇_q sd` to `gradient` and
-/// returns its exact Hessian in `q`:
+/// One sphere's exact barrier Hessian in `q` (its gradient is
+/// [`barrier_gradient`]'s):
 /// `B''·∇sd ∇sdᵀ + B'·(J_cᵀ ∇²sd J_c + Σ_a ∂sd/∂c_a ∂²c_a/∂q²)`, with `J_c`
 /// the planar Jacobian of the centre `c` (heights are fixed, so only the
 /// x-y block of the ESDF Hessian enters). For revolute joints `i, j` of a
@@ -251,17 +251,18 @@ fn barrier_hessian(
     frames: &LinkFrames,
     link: usize,
     centre: &Vector3<f64>,
-    sd: &PlanarDistance,
-    slope: f64,
-    bend: f64,
-    gradient: &mut Vector3<f64>,
+    term: &SphereTerm,
 ) -> Matrix3<f64> {
+    let SphereTerm {
+        gradient,
+        hessian: [hxx, hxy, hyy],
+        slope,
+        bend,
+    } = *term;
     let c = centre.xy();
-    let n = Vector2::from(sd.gradient);
-    let [hxx, hxy, hyy] = sd.hessian;
+    let n = Vector2::from(gradient);
     let columns = centre_jacobian_columns(frames, link, centre);
     let g = Vector3::new(n.dot(&columns[0]), n.dot(&columns[1]), n.dot(&columns[2]));
-    *gradient += g * slope;
     let h_times = |v: &Vector2<f64>| Vector2::new(hxx * v.x + hxy * v.y, hxy * v.x + hyy * v.y);
     let hc = [
         h_times(&columns[0]),
@@ -318,8 +319,7 @@ fn centre_jacobian_columns(
     ]
 }
 
-/// Adds one sphere's barrier gradient `B'·∇_q sd` to `gradient`: the first
-/// half of [`barrier_hessian`], for evaluations that keep the Hessian.
+/// Adds one sphere's barrier gradient `B'·∇_q sd` to `gradient`.
 fn barrier_gradient(
     frames: &LinkFrames,
     link: usize,
@@ -523,6 +523,15 @@ pub(crate) struct Stages<const N: usize> {
     /// exact one, and projecting every stage of every Hessian-level
     /// evaluation was 3 % of the closed loop's solve time (`perf`).
     barrier_curvature: [Matrix3<f64>; N],
+    /// Per stage `k − 1` and sphere: the terms of the last evaluation with
+    /// derivatives, from which [`curvature`] builds the barrier's Hessian
+    /// (the centres are the distance cache's).
+    sphere_terms: [[SphereTerm; MAX_SPHERES]; N],
+    /// The link frames at `q_k`, index `k − 1`, of the last evaluation with
+    /// derivatives: [`curvature`] needs them and recomputing them (two
+    /// sines and cosines per stage) made the curvature pass 3 % dearer than
+    /// the in-line one it replaced.
+    stage_frames: [LinkFrames; N],
     /// Per stage `k − 1` and sphere: the centre `(x, y, z)` and ESDF distance
     /// of the last lookup there, or a distance of `−inf` for none (see
     /// [`DISTANCE_LIPSCHITZ`]).
@@ -539,6 +548,12 @@ impl<const N: usize> Stages<N> {
             tracking_coupling: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
             barrier_gradient: [Vector3::new(0.0, 0.0, 0.0); N],
             barrier_curvature: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
+            sphere_terms: [[SphereTerm::ZERO; MAX_SPHERES]; N],
+            stage_frames: [LinkFrames {
+                origins: [Vector2::new(0.0, 0.0); 3],
+                headings: [Vector2::new(0.0, 0.0); 3],
+                theta: 0.0,
+            }; N],
             distance_cache: [[[0.0, 0.0, 0.0, f64::NEG_INFINITY]; MAX_SPHERES]; N],
         }
     }
@@ -562,6 +577,28 @@ impl<const N: usize> Stages<N> {
             }
         }
     }
+}
+
+/// What the curvature pass needs of one sphere at one stage, kept by the
+/// evaluation that looked its distance up: the ESDF's planar gradient and
+/// Hessian `(xx, xy, yy)` at the centre and the barrier's first and second
+/// derivative in the distance there (zero where the sphere is beyond the
+/// barrier's reach).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct SphereTerm {
+    pub gradient: [f64; 2],
+    pub hessian: [f64; 3],
+    pub slope: f64,
+    pub bend: f64,
+}
+
+impl SphereTerm {
+    const ZERO: Self = SphereTerm {
+        gradient: [0.0; 2],
+        hessian: [0.0; 3],
+        slope: 0.0,
+        bend: 0.0,
+    };
 }
 
 /// Values of the NLP at one point.
@@ -626,8 +663,12 @@ pub(crate) fn evaluate<const N: usize>(
         let frames = LinkFrames::new(robot, &[q.x, q.y, q.z]);
         if k >= 1 {
             // Barrier and position limits on q_k, k = 1..N_p.
+            if derivatives {
+                if let Some(slot) = stages.stage_frames.get_mut(k - 1) {
+                    *slot = frames;
+                }
+            }
             let mut gradient = Vector3::zeros();
-            let mut curvature = Matrix3::zeros();
             // Distances beyond this give a barrier term of exactly zero.
             let far = BARRIER_CUTOFF / c2;
             let stage_cache = stages.distance_cache.get_mut(k - 1);
@@ -638,10 +679,22 @@ pub(crate) fn evaluate<const N: usize>(
                 if let Some(entry) = &entry {
                     let moved = (centre - Vector3::new(entry[0], entry[1], entry[2])).norm();
                     if entry[3] - DISTANCE_LIPSCHITZ * moved - sphere.radius > far {
+                        if derivatives {
+                            // No stale term for the curvature pass.
+                            if let Some(term) = stages
+                                .sphere_terms
+                                .get_mut(k - 1)
+                                .and_then(|t| t.get_mut(index))
+                            {
+                                *term = SphereTerm::ZERO;
+                            }
+                        }
                         continue;
                     }
                 }
-                let query = match (setup.layers, curvature_wanted) {
+                // With derivatives, the distance's Hessian too: the
+                // curvature pass may need it later.
+                let query = match (setup.layers, derivatives) {
                     (Some(layers), _) => layers.planar(index, centre.x, centre.y),
                     (None, true) => {
                         let (sd, g, h) = setup.esdf.distance_hessian(&centre);
@@ -658,17 +711,21 @@ pub(crate) fn evaluate<const N: usize>(
                 }
                 let (value, slope, bend) = sigmoid_barrier(sd, c1, c2, sphere.radius);
                 barrier += value;
-                if curvature_wanted && (slope != 0.0 || bend != 0.0) {
-                    curvature += barrier_hessian(
-                        &frames,
-                        sphere.link.index(),
-                        &centre,
-                        &query,
-                        slope,
-                        bend,
-                        &mut gradient,
-                    );
-                } else if derivatives && slope != 0.0 {
+                if derivatives {
+                    if let Some(term) = stages
+                        .sphere_terms
+                        .get_mut(k - 1)
+                        .and_then(|t| t.get_mut(index))
+                    {
+                        *term = SphereTerm {
+                            gradient: query.gradient,
+                            hessian: query.hessian,
+                            slope,
+                            bend,
+                        };
+                    }
+                }
+                if derivatives && slope != 0.0 {
                     barrier_gradient(
                         &frames,
                         sphere.link.index(),
@@ -681,14 +738,6 @@ pub(crate) fn evaluate<const N: usize>(
             }
             if derivatives {
                 stages.barrier_gradient[k - 1] = gradient;
-            }
-            if curvature_wanted {
-                let exact = (curvature + curvature.transpose()) * 0.5;
-                stages.barrier_curvature[k - 1] = if exact.iter().all(|x| x.is_finite()) {
-                    exact
-                } else {
-                    Matrix3::zeros()
-                };
             }
             for i in 0..3 {
                 let out = f64::max(
@@ -730,21 +779,61 @@ pub(crate) fn evaluate<const N: usize>(
                 stages.ee_velocity[k] = velocity;
                 stages.ee_jacobian_rate[k] = ee_jacobian_rate(robot, &frames, &held) * setup.ts;
             }
-            if curvature_wanted {
-                let w = error.component_mul(&Vector3::from(setup.tracking_weights)) * 2.0;
-                let (curvature, coupling) = tracking_second_order(robot, &frames, &held, &w);
-                stages.tracking_curvature[k] = curvature * (setup.ts * setup.ts);
-                stages.tracking_coupling[k] = coupling * setup.ts;
-            }
             before_that = before;
             before = held;
         }
         q += held * setup.ts;
     }
+    if curvature_wanted {
+        curvature(setup, u, stages);
+    }
     Evaluation {
         cost: tracking + setup.barrier_weight * barrier,
         soft_violation: soft,
         max_violation: worst,
+    }
+}
+
+/// The curvature blocks at `u` from the terms the last evaluation with
+/// derivatives stored there: the barrier's exact Hessian per stage and the
+/// tracking residual's second order. Separate from [`evaluate`] so that an
+/// SQP step can be evaluated first without them: where the KKT test at the
+/// new iterate passes (the median closed-loop solve), the Hessian there is
+/// never needed. It reads the frames, centres and sphere terms that
+/// evaluation stored; neither the ESDF nor the kinematics are computed again.
+pub(crate) fn curvature<const N: usize>(setup: &Setup, u: &[[f64; 3]], stages: &mut Stages<N>) {
+    let robot = setup.robot;
+    for k in 1..=setup.np.min(N) {
+        let frames = &stages.stage_frames[k - 1];
+        let mut curvature = Matrix3::zeros();
+        let terms = stages.sphere_terms[k - 1].iter();
+        let centres = stages.distance_cache[k - 1].iter();
+        for ((sphere, term), centre) in robot.spheres.iter().zip(terms).zip(centres) {
+            if term.slope != 0.0 || term.bend != 0.0 {
+                let centre = Vector3::new(centre[0], centre[1], centre[2]);
+                curvature += barrier_hessian(frames, sphere.link.index(), &centre, term);
+            }
+        }
+        let exact = (curvature + curvature.transpose()) * 0.5;
+        stages.barrier_curvature[k - 1] = if exact.iter().all(|x| x.is_finite()) {
+            exact
+        } else {
+            Matrix3::zeros()
+        };
+    }
+    let weights = Vector3::from(setup.tracking_weights);
+    let start = LinkFrames::new(robot, &[setup.q0.x, setup.q0.y, setup.q0.z]);
+    for (k, uk) in u.iter().enumerate().take(setup.nc.min(N)) {
+        let frames = if k == 0 {
+            &start
+        } else {
+            &stages.stage_frames[k - 1]
+        };
+        let error = stages.ee_velocity[k] - setup.reference;
+        let w = error.component_mul(&weights) * 2.0;
+        let (curvature, coupling) = tracking_second_order(robot, frames, &Vector3::from(*uk), &w);
+        stages.tracking_curvature[k] = curvature * (setup.ts * setup.ts);
+        stages.tracking_coupling[k] = coupling * setup.ts;
     }
 }
 
@@ -1118,15 +1207,15 @@ mod tests {
             let query = PlanarDistance::from_3d(sd, &sd_gradient, &sd_hessian);
             let (value, slope, bend) = sigmoid_barrier(sd, c1, c2, sphere.radius);
             let mut gradient = Vector3::zeros();
-            let hessian = barrier_hessian(
-                &frames,
-                sphere.link.index(),
-                &centre,
-                &query,
+            let link = sphere.link.index();
+            barrier_gradient(&frames, link, &centre, &query, slope, &mut gradient);
+            let term = SphereTerm {
+                gradient: query.gradient,
+                hessian: query.hessian,
                 slope,
                 bend,
-                &mut gradient,
-            );
+            };
+            let hessian = barrier_hessian(&frames, link, &centre, &term);
             (value, gradient, hessian)
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);

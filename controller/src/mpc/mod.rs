@@ -166,8 +166,10 @@
 //! the heap with [`MpcWorkspace::init_in_place`], or in a static). Nearly
 //! all of it is the [`QpWorkspace<N>`] with its dense `3N × 3N` matrices and
 //! `12N × 3N` rows (about 1.1 MB for `N = 40`, see [`crate::qp`]); for
-//! `N = 40` its own storage takes 45456 bytes on top (stage Jacobians,
-//! tracking and barrier curvature blocks,
+//! `N = 40` its own storage takes 85456 bytes on top (stage Jacobians and
+//! link frames,
+//! tracking and barrier curvature blocks, the per-sphere terms the
+//! curvature pass reads (35840 bytes),
 //! cached sphere distances, iterates, multipliers and the warm start),
 //! checked with
 //! `size_of` by the test `workspace_size_is_documented`. Size it with the

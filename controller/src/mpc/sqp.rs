@@ -239,32 +239,38 @@ fn settle_hessian_model<const N: usize>(
 }
 
 /// Renews the QP built at an earlier iterate of the same solve for `u`:
-/// gradient, bounds and row limits, and with `hessian` the Hessian; the row
-/// coefficients stay (they do not depend on u), and without `hessian` so do
-/// the QP's factorizations.
+/// gradient, bounds and row limits. The row coefficients stay (they do not
+/// depend on u), and so do the Hessian and the QP's factorizations until
+/// [`renew_hessian`] replaces them.
 fn update_qp<const N: usize>(
     setup: &Setup,
     u: &[[f64; 3]],
     stages: &Stages<N>,
     qp: &mut QpWorkspace<N>,
-    hessian: bool,
 ) -> Result<(), SolveError> {
-    if hessian {
-        qp.reset_except_rows();
-    } else {
-        qp.reset_limits();
-    }
+    qp.reset_limits();
     let parts = QpParts {
-        hessian,
+        hessian: false,
         rows: false,
     };
     if !formulation::build_qp(setup, u, stages, qp, parts) {
         return Err(SolveError::NumericalOverflow);
     }
-    if hessian {
-        settle_hessian_model(setup, stages, qp);
-    }
     Ok(())
+}
+
+/// The Hessian at `u` for the next QP: the curvature pass over the terms
+/// the evaluation there stored, then the Hessian of the configured model,
+/// settled to one that is positive definite.
+fn renew_hessian<const N: usize>(
+    setup: &Setup,
+    u: &[[f64; 3]],
+    stages: &mut Stages<N>,
+    qp: &mut QpWorkspace<N>,
+) {
+    formulation::curvature(setup, u, stages);
+    formulation::hessian(setup, stages, qp.hessian_mut(), setup.hessian_model);
+    settle_hessian_model(setup, stages, qp);
 }
 
 /// `(lower, upper)` of row `i` at `d = 0`, and its L1 weight if soft.
@@ -510,15 +516,11 @@ pub(super) fn solve<const N: usize>(
     // the 30-iteration cap, 17 iterations after the damping got there: 4 ms
     // of the tuned ξ's closed loop for a command that no longer changed.
     let mut stalled = false;
-    // Whether the stages hold the curvature at `u` (the last evaluation
-    // there was at the Hessian level).
-    let mut curvature_current = true;
     loop {
-        let deferred = report.sqp_iterations > 0 && !keep_hessian && !curvature_current;
         if report.sqp_iterations == 0 {
             build_qp(&setup, u, stages, qp)?;
         } else {
-            update_qp(&setup, u, stages, qp, !keep_hessian && !deferred)?;
+            update_qp(&setup, u, stages, qp)?;
         }
         if have_multipliers {
             report.kkt_residual =
@@ -545,12 +547,15 @@ pub(super) fn solve<const N: usize>(
                 break;
             }
         }
-        if deferred {
-            // The step was evaluated without curvature in the hope that
-            // the KKT test ends the solve; it did not, so the next
-            // QP needs the Hessian here after all.
-            formulation::evaluate(&setup, u, stages, Derivatives::Hessian);
-            update_qp(&setup, u, stages, qp, true)?;
+        if iteration > 0 && !keep_hessian {
+            // Steps are evaluated without the curvature: where the KKT test
+            // above ends the solve, it is never needed. Here it is. On the
+            // closed loop (40 movements) 60 % of the solves at the baseline
+            // ξ and 48 % at the tuned ξ end at the first step's iterate; the
+            // separate pass made the baseline's solves 6 % fewer
+            // instructions (12 movements, callgrind) and the tuned ξ's the
+            // same.
+            renew_hessian(&setup, u, stages, qp);
         }
         observer.qp_built(iteration, qp);
         let qp_report: QpReport = backend.solve(qp, &qp_settings);
@@ -577,8 +582,7 @@ pub(super) fn solve<const N: usize>(
         let previous_damping = setup.regularization;
         // In the local phase (the residual fell fast since the last QP), a
         // full step that leaves the damping as it was keeps the Hessian for
-        // the next QP (see below). When that is likely (no damping), the
-        // full-step trial skips the curvature blocks.
+        // the next QP (see below).
         let contracting = report.kkt_residual <= KEEP_CONTRACTION * previous_kkt;
         previous_kkt = report.kkt_residual;
         let may_keep = previous_damping == settings.regularization
@@ -586,7 +590,6 @@ pub(super) fn solve<const N: usize>(
             && contracting;
         let mut step = 1.0;
         let mut accepted = false;
-        let mut accepted_level = Derivatives::Hessian;
         for _ in 0..settings.max_line_search_steps {
             for (t, (uj, dj)) in trial.iter_mut().zip(u.iter().zip(d.chunks_exact(3))) {
                 for i in 0..3 {
@@ -594,12 +597,7 @@ pub(super) fn solve<const N: usize>(
                 }
             }
             setup.project_hard(trial);
-            let level = if may_keep && step == 1.0 {
-                Derivatives::Gradient
-            } else {
-                Derivatives::Hessian
-            };
-            let candidate = formulation::evaluate(&setup, trial, stages, level);
+            let candidate = formulation::evaluate(&setup, trial, stages, Derivatives::Gradient);
             let candidate_merit = candidate.merit(rho);
             // Differences below the merit's rounding are no evidence
             // either way (see MERIT_ROUNDING).
@@ -610,7 +608,6 @@ pub(super) fn solve<const N: usize>(
                 eval = candidate;
                 merit = candidate_merit;
                 accepted = true;
-                accepted_level = level;
                 break;
             }
             step = backtrack(step, candidate_merit - merit, predicted);
@@ -658,10 +655,9 @@ pub(super) fn solve<const N: usize>(
         // skips the curvature, while the KKT test stays exact (the gradient
         // and the rows are renewed). Only in the local phase, after a full
         // step that the damping rule accepted as it was; otherwise the
-        // Hessian is rebuilt at the next iterate, and where that trial was
-        // evaluated without curvature, only once its KKT test has failed.
+        // Hessian is rebuilt at the next iterate once its KKT test has
+        // failed.
         keep_hessian = may_keep && !poor && setup.regularization == previous_damping;
-        curvature_current = accepted_level == Derivatives::Hessian;
         u.copy_from_slice(trial);
         // Multipliers move with the primal step: y ← y + t·(y_QP − y).
         for (saved, fresh) in saved_rows.iter_mut().zip(qp.row_multipliers()) {
