@@ -109,6 +109,18 @@ impl PlanarDistance {
     }
 }
 
+/// The x-y part of a layer query at one point: the spline stencils and how
+/// far the point lies outside the grid. Spheres whose centres project onto
+/// the same point (the same link and planar offset, other heights) share it
+/// and differ only in the layer they sample ([`EsdfLayers::sample`]).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct PlanarStencil {
+    first: [usize; 2],
+    stencils: [AxisStencil; 2],
+    overshoot: [f64; 2],
+    finite: bool,
+}
+
 /// The distinct sphere heights of `robot`, and each sphere's index among them.
 fn distinct_heights(robot: &RobotModel) -> ([f64; MAX_SPHERES], usize, [usize; MAX_SPHERES]) {
     let mut heights = [0.0; MAX_SPHERES];
@@ -234,6 +246,37 @@ impl<'a> EsdfLayers<'a> {
     /// stage, 300 times per NLP evaluation at the baseline ξ).
     #[inline]
     pub(crate) fn planar(&self, sphere: usize, x: f64, y: f64) -> PlanarDistance {
+        self.sample(sphere, &self.stencil(x, y))
+    }
+
+    /// The x-y stencils at `(x, y)`, for [`sample`](Self::sample).
+    #[inline]
+    pub(crate) fn stencil(&self, x: f64, y: f64) -> PlanarStencil {
+        let mut out = PlanarStencil {
+            first: [0; 2],
+            stencils: [AxisStencil::CONSTANT; 2],
+            overshoot: [0.0; 2],
+            finite: x.is_finite() && y.is_finite(),
+        };
+        if !out.finite {
+            return out;
+        }
+        for (axis, p) in [x, y].into_iter().enumerate() {
+            let n = self.dims[axis];
+            let g = (p - self.origin[axis]) * self.inv_voxel;
+            let clamped = g.clamp(0.0, (n - 1) as f64);
+            if libm::fabs(g - clamped) > FACE_TOLERANCE {
+                out.overshoot[axis] = (g - clamped) * self.voxel_size;
+            }
+            (out.first[axis], out.stencils[axis]) = AxisStencil::at(clamped, n);
+        }
+        out
+    }
+
+    /// [`planar`](Self::planar) for sphere `sphere` at the point `stencil`
+    /// was taken at: the sums over the sphere's layer.
+    #[inline]
+    pub(crate) fn sample(&self, sphere: usize, stencil: &PlanarStencil) -> PlanarDistance {
         let Some(&layer) = self
             .layer_of_sphere
             .get(sphere)
@@ -241,23 +284,16 @@ impl<'a> EsdfLayers<'a> {
         else {
             return PlanarDistance::INVALID;
         };
-        if !(x.is_finite() && y.is_finite()) {
+        if !stencil.finite {
             return PlanarDistance::INVALID;
         }
         let [nx, ny] = self.dims;
-        let mut stencils = [AxisStencil::CONSTANT; 2];
-        let mut overshoot = [0.0f64; 2];
-        let mut first = [0usize; 2];
-        for (axis, p) in [x, y].into_iter().enumerate() {
-            let n = self.dims[axis];
-            let g = (p - self.origin[axis]) * self.inv_voxel;
-            let clamped = g.clamp(0.0, (n - 1) as f64);
-            if libm::fabs(g - clamped) > FACE_TOLERANCE {
-                overshoot[axis] = (g - clamped) * self.voxel_size;
-            }
-            (first[axis], stencils[axis]) = AxisStencil::at(clamped, n);
-        }
-        let [sx, sy] = stencils;
+        let PlanarStencil {
+            first,
+            stencils: [sx, sy],
+            overshoot,
+            ..
+        } = *stencil;
         let base = layer * nx * ny + first[0] + nx * first[1];
         // The common case (three voxels both ways) with fixed trip counts,
         // which the compiler unrolls; small grids take the general loop.

@@ -76,6 +76,11 @@ pub(crate) struct Setup<'a> {
     pub acceleration_step: Vector3<f64>,
     /// j_max·Ts²: the largest second difference of velocity per step.
     pub jerk_step: Vector3<f64>,
+    /// Per sphere, the first sphere on the same link at the same planar
+    /// offset (itself if none): their centres project onto the same point,
+    /// so a layer query's x-y stencil serves them all. On the C-arm, 12
+    /// spheres stand on 8 such points.
+    pub planar_leader: [usize; MAX_SPHERES],
 }
 
 impl<'a> Setup<'a> {
@@ -98,6 +103,21 @@ impl<'a> Setup<'a> {
         let velocity_max = Vector3::from(limits.velocity_max);
         let in_box = |p: [f64; 3]| Vector3::from(p).zip_map(&velocity_max, |p, v| clamp(p, -v, v));
         let alpha = params.blending;
+        let mut planar_leader = [0; MAX_SPHERES];
+        for (i, (leader, sphere)) in planar_leader
+            .iter_mut()
+            .zip(robot.spheres.iter())
+            .enumerate()
+        {
+            *leader = robot.spheres[..i]
+                .iter()
+                .position(|other| {
+                    other.link == sphere.link
+                        && other.offset[0] == sphere.offset[0]
+                        && other.offset[1] == sphere.offset[1]
+                })
+                .unwrap_or(i);
+        }
         Setup {
             robot,
             esdf,
@@ -119,6 +139,7 @@ impl<'a> Setup<'a> {
             velocity_max,
             acceleration_step: Vector3::from(limits.acceleration_max) * ts,
             jerk_step: Vector3::from(limits.jerk_max) * (ts * ts),
+            planar_leader,
         }
     }
 
@@ -671,6 +692,8 @@ pub(crate) fn evaluate<const N: usize>(
             let mut gradient = Vector3::zeros();
             // Distances beyond this give a barrier term of exactly zero.
             let far = BARRIER_CUTOFF / c2;
+            // The x-y stencils of this stage's planar points, by leader.
+            let mut stencils = [None; MAX_SPHERES];
             let stage_cache = stages.distance_cache.get_mut(k - 1);
             let mut stage_cache = stage_cache.map(|c| c.iter_mut());
             for (index, sphere) in robot.spheres.iter().enumerate() {
@@ -695,7 +718,20 @@ pub(crate) fn evaluate<const N: usize>(
                 // With derivatives, the distance's Hessian too: the
                 // curvature pass may need it later.
                 let query = match (setup.layers, derivatives) {
-                    (Some(layers), _) => layers.planar(index, centre.x, centre.y),
+                    (Some(layers), _) => {
+                        let leader = setup.planar_leader.get(index).copied().unwrap_or(index);
+                        let stencil = match stencils.get(leader).copied().flatten() {
+                            Some(stencil) => stencil,
+                            None => {
+                                let stencil = layers.stencil(centre.x, centre.y);
+                                if let Some(slot) = stencils.get_mut(leader) {
+                                    *slot = Some(stencil);
+                                }
+                                stencil
+                            }
+                        };
+                        layers.sample(index, &stencil)
+                    }
                     (None, true) => {
                         let (sd, g, h) = setup.esdf.distance_hessian(&centre);
                         PlanarDistance::from_3d(sd, &g, &h)
@@ -1187,6 +1223,67 @@ mod tests {
                 (got - want).norm() <= tol,
                 "case {case}: {a} gave {got}, want {want}"
             );
+        }
+    }
+
+    /// Spheres on one planar point share the layer query's x-y stencil: the
+    /// evaluation is bit for bit the one with a stencil per sphere.
+    #[test]
+    fn spheres_on_one_planar_point_share_a_stencil_without_changing_anything() {
+        let mut robot = robot();
+        // Heights inside the test table's z range, and a fifth sphere above
+        // the third, on the same link at the same planar offset.
+        for (sphere, z) in robot.spheres.iter_mut().zip([0.1, 0.3, 0.05, 0.2]) {
+            sphere.offset[2] = z;
+        }
+        let mut above = robot.spheres[2];
+        above.offset[2] = 0.35;
+        robot.spheres.push(above).unwrap();
+        let bytes = table();
+        let esdf = EsdfView::from_bytes(&bytes).unwrap();
+        let mut buffer = vec![0.0f32; EsdfLayers::required_len(&esdf, &robot)];
+        let layers = EsdfLayers::build(&esdf, &robot, &mut buffer).unwrap();
+        let params = params();
+        let shared = Setup::new(
+            &robot,
+            &esdf,
+            Some(&layers),
+            &params,
+            [3.0, 0.4, -0.8],
+            [0.1, -0.05, 0.2],
+            [0.19, -0.12, 0.28],
+            [0.18, -0.13, 0.27],
+            1e4,
+            1e-8,
+        );
+        assert_eq!(shared.planar_leader[..5], [0, 1, 2, 3, 2]);
+        let mut alone = Setup::new(
+            &robot,
+            &esdf,
+            Some(&layers),
+            &params,
+            [3.0, 0.4, -0.8],
+            [0.1, -0.05, 0.2],
+            [0.19, -0.12, 0.28],
+            [0.18, -0.13, 0.27],
+            1e4,
+            1e-8,
+        );
+        for (i, leader) in alone.planar_leader.iter_mut().enumerate() {
+            *leader = i;
+        }
+        let u = inputs();
+        let (mut a, mut b) = (Stages::<N>::new(), Stages::<N>::new());
+        let ea = evaluate(&shared, &u, &mut a, Derivatives::Hessian);
+        let eb = evaluate(&alone, &u, &mut b, Derivatives::Hessian);
+        assert_eq!(ea.cost.to_bits(), eb.cost.to_bits());
+        // The shared sphere is within the barrier's reach.
+        let np = params.prediction_horizon;
+        assert!(a.sphere_terms[..np].iter().any(|t| t[4].slope != 0.0));
+        for k in 0..params.prediction_horizon {
+            assert_eq!(a.barrier_gradient[k], b.barrier_gradient[k], "stage {k}");
+            assert_eq!(a.barrier_curvature[k], b.barrier_curvature[k], "stage {k}");
+            assert_eq!(a.sphere_terms[k][4], b.sphere_terms[k][4], "stage {k}");
         }
     }
 
