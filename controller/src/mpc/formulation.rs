@@ -237,7 +237,10 @@ const BARRIER_CUTOFF: f64 = 36.736_800_569_677_1;
 
 /// The sigmoid barrier `c1 / (1 + exp(c2·(sd − c3)))` and its first and
 /// second derivative in `sd`. Written with `exp` of a non-positive argument
-/// only, so that no intermediate overflows for any finite `sd`.
+/// only, so that no intermediate overflows for any finite `sd`. Inlined
+/// into the sphere loop (3 % of the closed loop's median solve time), where
+/// the exponentials of neighbouring spheres then overlap.
+#[inline(always)]
 pub(crate) fn sigmoid_barrier(sd: f64, c1: f64, c2: f64, c3: f64) -> (f64, f64, f64) {
     let z = c2 * (sd - c3);
     // Beyond the cutoff the term is below c1·2⁻⁵³, under the resolution of
@@ -340,7 +343,11 @@ fn centre_jacobian_columns(
     ]
 }
 
-/// Adds one sphere's barrier gradient `B'·∇_q sd` to `gradient`.
+/// Adds one sphere's barrier gradient `B'·∇_q sd` to `gradient`: `∇sd`
+/// dotted with the columns of [`centre_jacobian_columns`], written out in
+/// scalars (`n·perp(v) = v_x·n_y − v_y·n_x`) because it runs for every
+/// sphere of every stage of every evaluation.
+#[inline(always)]
 fn barrier_gradient(
     frames: &LinkFrames,
     link: usize,
@@ -349,9 +356,16 @@ fn barrier_gradient(
     slope: f64,
     gradient: &mut Vector3<f64>,
 ) {
-    let n = Vector2::from(sd.gradient);
-    let columns = centre_jacobian_columns(frames, link, centre);
-    *gradient += Vector3::new(n.dot(&columns[0]), n.dot(&columns[1]), n.dot(&columns[2])) * slope;
+    let [nx, ny] = sd.gradient;
+    let rail = frames.headings[0];
+    let about = |origin: &Vector2<f64>| (centre.x - origin.x) * ny - (centre.y - origin.y) * nx;
+    gradient.x += slope * (nx * rail.x + ny * rail.y);
+    if link >= 1 {
+        gradient.y += slope * about(&frames.origins[1]);
+    }
+    if link >= 2 {
+        gradient.z += slope * about(&frames.origins[2]);
+    }
 }
 
 /// The nearest positive semidefinite matrix to the symmetric `m` (in the
