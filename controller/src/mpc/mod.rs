@@ -90,13 +90,23 @@
 //! keeps the Hessian for the next QP (a chord step): the constraints are
 //! linear in u, so the QP's rows do not change either, and the QP solver
 //! reuses its Cholesky factor and the working set's factorization
-//! ([`crate::qp::QpWorkspace::reset_limits`]); the evaluation at the new
-//! iterate skips the curvature blocks. The gradient, the row limits and
+//! ([`crate::qp::QpWorkspace::reset_limits`]) and no curvature pass runs
+//! (see below). The gradient, the row limits and
 //! with them the KKT test are exact at every iterate, so the solution is
 //! that of a full SQP; only the model of later steps is older. On the
 //! closed-loop benchmark the SQP and QP iteration counts stayed as they were
 //! (3.63 and 17.2 per solve) and the solves took 6 % fewer instructions
 //! (see `KEEP_CONTRACTION` in `sqp.rs` for the policies measured).
+//!
+//! A step's trial points are evaluated without the curvature blocks (the
+//! barrier's exact Hessian per stage, the tracking residual's second
+//! order): the evaluation stores each sphere's ESDF derivatives, the
+//! sigmoid's slope and bend and the stage's link frames, and where the KKT
+//! test at the accepted point fails, a separate curvature pass builds the
+//! blocks from them without reading the ESDF or redoing the kinematics. In
+//! closed loop the first step's iterate passes the test in 60 % of the
+//! solves at the baseline ξ (48 % at the tuned ξ), whose Hessian there
+//! would never be used.
 //!
 //! The iterate and the QP's working set are carried unshifted from one
 //! sample to the next. Shifting the working set by one stage was tried and
