@@ -41,6 +41,7 @@ pub enum HessianModel {
 }
 
 /// Everything about one solve that does not change between SQP iterations.
+#[derive(Clone, Copy)]
 pub(crate) struct Setup<'a> {
     pub robot: &'a RobotModel,
     pub esdf: &'a EsdfView<'a>,
@@ -1271,18 +1272,7 @@ mod tests {
             1e-8,
         );
         assert_eq!(shared.planar_leader[..5], [0, 1, 2, 3, 2]);
-        let mut alone = Setup::new(
-            &robot,
-            &esdf,
-            Some(&layers),
-            &params,
-            [3.0, 0.4, -0.8],
-            [0.1, -0.05, 0.2],
-            [0.19, -0.12, 0.28],
-            [0.18, -0.13, 0.27],
-            1e4,
-            1e-8,
-        );
+        let mut alone = shared;
         for (i, leader) in alone.planar_leader.iter_mut().enumerate() {
             *leader = i;
         }
