@@ -1241,6 +1241,77 @@ mod tests {
         }
     }
 
+    /// The deferred curvature pass reads only what the evaluation at the
+    /// same point stored: after an evaluation elsewhere (which fills the
+    /// distance cache, so that far spheres are then skipped) and one without
+    /// curvature here, it gives bit for bit the blocks of a fresh
+    /// Hessian-level evaluation here.
+    #[test]
+    fn the_curvature_pass_matches_a_fresh_hessian_level_evaluation() {
+        let robot = robot();
+        let bytes = table();
+        let esdf = EsdfView::from_bytes(&bytes).unwrap();
+        // Steep enough that the barrier's reach (36.7 / c2 ≈ 0.7 m beyond
+        // the radius) leaves a sphere beyond it; here the spheres' distances
+        // are 0.8-1.4 m.
+        let params = MpcParams {
+            barrier_steepness: 50.0,
+            ..params()
+        };
+        let setup = Setup::new(
+            &robot,
+            &esdf,
+            None,
+            &params,
+            [1.5, 0.4, -0.8],
+            [0.1, -0.05, 0.2],
+            [0.19, -0.12, 0.28],
+            [0.18, -0.13, 0.27],
+            1e4,
+            1e-8,
+        );
+        let before = inputs();
+        let here: Vec<[f64; 3]> = before
+            .iter()
+            .map(|u| [u[0] + 0.01, u[1] - 0.02, u[2] + 0.015])
+            .collect();
+        let mut reused = Stages::<N>::new();
+        evaluate(&setup, &before, &mut reused, Derivatives::Hessian);
+        let values = evaluate(&setup, &here, &mut reused, Derivatives::Gradient);
+        curvature(&setup, &here, &mut reused);
+        let mut fresh = Stages::<N>::new();
+        let fresh_values = evaluate(&setup, &here, &mut fresh, Derivatives::Hessian);
+        assert_eq!(values, fresh_values);
+        let (np, nc) = (params.prediction_horizon, params.control_horizon);
+        let terms = || {
+            fresh.sphere_terms[..np]
+                .iter()
+                .flat_map(|t| &t[..robot.spheres.len()])
+        };
+        assert!(terms().any(|t| t.slope != 0.0), "no sphere in reach");
+        assert!(terms().any(|t| t.slope == 0.0), "no sphere beyond reach");
+        for k in 0..np {
+            assert_eq!(
+                reused.barrier_gradient[k], fresh.barrier_gradient[k],
+                "stage {k}"
+            );
+            assert_eq!(
+                reused.barrier_curvature[k], fresh.barrier_curvature[k],
+                "stage {k}"
+            );
+        }
+        for k in 0..nc {
+            assert_eq!(
+                reused.tracking_curvature[k], fresh.tracking_curvature[k],
+                "stage {k}"
+            );
+            assert_eq!(
+                reused.tracking_coupling[k], fresh.tracking_coupling[k],
+                "stage {k}"
+            );
+        }
+    }
+
     /// Spheres on one planar point share the layer query's x-y stencil: the
     /// evaluation is bit for bit the one with a stencil per sphere.
     #[test]
