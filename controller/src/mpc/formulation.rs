@@ -595,7 +595,7 @@ impl<const N: usize> Stages<N> {
     }
 
     /// Whether projecting the barrier's curvature changes any of stages
-    /// `1..=np` of the last Hessian-level evaluation (if not,
+    /// `1..=np` of the last [`curvature`] pass (if not,
     /// [`HessianModel::Exact`] is [`HessianModel::ExactTracking`]).
     pub fn barrier_clipped(&self, np: usize) -> bool {
         self.barrier_curvature
@@ -665,11 +665,12 @@ fn excess(value: f64, bound: f64) -> f64 {
 pub(crate) enum Derivatives {
     /// Cost and violations only.
     None,
-    /// Also what the gradient and the rows need; the curvature blocks keep
-    /// the values of the last [`Derivatives::Hessian`] evaluation (for an
-    /// SQP step that keeps its Hessian).
+    /// Also what the gradient and the rows need, and the sphere terms and
+    /// frames a later [`curvature`] pass at the same point reads; the
+    /// curvature blocks keep the values of the last pass (for an SQP step
+    /// that keeps its Hessian).
     Gradient,
-    /// Also the curvature blocks of the Hessian.
+    /// [`Derivatives::Gradient`], then the [`curvature`] pass.
     Hessian,
 }
 
