@@ -1259,18 +1259,7 @@ mod tests {
             barrier_steepness: 50.0,
             ..params()
         };
-        let setup = Setup::new(
-            &robot,
-            &esdf,
-            None,
-            &params,
-            [1.5, 0.4, -0.8],
-            [0.1, -0.05, 0.2],
-            [0.19, -0.12, 0.28],
-            [0.18, -0.13, 0.27],
-            1e4,
-            1e-8,
-        );
+        let setup = test_setup(&robot, &esdf, None, &params, [1.5, 0.4, -0.8]);
         let before = inputs();
         let here: Vec<[f64; 3]> = before
             .iter()
@@ -1291,26 +1280,19 @@ mod tests {
         };
         assert!(terms().any(|t| t.slope != 0.0), "no sphere in reach");
         assert!(terms().any(|t| t.slope == 0.0), "no sphere beyond reach");
-        for k in 0..np {
-            assert_eq!(
-                reused.barrier_gradient[k], fresh.barrier_gradient[k],
-                "stage {k}"
-            );
-            assert_eq!(
-                reused.barrier_curvature[k], fresh.barrier_curvature[k],
-                "stage {k}"
-            );
-        }
-        for k in 0..nc {
-            assert_eq!(
-                reused.tracking_curvature[k], fresh.tracking_curvature[k],
-                "stage {k}"
-            );
-            assert_eq!(
-                reused.tracking_coupling[k], fresh.tracking_coupling[k],
-                "stage {k}"
-            );
-        }
+        assert_eq!(reused.barrier_gradient[..np], fresh.barrier_gradient[..np]);
+        assert_eq!(
+            reused.barrier_curvature[..np],
+            fresh.barrier_curvature[..np]
+        );
+        assert_eq!(
+            reused.tracking_curvature[..nc],
+            fresh.tracking_curvature[..nc]
+        );
+        assert_eq!(
+            reused.tracking_coupling[..nc],
+            fresh.tracking_coupling[..nc]
+        );
     }
 
     /// Spheres on one planar point share the layer query's x-y stencil: the
@@ -1331,18 +1313,7 @@ mod tests {
         let mut buffer = vec![0.0f32; EsdfLayers::required_len(&esdf, &robot)];
         let layers = EsdfLayers::build(&esdf, &robot, &mut buffer).unwrap();
         let params = params();
-        let shared = Setup::new(
-            &robot,
-            &esdf,
-            Some(&layers),
-            &params,
-            [3.0, 0.4, -0.8],
-            [0.1, -0.05, 0.2],
-            [0.19, -0.12, 0.28],
-            [0.18, -0.13, 0.27],
-            1e4,
-            1e-8,
-        );
+        let shared = test_setup(&robot, &esdf, Some(&layers), &params, [3.0, 0.4, -0.8]);
         assert_eq!(shared.planar_leader[..5], [0, 1, 2, 3, 2]);
         let mut alone = shared;
         for (i, leader) in alone.planar_leader.iter_mut().enumerate() {
@@ -1523,19 +1494,30 @@ mod tests {
         let esdf = EsdfView::from_bytes(&bytes).unwrap();
         let params = params();
         params.validate::<N>().unwrap();
-        let setup = Setup::new(
-            &robot,
-            &esdf,
-            None,
-            &params,
-            [3.0, 0.4, -0.8],
+        let setup = test_setup(&robot, &esdf, None, &params, [3.0, 0.4, -0.8]);
+        f(&setup)
+    }
+
+    /// The tests' setup at `q0`: a fixed reference and command history.
+    fn test_setup<'a>(
+        robot: &'a RobotModel,
+        esdf: &'a EsdfView<'a>,
+        layers: Option<&'a EsdfLayers<'a>>,
+        params: &MpcParams,
+        q0: [f64; 3],
+    ) -> Setup<'a> {
+        Setup::new(
+            robot,
+            esdf,
+            layers,
+            params,
+            q0,
             [0.1, -0.05, 0.2],
             [0.19, -0.12, 0.28],
             [0.18, -0.13, 0.27],
             1e4,
             1e-8,
-        );
-        f(&setup)
+        )
     }
 
     fn cost(setup: &Setup, u: &[[f64; 3]]) -> f64 {
