@@ -85,7 +85,7 @@
 //!
 //! [`QpWorkspace`] holds every buffer in nested fixed arrays sized by `N`
 //! only (`[[f64; 3]; N]` flattened, since stable Rust cannot write
-//! `[f64; 3 * N]`). For `N = 40` it is 1 093 280 bytes (checked by a test
+//! `[f64; 3 * N]`). For `N = 40` it is 1 093 296 bytes (checked by a test
 //! with `core::mem::size_of`): too large for small stacks, so callers put it
 //! in a `Box` or a `static`. Matrices are stored compactly with stride n, so
 //! the solver only touches `O(n² + m n)` of it. Each row also records the
@@ -320,7 +320,7 @@ fn matrix_flat_mut<const N: usize>(v: &mut Matrix<N>) -> &mut [f64] {
 /// Buffers of the solver. Only the factors (`cholesky`, `ldl`, `ldl_diag`,
 /// `basis`, `gram`) and the row data (`row_scale`, `row_first`, `row_end`)
 /// carry over between solves, and only while
-/// [`QpWorkspace::factors_current`] and [`QpWorkspace::rows_current`] say
+/// [`QpWorkspace::factors_current`] and [`QpWorkspace::stale_rows`] say
 /// they match the data.
 struct Scratch<const N: usize> {
     cholesky: Matrix<N>,
@@ -394,10 +394,13 @@ pub struct QpWorkspace<const N: usize> {
     /// next solve starts from the factors instead of recomputing them (see
     /// [`QpWorkspace::reset_limits`]).
     factors_current: bool,
-    /// Whether `row_scale`, `row_first` and `row_end` in the scratch were
-    /// computed from the current rows (by a solve that accepted them): true
-    /// until a row's coefficients or the dimensions change.
-    rows_current: bool,
+    /// The rows `first..end` whose coefficients changed since `row_scale`,
+    /// `row_first` and `row_end` in the scratch were last computed from
+    /// them (by a solve that accepted them); empty when all are current.
+    /// Rows outside keep their scratch data: a sequence of QPs that renews
+    /// a few rows (the MPC's end-effector rows, from one sample to the
+    /// next) rescans only those.
+    stale_rows: (usize, usize),
     /// Whether the scratch's Cholesky factor is that of the current H
     /// because [`QpWorkspace::hessian_is_positive_definite`] just computed
     /// it: the next solve then skips the factorization. False once H changes
@@ -447,7 +450,7 @@ impl<const N: usize> QpWorkspace<N> {
             extent_rows: 0,
             extent_stride: 0,
             factors_current: false,
-            rows_current: false,
+            stale_rows: (0, 0),
             cholesky_current: false,
             scratch: Scratch {
                 cholesky: [[[[Z; 3]; N]; 3]; N],
@@ -493,7 +496,7 @@ impl<const N: usize> QpWorkspace<N> {
         }
         self.variables = n;
         self.rows = m;
-        self.rows_current = false;
+        self.stale_rows = (0, m);
         self.clear_rows(n);
         self.reset_except_rows();
         Ok(())
@@ -639,7 +642,11 @@ impl<const N: usize> QpWorkspace<N> {
         let end = end.min(n);
         let first = first.min(end);
         self.factors_current = false;
-        self.rows_current = false;
+        self.stale_rows = if self.stale_rows.0 == self.stale_rows.1 {
+            (i, i + 1)
+        } else {
+            (self.stale_rows.0.min(i), self.stale_rows.1.max(i + 1))
+        };
         self.widen_extent(i, first, end);
         let all = self
             .row_coefficients
@@ -1029,10 +1036,11 @@ impl<const N: usize> QpWorkspace<N> {
         if !factored && !cholesky(solver.problem.hessian, solver.cholesky, n) {
             return Err(QpError::NotPositiveDefinite);
         }
-        if !self.rows_current {
-            solver.prepare_rows()?;
+        let (first_stale, end_stale) = self.stale_rows;
+        if first_stale < end_stale {
+            solver.prepare_rows(first_stale, end_stale.min(m))?;
         }
-        self.rows_current = true;
+        self.stale_rows = (0, 0);
         solver.slack.fill(f64::NEG_INFINITY);
         solver.stamp.fill(0.0);
         solver.previous_x.fill(0.0);
@@ -1237,13 +1245,14 @@ enum AddOutcome {
 
 impl Solver<'_> {
     /// Row norms (for scale-free violations) and nonzero ranges (rows of the
-    /// condensed MPC are sparse: differences touch two stages).
+    /// condensed MPC are sparse: differences touch two stages) of rows
+    /// `first_row..end_row`, the stale ones.
     ///
     /// This is also where rows are validated: a NaN, an infinity or an
     /// overflowing entry makes the squared norm non-finite.
-    fn prepare_rows(&mut self) -> Result<(), QpError> {
+    fn prepare_rows(&mut self, first_row: usize, end_row: usize) -> Result<(), QpError> {
         let n = self.problem.n;
-        for i in 0..self.problem.m {
+        for i in first_row..end_row.min(self.problem.m) {
             let row = self.problem.row(i);
             // Only the extent was written; the rest is zero.
             let (start, stop) = if i < self.extent_rows {

@@ -1042,11 +1042,16 @@ pub(crate) fn hessian<const N: usize>(
 /// What is written besides the gradient, the bounds and the row limits:
 /// the row coefficients do not depend on `u` (the constraints are linear in
 /// u, and the end-effector rows use `J_e(q_0)`), so within one solve they
-/// are written once; a kept Hessian is not written either.
+/// are written once, and from one solve to the next (same horizons) only
+/// the end-effector rows; a kept Hessian is not written either.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) struct QpParts {
     pub hessian: bool,
+    /// All row coefficients.
     pub rows: bool,
+    /// The end-effector rows' coefficients (`J_e(q_0)`, so they change from
+    /// one solve to the next; the other rows depend only on N_p and N_c).
+    pub end_effector_rows: bool,
 }
 
 impl QpParts {
@@ -1054,6 +1059,7 @@ impl QpParts {
     pub const ALL: Self = QpParts {
         hessian: true,
         rows: true,
+        end_effector_rows: true,
     };
 }
 
@@ -1177,7 +1183,7 @@ pub(crate) fn build_qp<const N: usize>(
         let velocity = jac * Vector3::from(*uk);
         for i in 0..3 {
             let r = setup.ee_rows_start() + 3 * k + i;
-            if write_rows {
+            if write_rows || parts.end_effector_rows {
                 let row = qp.row_segment_mut(r, 3 * k, 3 * k + 3);
                 for (c, x) in row.iter_mut().enumerate() {
                     *x = jac[(i, c)];

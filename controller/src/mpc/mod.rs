@@ -176,7 +176,7 @@
 //! the heap with [`MpcWorkspace::init_in_place`], or in a static). Nearly
 //! all of it is the [`QpWorkspace<N>`] with its dense `3N × 3N` matrices and
 //! `12N × 3N` rows (about 1.1 MB for `N = 40`, see [`crate::qp`]); for
-//! `N = 40` its own storage takes 85456 bytes on top (stage Jacobians and
+//! `N = 40` its own storage takes 85472 bytes on top (stage Jacobians and
 //! link frames,
 //! tracking and barrier curvature blocks, the per-sphere terms the
 //! curvature pass reads (35840 bytes),
@@ -510,6 +510,9 @@ pub struct MpcWorkspace<const N: usize> {
     /// The Levenberg-Marquardt damping the last solve ended with, where the
     /// next warm-started solve starts.
     warm_damping: f64,
+    /// `(N_p, N_c)` of the last complete QP build, whose position,
+    /// acceleration and jerk rows the QP still holds; `(0, 0)` for none.
+    qp_rows_for: (usize, usize),
     scratch: [[f64; 3]; N],
     saved_row_multipliers: [[f64; ROWS_PER_STAGE]; N],
     saved_bound_multipliers: [[f64; 3]; N],
@@ -533,6 +536,7 @@ impl<const N: usize> MpcWorkspace<N> {
             warm: [[0.0; 3]; N],
             warm_len: 0,
             warm_damping: 0.0,
+            qp_rows_for: (0, 0),
             scratch: [[0.0; 3]; N],
             saved_row_multipliers: [[0.0; ROWS_PER_STAGE]; N],
             saved_bound_multipliers: [[0.0; 3]; N],

@@ -181,7 +181,9 @@ pub(super) fn evaluate_at<const N: usize>(
     };
     let eval = formulation::evaluate(&setup, u, &mut workspace.stages, level);
     if build {
+        workspace.qp_rows_for = (0, 0);
         build_qp(&setup, u, &workspace.stages, &mut workspace.qp)?;
+        workspace.qp_rows_for = (setup.np, setup.nc);
     }
     Ok(NlpValues {
         cost: eval.cost,
@@ -199,6 +201,31 @@ fn build_qp<const N: usize>(
     qp.reset(setup.variables(), setup.rows())
         .map_err(SolveError::QpSetup)?;
     if !formulation::build_qp(setup, u, stages, qp, QpParts::ALL) {
+        return Err(SolveError::NumericalOverflow);
+    }
+    settle_hessian_model(setup, stages, qp);
+    Ok(())
+}
+
+/// [`build_qp`] for a QP that holds the rows of a complete build with the
+/// same horizons: only the end-effector rows (`J_e(q_0)`) are rewritten,
+/// and the QP rescans only those. The position, acceleration and jerk rows
+/// depend on N_p and N_c alone; rewriting and rescanning all 189 rows at
+/// the baseline ξ was 2.9 % of the closed loop's instructions (2.5 % at the
+/// tuned ξ; callgrind, 12 movements), about 1-2 % of its time.
+fn rebuild_qp<const N: usize>(
+    setup: &Setup,
+    u: &[[f64; 3]],
+    stages: &Stages<N>,
+    qp: &mut QpWorkspace<N>,
+) -> Result<(), SolveError> {
+    qp.reset_except_rows();
+    let parts = QpParts {
+        hessian: true,
+        rows: false,
+        end_effector_rows: true,
+    };
+    if !formulation::build_qp(setup, u, stages, qp, parts) {
         return Err(SolveError::NumericalOverflow);
     }
     settle_hessian_model(setup, stages, qp);
@@ -252,6 +279,7 @@ fn update_qp<const N: usize>(
     let parts = QpParts {
         hessian: false,
         rows: false,
+        end_effector_rows: false,
     };
     if !formulation::build_qp(setup, u, stages, qp, parts) {
         return Err(SolveError::NumericalOverflow);
@@ -429,6 +457,7 @@ pub(super) fn solve<const N: usize>(
         warm,
         warm_len,
         warm_damping,
+        qp_rows_for,
         scratch,
         saved_row_multipliers,
         saved_bound_multipliers,
@@ -518,7 +547,17 @@ pub(super) fn solve<const N: usize>(
     let mut stalled = false;
     loop {
         if report.sqp_iterations == 0 {
-            build_qp(&setup, u, stages, qp)?;
+            // Cleared until the build below completes.
+            let horizons = core::mem::take(qp_rows_for);
+            let same = horizons == (setup.np, setup.nc)
+                && qp.variables() == setup.variables()
+                && qp.rows() == setup.rows();
+            if same {
+                rebuild_qp(&setup, u, stages, qp)?;
+            } else {
+                build_qp(&setup, u, stages, qp)?;
+            }
+            *qp_rows_for = (setup.np, setup.nc);
         } else {
             update_qp(&setup, u, stages, qp)?;
         }

@@ -35,7 +35,7 @@ fn assert_close(actual: &[f64], expected: &[f64], tolerance: f64) {
 #[test]
 fn workspace_size_for_forty_stages_matches_the_docs() {
     // The module documentation quotes this number; keep both in sync.
-    assert_eq!(core::mem::size_of::<QpWorkspace<40>>(), 1_093_280);
+    assert_eq!(core::mem::size_of::<QpWorkspace<40>>(), 1_093_296);
 }
 
 #[test]
@@ -524,6 +524,49 @@ fn a_new_hessian_on_the_same_rows_matches_a_fresh_solve() {
             qp.reset_except_rows();
             assert!(!qp.reuses_factors());
             random_hessian(&mut rng, &mut qp);
+            fill_limits(&mut rng, &mut qp);
+            compared += usize::from(solve_matches_a_fresh_copy(&mut qp, &warm, case));
+        }
+    }
+    assert!(compared > 400, "only {compared} optimal solves compared");
+}
+
+/// Renewing a few rows (as the MPC renews its end-effector rows from one
+/// sample to the next) rescans only those; the solve must match a fresh
+/// copy's, which scans all, including where a renewed row got narrower or
+/// wider than its old nonzero range.
+#[test]
+fn renewed_rows_are_rescanned_and_the_rest_kept() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(19);
+    let warm = QpSettings::default();
+    let mut compared = 0;
+    for case in 0..200 {
+        let n = 3 + case % 10;
+        let m = 4 * n;
+        let mut qp = random_qp(&mut rng, n, m);
+        qp.solve(&warm);
+        for _ in 0..3 {
+            qp.reset_except_rows();
+            random_hessian(&mut rng, &mut qp);
+            // The last few rows, and now and then one in the middle.
+            let renewed = 1 + rng.random_range(0..4);
+            let mut rows: std::vec::Vec<usize> = (m - renewed..m).collect();
+            if case % 3 == 0 {
+                rows.push(rng.random_range(0..m));
+            }
+            for &i in &rows {
+                let first = rng.random_range(0..n);
+                let end = rng.random_range(first + 1..=n);
+                let row = qp.row_mut(i);
+                for (j, x) in row.iter_mut().enumerate() {
+                    *x = if (first..end).contains(&j) {
+                        rng.random_range(-1.0..1.0)
+                    } else {
+                        0.0
+                    };
+                }
+            }
             fill_limits(&mut rng, &mut qp);
             compared += usize::from(solve_matches_a_fresh_copy(&mut qp, &warm, case));
         }
