@@ -182,7 +182,7 @@ pub(super) fn evaluate_at<const N: usize>(
     let eval = formulation::evaluate(&setup, u, &mut workspace.stages, level);
     if build {
         workspace.qp_rows_for = (0, 0);
-        build_qp(&setup, u, &workspace.stages, &mut workspace.qp)?;
+        build_qp(&setup, u, &workspace.stages, &mut workspace.qp, false)?;
         workspace.qp_rows_for = (setup.np, setup.nc);
     }
     Ok(NlpValues {
@@ -192,38 +192,35 @@ pub(super) fn evaluate_at<const N: usize>(
     })
 }
 
+/// Builds the QP at `u`: Hessian (settled to a positive definite model),
+/// gradient, bounds and rows. With `keep_rows` the QP holds the rows of a
+/// complete build with the same horizons, and only the end-effector rows
+/// (`J_e(q_0)`) are rewritten, which the QP then rescans alone: the
+/// position, acceleration and jerk rows depend on N_p and N_c only, and
+/// rewriting and rescanning all 189 rows at the baseline ξ was 2.9 % of the
+/// closed loop's instructions (2.5 % at the tuned ξ; callgrind, 12
+/// movements), about 1-2 % of its time.
 fn build_qp<const N: usize>(
     setup: &Setup,
     u: &[[f64; 3]],
     stages: &Stages<N>,
     qp: &mut QpWorkspace<N>,
+    keep_rows: bool,
 ) -> Result<(), SolveError> {
-    qp.reset(setup.variables(), setup.rows())
-        .map_err(SolveError::QpSetup)?;
-    if !formulation::build_qp(setup, u, stages, qp, QpParts::ALL) {
-        return Err(SolveError::NumericalOverflow);
+    if keep_rows {
+        qp.reset_except_rows();
+    } else {
+        qp.reset(setup.variables(), setup.rows())
+            .map_err(SolveError::QpSetup)?;
     }
-    settle_hessian_model(setup, stages, qp);
-    Ok(())
-}
-
-/// [`build_qp`] for a QP that holds the rows of a complete build with the
-/// same horizons: only the end-effector rows (`J_e(q_0)`) are rewritten,
-/// and the QP rescans only those. The position, acceleration and jerk rows
-/// depend on N_p and N_c alone; rewriting and rescanning all 189 rows at
-/// the baseline ξ was 2.9 % of the closed loop's instructions (2.5 % at the
-/// tuned ξ; callgrind, 12 movements), about 1-2 % of its time.
-fn rebuild_qp<const N: usize>(
-    setup: &Setup,
-    u: &[[f64; 3]],
-    stages: &Stages<N>,
-    qp: &mut QpWorkspace<N>,
-) -> Result<(), SolveError> {
-    qp.reset_except_rows();
-    let parts = QpParts {
-        hessian: true,
-        rows: false,
-        end_effector_rows: true,
+    let parts = if keep_rows {
+        QpParts {
+            hessian: true,
+            rows: false,
+            end_effector_rows: true,
+        }
+    } else {
+        QpParts::ALL
     };
     if !formulation::build_qp(setup, u, stages, qp, parts) {
         return Err(SolveError::NumericalOverflow);
@@ -552,11 +549,7 @@ pub(super) fn solve<const N: usize>(
             let same = horizons == (setup.np, setup.nc)
                 && qp.variables() == setup.variables()
                 && qp.rows() == setup.rows();
-            if same {
-                rebuild_qp(&setup, u, stages, qp)?;
-            } else {
-                build_qp(&setup, u, stages, qp)?;
-            }
+            build_qp(&setup, u, stages, qp, same)?;
             *qp_rows_for = (setup.np, setup.nc);
         } else {
             update_qp(&setup, u, stages, qp)?;
