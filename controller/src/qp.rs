@@ -863,6 +863,27 @@ impl<const N: usize> QpWorkspace<N> {
         self.cholesky_current
     }
 
+    /// [`hessian_is_positive_definite`](Self::hessian_is_positive_definite)
+    /// with a caller's factorization that knows H's structure: `factor(h,
+    /// upper, n)` must write H's Cholesky factor into `upper` (`n × n`
+    /// row-major, the upper triangle `Lᵀ` of `H = L Lᵀ`, zero below the
+    /// diagonal) and return whether H passed its positive-definiteness test.
+    /// The next solve then uses that factor as its own; a factor that does
+    /// not match H makes that solve wrong, hence crate-private.
+    pub(crate) fn factor_hessian_with(
+        &mut self,
+        factor: impl FnOnce(&[f64], &mut [f64], usize) -> bool,
+    ) -> bool {
+        let n = self.variables;
+        self.factors_current = false;
+        self.cholesky_current = factor(
+            &matrix_flat(&self.hessian)[..n * n],
+            &mut matrix_flat_mut(&mut self.scratch.cholesky)[..n * n],
+            n,
+        );
+        self.cholesky_current
+    }
+
     /// Solves the QP with the built-in dual active-set method.
     ///
     /// Invalid data gives [`QpStatus::NotConvex`] (inverted bounds give
