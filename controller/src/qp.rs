@@ -54,7 +54,10 @@
 //! Linear algebra: `H = L Lᵀ` once per solve (stored as the row-major upper
 //! factor `Lᵀ`, so all triangular loops are contiguous; after an optimal
 //! solve, a next one on the same H and rows keeps it and the working set's
-//! factors, see [`QpWorkspace::reset_limits`]); each working
+//! factors, see [`QpWorkspace::reset_limits`]; for the condensed MPC
+//! Hessian's block pattern, the MPC has it computed in a block-semiseparable
+//! form instead, `O(n)` to compute and to solve with, see
+//! `QpWorkspace::factor_semiseparable_hessian`); each working
 //! constraint keeps `v_i = L⁻¹ a_i` (computed once, when it enters), and the
 //! working-set matrix `M = V Vᵀ = A_W H⁻¹ A_Wᵀ` is kept both explicitly and
 //! as an LDLᵀ factorization updated by row appends and by deletions with a
@@ -96,6 +99,7 @@
 //! 8 % of a solve's instructions in the worst-case bench's profile.
 
 mod factor;
+mod semiseparable;
 #[cfg(test)]
 mod tests;
 
@@ -406,7 +410,19 @@ pub struct QpWorkspace<const N: usize> {
     /// it: the next solve then skips the factorization. False once H changes
     /// or a solve has started.
     cholesky_current: bool,
+    /// What the scratch's `cholesky` buffer holds when a factor is current.
+    factor_kind: FactorKind,
     scratch: Scratch<N>,
+}
+
+/// The form of H's Cholesky factor in the scratch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum FactorKind {
+    /// Dense: the row-major upper triangle `Lᵀ`.
+    Dense,
+    /// The block-semiseparable factor of [`semiseparable`], for Hessians
+    /// with its pattern.
+    Semiseparable,
 }
 
 impl<const N: usize> Default for QpWorkspace<N> {
@@ -452,6 +468,7 @@ impl<const N: usize> QpWorkspace<N> {
             factors_current: false,
             stale_rows: (0, 0),
             cholesky_current: false,
+            factor_kind: FactorKind::Dense,
             scratch: Scratch {
                 cholesky: [[[[Z; 3]; N]; 3]; N],
                 ldl: [[[[Z; 3]; N]; 3]; N],
@@ -855,6 +872,7 @@ impl<const N: usize> QpWorkspace<N> {
     pub fn hessian_is_positive_definite(&mut self) -> bool {
         let n = self.variables;
         self.factors_current = false;
+        self.factor_kind = FactorKind::Dense;
         self.cholesky_current = cholesky(
             &matrix_flat(&self.hessian)[..n * n],
             &mut matrix_flat_mut(&mut self.scratch.cholesky)[..n * n],
@@ -864,23 +882,25 @@ impl<const N: usize> QpWorkspace<N> {
     }
 
     /// [`hessian_is_positive_definite`](Self::hessian_is_positive_definite)
-    /// with a caller's factorization that knows H's structure: `factor(h,
-    /// upper, n)` must write H's Cholesky factor into `upper` (`n × n`
-    /// row-major, the upper triangle `Lᵀ` of `H = L Lᵀ`, zero below the
-    /// diagonal) and return whether H passed its positive-definiteness test.
-    /// The next solve then uses that factor as its own; a factor that does
-    /// not match H makes that solve wrong, hence crate-private.
-    pub(crate) fn factor_hessian_with(
-        &mut self,
-        factor: impl FnOnce(&[f64], &mut [f64], usize) -> bool,
-    ) -> bool {
+    /// for a Hessian with the block pattern of the condensed MPC: 3 × 3
+    /// blocks, every block above the diagonal in a block column the same
+    /// matrix (`H_jl = X_l` for `j < l`). The factor then takes `O(n)` block
+    /// operations and so does every solve with it (see the `semiseparable`
+    /// module); the next solve uses it. Only the first block row and the
+    /// diagonal blocks are read, so a Hessian without the pattern gets a
+    /// wrong factor, and the solve a wrong answer: hence crate-private, for
+    /// the MPC formulation, which builds H with the pattern. False if n is
+    /// not a multiple of 3.
+    pub(crate) fn factor_semiseparable_hessian(&mut self) -> bool {
         let n = self.variables;
         self.factors_current = false;
-        self.cholesky_current = factor(
-            &matrix_flat(&self.hessian)[..n * n],
-            &mut matrix_flat_mut(&mut self.scratch.cholesky)[..n * n],
-            n,
-        );
+        self.factor_kind = FactorKind::Semiseparable;
+        self.cholesky_current = n % 3 == 0
+            && semiseparable::factor(
+                &matrix_flat(&self.hessian)[..n * n],
+                matrix_flat_mut(&mut self.scratch.cholesky),
+                n / 3,
+            );
         self.cholesky_current
     }
 
@@ -1017,9 +1037,26 @@ impl<const N: usize> QpWorkspace<N> {
             row_weight: &self.row_weight.as_flattened()[..m],
         };
         let scratch = &mut self.scratch;
+        if !factored {
+            self.factor_kind = FactorKind::Dense;
+            if !cholesky(
+                problem.hessian,
+                &mut matrix_flat_mut(&mut scratch.cholesky)[..n * n],
+                n,
+            ) {
+                return Err(QpError::NotPositiveDefinite);
+            }
+        }
+        let factor = Factor {
+            kind: self.factor_kind,
+            // The semiseparable form takes 6n numbers, more than n² for n < 6.
+            data: matrix_flat(&scratch.cholesky),
+            hessian: problem.hessian,
+            n,
+        };
         let mut solver = Solver {
             problem,
-            cholesky: &mut matrix_flat_mut(&mut scratch.cholesky)[..n * n],
+            factor,
             ldl: &mut matrix_flat_mut(&mut scratch.ldl)[..n * n],
             ldl_diag: &mut vec_flat_mut(&mut scratch.ldl_diag)[..n],
             basis: &mut matrix_flat_mut(&mut scratch.basis)[..n * n],
@@ -1054,9 +1091,6 @@ impl<const N: usize> QpWorkspace<N> {
                 0.0
             },
         };
-        if !factored && !cholesky(solver.problem.hessian, solver.cholesky, n) {
-            return Err(QpError::NotPositiveDefinite);
-        }
         let (first_stale, end_stale) = self.stale_rows;
         if first_stale < end_stale {
             solver.prepare_rows(first_stale, end_stale.min(m))?;
@@ -1072,7 +1106,7 @@ impl<const N: usize> QpWorkspace<N> {
         } else {
             solver.cold_start();
         }
-        forward_substitution(solver.cholesky, n, solver.fixed, 0);
+        solver.factor.forward(solver.fixed, 0);
         if settings.warm_start {
             if reuse {
                 solver.resume_working(self.working_len);
@@ -1219,10 +1253,46 @@ impl Problem<'_> {
     }
 }
 
+/// H's Cholesky factor `H = L Lᵀ` in either form, with the solves the
+/// iteration needs.
+#[derive(Clone, Copy)]
+struct Factor<'a> {
+    kind: FactorKind,
+    data: &'a [f64],
+    /// H itself: the semiseparable form reads its first block row.
+    hessian: &'a [f64],
+    n: usize,
+}
+
+impl Factor<'_> {
+    /// `b = L⁻¹ b`, knowing that `b[..start]` is zero.
+    fn forward(&self, b: &mut [f64], start: usize) {
+        match self.kind {
+            FactorKind::Dense => forward_substitution(self.data, self.n, b, start),
+            FactorKind::Semiseparable => {
+                semiseparable::forward_substitution(self.data, self.hessian, self.n / 3, b, start)
+            }
+        }
+    }
+
+    /// `y = L⁻ᵀ y`.
+    fn backward_transposed(&self, y: &mut [f64]) {
+        match self.kind {
+            FactorKind::Dense => backward_substitution_transposed(self.data, self.n, y),
+            FactorKind::Semiseparable => semiseparable::backward_substitution_transposed(
+                self.data,
+                self.hessian,
+                self.n / 3,
+                y,
+            ),
+        }
+    }
+}
+
 /// One solve's state: borrowed problem, scratch and persistent working set.
 struct Solver<'a> {
     problem: Problem<'a>,
-    cholesky: &'a mut [f64],
+    factor: Factor<'a>,
     ldl: &'a mut [f64],
     ldl_diag: &'a mut [f64],
     basis: &'a mut [f64],
@@ -1329,7 +1399,7 @@ impl Solver<'_> {
 
     /// `entering = L⁻¹ a_c`.
     fn transform_into_entering(&mut self, c: usize) {
-        let (n, m) = (self.problem.n, self.problem.m);
+        let m = self.problem.m;
         let start = if c < m {
             self.entering.copy_from_slice(self.problem.row(c));
             self.row_first[c] as usize
@@ -1338,7 +1408,7 @@ impl Solver<'_> {
             self.entering[c - m] = 1.0;
             c - m
         };
-        forward_substitution(self.cholesky, n, self.entering, start);
+        self.factor.forward(self.entering, start);
     }
 
     /// `column[p] = v_pᵀ entering` for the working set; returns `‖entering‖²`.
@@ -1531,7 +1601,7 @@ impl Solver<'_> {
                 self.x,
             );
         }
-        backward_substitution_transposed(self.cholesky, n, self.x);
+        self.factor.backward_transposed(self.x);
         for v in self.x.iter_mut() {
             *v = -*v;
         }
@@ -1573,7 +1643,7 @@ impl Solver<'_> {
                     self.column,
                 );
             }
-            backward_substitution_transposed(self.cholesky, n, self.column);
+            self.factor.backward_transposed(self.column);
             for (xi, dx) in self.x.iter_mut().zip(self.column.iter()) {
                 *xi -= dx;
             }

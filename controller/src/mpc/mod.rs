@@ -27,8 +27,8 @@
 //!   tracking Hessian, with the residual's curvature (`Σ_i w_i·∇²(J_e u_k)_i`,
 //!   closed form, same block pattern), wherever the whole Hessian is then
 //!   positive definite, and Gauss-Newton elsewhere (the test is the
-//!   Hessian's Cholesky factorization, which the QP then uses; it is
-//!   computed from the block pattern, `condensed_cholesky`). At the baseline ξ's
+//!   QP's Cholesky factorization for the Hessian's block pattern, which it
+//!   then uses). At the baseline ξ's
 //!   closed loop: 3.02 instead of 3.64 SQP iterations per solve, p99 14
 //!   instead of 20, and 14 % fewer instructions;
 //! - the barrier's curvature is exact and then convexified per stage: the
@@ -186,7 +186,6 @@
 //! `size_of` by the test `workspace_size_is_documented`. Size it with the
 //! largest horizon used.
 
-mod condensed_cholesky;
 mod formulation;
 mod params;
 mod sqp;

@@ -8,7 +8,6 @@ use crate::kinematics::{LinkFrames, sphere_centre};
 use crate::qp::{QpBackend, QpReport, QpSettings, QpStatus, QpWorkspace, Softness};
 use crate::robot::NUM_JOINTS;
 
-use super::condensed_cholesky::condensed_cholesky;
 use super::formulation::{
     self, Derivatives, Evaluation, HessianModel, QpParts, QpSink, Setup, Stages, clamp,
 };
@@ -232,9 +231,9 @@ fn build_qp<const N: usize>(
 
 /// Steps down the [`HessianModel`]s from the one the QP was just given
 /// until its Hessian is positive definite: the QP must be convex. The test
-/// is the Cholesky factorization from the Hessian's block pattern
-/// ([`condensed_cholesky`]), handed to the QP, whose next solve then uses
-/// it, so the model that passes costs no second one.
+/// is the QP's Cholesky factorization for the Hessian's block pattern
+/// ([`QpWorkspace::factor_semiseparable_hessian`]), which its next solve
+/// then uses, so the model that passes costs no second one.
 ///
 /// Why exact: near the C-arm's singularity (the arm across the rail) the
 /// Gauss-Newton model is nearly flat along the self-motion, and the SQP
@@ -254,8 +253,7 @@ fn settle_hessian_model<const N: usize>(
     qp: &mut QpWorkspace<N>,
 ) {
     let mut model = setup.hessian_model;
-    let nc = setup.nc;
-    while !qp.factor_hessian_with(|h, upper, _| condensed_cholesky(h, upper, nc)) {
+    while !qp.factor_semiseparable_hessian() {
         if model == HessianModel::GaussNewton {
             // The QP's own factorization then reports it.
             return;

@@ -654,3 +654,86 @@ fn copy_problem_from_reproduces_every_datum() {
         assert_eq!(copy.row(i), source.row(i), "row {i}");
     }
 }
+
+/// A random positive definite H with the condensed MPC's block pattern
+/// (every block above the diagonal in a block column the same): the sum of
+/// random squares, a later input's shared by all earlier ones, plus a
+/// small coupling term.
+fn random_patterned_hessian(rng: &mut rand_chacha::ChaCha8Rng, qp: &mut Small) {
+    use rand::Rng;
+    let n = qp.variables();
+    let nc = n / 3;
+    let mut square = || {
+        let b: std::vec::Vec<f64> = (0..9).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut s = [[0.0; 3]; 3];
+        for r in 0..3 {
+            for c in 0..3 {
+                s[r][c] = (0..3).map(|k| b[3 * k + r] * b[3 * k + c]).sum::<f64>();
+            }
+        }
+        (s, b)
+    };
+    let mut blocks = std::vec::Vec::new();
+    let mut suffix = [[0.0; 3]; 3];
+    for _ in 0..nc {
+        let (own, coupling) = square();
+        let (later, _) = square();
+        let mut diagonal = own;
+        let mut shared = suffix;
+        for r in 0..3 {
+            diagonal[r][r] += 0.5;
+            for c in 0..3 {
+                diagonal[r][c] += suffix[r][c];
+                shared[r][c] += 0.05 * coupling[3 * r + c];
+                suffix[r][c] += later[r][c];
+            }
+        }
+        blocks.push((diagonal, shared));
+    }
+    // Built from the last block backwards: block l's suffix is the later ones'.
+    blocks.reverse();
+    let h = qp.hessian_mut();
+    for j in 0..nc {
+        for l in 0..nc {
+            for r in 0..3 {
+                for c in 0..3 {
+                    h[(3 * j + r) * n + 3 * l + c] = match j.cmp(&l) {
+                        core::cmp::Ordering::Equal => blocks[l].0[r][c],
+                        core::cmp::Ordering::Less => blocks[l].1[r][c],
+                        core::cmp::Ordering::Greater => blocks[j].1[c][r],
+                    };
+                }
+            }
+        }
+    }
+}
+
+/// Solves with the block-semiseparable factor match the dense solver's,
+/// after a new H and after new limits on the kept factor.
+#[test]
+fn the_semiseparable_factor_solves_as_the_dense_one() {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(19);
+    let warm = QpSettings::default();
+    let (mut compared, mut reused) = (0, 0);
+    for case in 0..300 {
+        let n = 3 * (1 + case % 4);
+        let mut qp = random_qp(&mut rng, n, 4 * n);
+        qp.solve(&warm);
+        qp.reset_except_rows();
+        random_patterned_hessian(&mut rng, &mut qp);
+        fill_limits(&mut rng, &mut qp);
+        assert!(qp.hessian_is_positive_definite(), "case {case}");
+        assert!(qp.factor_semiseparable_hessian(), "case {case}");
+        compared += usize::from(solve_matches_a_fresh_copy(&mut qp, &warm, case));
+        if qp.reuses_factors() {
+            reused += 1;
+            renew_limits(&mut rng, &mut qp);
+            compared += usize::from(solve_matches_a_fresh_copy(&mut qp, &warm, case));
+        }
+    }
+    assert!(
+        compared > 400 && reused > 150,
+        "{compared} compared, {reused} reused"
+    );
+}
