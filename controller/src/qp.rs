@@ -104,8 +104,8 @@ mod semiseparable;
 mod tests;
 
 use factor::{
-    axpy, backward_substitution_transposed, cholesky, dot, forward_substitution, ldl_append,
-    ldl_remove, ldl_solve,
+    all_finite, axpy, backward_substitution_transposed, cholesky, dot, forward_substitution,
+    ldl_append, ldl_remove, ldl_solve,
 };
 
 /// Rows a QP may have per horizon stage of capacity: position 3 + acceleration 3 + jerk 3 + EE velocity 3.
@@ -844,7 +844,6 @@ impl<const N: usize> QpWorkspace<N> {
     /// while it computes their norms.
     fn validate_except_rows(&self) -> Result<(), QpError> {
         let problem = self.problem();
-        let all_finite = |values: &[f64]| values.iter().all(|v| v.is_finite());
         if !all_finite(problem.hessian) || !all_finite(problem.linear) {
             return Err(QpError::NonFiniteData);
         }
@@ -962,8 +961,7 @@ impl<const N: usize> QpWorkspace<N> {
         if x.len() != n || row_multipliers.len() != m || bound_multipliers.len() != n {
             return Err(QpError::LengthMismatch);
         }
-        let finite = |values: &[f64]| values.iter().all(|v| v.is_finite());
-        if !finite(x) || !finite(row_multipliers) || !finite(bound_multipliers) {
+        if !all_finite(x) || !all_finite(row_multipliers) || !all_finite(bound_multipliers) {
             return Err(QpError::NonFiniteData);
         }
         vec_flat_mut(&mut self.solution)[..n].copy_from_slice(x);
@@ -1137,10 +1135,9 @@ impl<const N: usize> QpWorkspace<N> {
             let weight = weights.get(c).copied().unwrap_or(0.0);
             *value = clip_multiplier(*value, states[c], weight);
         }
-        let finite = |values: &[f64]| values.iter().all(|v| v.is_finite());
-        if !finite(self.solution())
-            || !finite(self.row_multipliers())
-            || !finite(self.bound_multipliers())
+        if !all_finite(self.solution())
+            || !all_finite(self.row_multipliers())
+            || !all_finite(self.bound_multipliers())
         {
             return Err(QpError::NumericalFailure);
         }

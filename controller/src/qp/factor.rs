@@ -111,6 +111,18 @@ pub(crate) fn backward_substitution_transposed(u: &[f64], n: usize, y: &mut [f64
     }
 }
 
+/// Whether every value is finite: an OR of exponent tests without an early
+/// exit, so that it vectorizes (the QP checks its n² Hessian entries on
+/// every solve; the short-circuiting test was 1.5 % of a typical MPC
+/// solve's instructions).
+#[inline]
+pub(crate) fn all_finite(values: &[f64]) -> bool {
+    const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
+    values.iter().fold(0u64, |acc, v| {
+        acc | u64::from(v.to_bits() & EXPONENT == EXPONENT)
+    }) == 0
+}
+
 /// Inner product of two slices over their common length.
 ///
 /// Four independent partial sums: a single running sum makes every add wait
@@ -292,6 +304,21 @@ pub(crate) fn ldl_remove(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn all_finite_finds_every_non_finite_value_anywhere() {
+        let finite = [0.0, -0.0, 1.0, -1e308, f64::MAX, f64::MIN_POSITIVE, 5e-324, -5e-324];
+        assert!(all_finite(&finite));
+        assert!(all_finite(&[]));
+        for bad in [f64::NAN, -f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            for at in 0..=finite.len() {
+                let mut values = [1.0; 9];
+                values[..finite.len()].copy_from_slice(&finite);
+                values[at] = bad;
+                assert!(!all_finite(&values), "{bad} at {at}");
+            }
+        }
+    }
 
     /// A deterministic symmetric positive definite test matrix `BᵀB + I`.
     fn spd(n: usize) -> [f64; 36] {
