@@ -1097,24 +1097,36 @@ pub(crate) fn build_qp<const N: usize>(
     // Position rows, scaled by 1/Ts so that they read in velocity units like
     // every other row: Σ_j c(k, j)·u_j ∈ [(q_min − q0)/Ts, (q_max − q0)/Ts].
     let limits = &setup.robot.limits;
+    // Σ_{j<k} u_j for k < N_c: the row values below without the O(N_p·N_c)
+    // double loop.
+    let mut prefix = [0.0; 3];
     for k in 1..=setup.np {
+        // Inputs 0..=last enter q_k (k ≥ 1), each with a nonzero count.
+        let last = (k - 1).min(nc - 1);
+        if k < nc {
+            if let Some(uj) = u.get(k - 1) {
+                for i in 0..3 {
+                    prefix[i] += uj[i];
+                }
+            }
+        }
         for i in 0..3 {
             let r = 3 * (k - 1) + i;
-            // Inputs 0..=last enter q_k (k ≥ 1), each with a nonzero count.
-            let last = (k - 1).min(nc - 1);
-            let row: &mut [f64] = if write_rows {
-                qp.row_segment_mut(r, i, 3 * last + i + 1)
-            } else {
-                &mut []
-            };
-            let mut value = 0.0;
-            for (j, uj) in u.iter().take(last + 1).enumerate() {
-                let c = setup.hold_count(k, j);
-                if let Some(x) = row.get_mut(3 * j) {
-                    *x = c;
+            if write_rows {
+                let row = qp.row_segment_mut(r, i, 3 * last + i + 1);
+                for j in 0..=last {
+                    if let Some(x) = row.get_mut(3 * j) {
+                        *x = setup.hold_count(k, j);
+                    }
                 }
-                value += c * uj[i];
             }
+            // Σ_j c(k, j)·u_j: the prefix, and from k = N_c on the held
+            // last input, counted k − N_c + 1 times.
+            let value = if k < nc {
+                prefix[i]
+            } else {
+                prefix[i] + setup.hold_count(k, nc - 1) * u.get(nc - 1).map_or(0.0, |ul| ul[i])
+            };
 
             let lower = (limits.position_min[i] - setup.q0[i]) / setup.ts - value;
             let upper = (limits.position_max[i] - setup.q0[i]) / setup.ts - value;
