@@ -1118,7 +1118,9 @@ impl<const N: usize> QpWorkspace<N> {
             // current and refined already.
             solver.compute_primal();
             solver.refine_primal();
+            solver.track_drift();
         }
+        let objective = solver.objective();
         let iterations = solver.iterations;
         let working_len = solver.working_len;
         let active = solver.finish_multipliers();
@@ -1141,13 +1143,7 @@ impl<const N: usize> QpWorkspace<N> {
         {
             return Err(QpError::NumericalFailure);
         }
-        let ranges = (
-            &self.scratch.row_first.as_flattened()[..m],
-            &self.scratch.row_end.as_flattened()[..m],
-        );
-        self.objective = self
-            .problem()
-            .objective_on_ranges(self.solution(), Some(ranges));
+        self.objective = objective;
         // Finite x of extreme magnitude can still overflow the objective
         // (`½·2·x² + f·x` at f = 1e300 is ∞ − ∞): the data is beyond what
         // doubles can solve, and a NaN objective must not pass as optimal.
@@ -1220,12 +1216,18 @@ impl Problem<'_> {
 
     /// `½ xᵀ H x + fᵀ x + Σ_soft ρ_i · violation_i`.
     fn objective(&self, x: &[f64]) -> f64 {
-        self.objective_on_ranges(x, None)
+        self.objective_on_ranges(x, None, |_| false)
     }
 
     /// [`objective`](Self::objective), evaluating rows only over their
-    /// nonzero ranges `first[i]..end[i]` when given.
-    fn objective_on_ranges(&self, x: &[f64], ranges: Option<(&[u32], &[u32])>) -> f64 {
+    /// nonzero ranges `first[i]..end[i]` when given, and skipping the soft
+    /// rows `satisfied` proves to hold at x (their violation is zero).
+    fn objective_on_ranges(
+        &self,
+        x: &[f64],
+        ranges: Option<(&[u32], &[u32])>,
+        satisfied: impl Fn(usize) -> bool,
+    ) -> f64 {
         let n = self.n;
         let mut quadratic = 0.0;
         for i in 0..n {
@@ -1234,7 +1236,7 @@ impl Problem<'_> {
         let mut penalty = 0.0;
         for i in 0..self.m {
             let weight = self.row_weight[i];
-            if weight > 0.0 {
+            if weight > 0.0 && !satisfied(i) {
                 let (first, end) = match ranges {
                     Some((first, end)) => (first[i] as usize, end[i] as usize),
                     None => (0, self.n),
@@ -1844,6 +1846,19 @@ impl Solver<'_> {
         if let Some(slack) = self.slack.get_mut(c) {
             *slack = f64::NEG_INFINITY;
         }
+    }
+
+    /// The objective at x. A soft row that is inactive and whose slack at
+    /// its last check exceeds how far x has moved since holds at x, so its
+    /// violation is zero and its product is skipped: in free space most
+    /// are, and the penalty's products were most of the objective's 3 % of
+    /// a typical MPC solve's instructions. Needs `drift` current.
+    fn objective(&self) -> f64 {
+        let ranges = (&*self.row_first, &*self.row_end);
+        self.problem.objective_on_ranges(self.x, Some(ranges), |c| {
+            matches!(self.states[c], ConstraintState::Inactive)
+                && self.drift - self.stamp[c] - self.slack[c] <= 0.0
+        })
     }
 
     /// Adds the movement of x since the last call to `drift`.

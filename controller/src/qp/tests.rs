@@ -737,3 +737,54 @@ fn the_semiseparable_factor_solves_as_the_dense_one() {
         "{compared} compared, {reused} reused"
     );
 }
+
+/// The objective the solve reports skips the soft rows its bookkeeping
+/// proves satisfied; recomputed from x over every soft row (on the same
+/// nonzero ranges, so with the same rounding), it must be the same number:
+/// a skipped row that was violated would show. Warm sequences (new limits,
+/// new H) exercise stale slacks.
+#[test]
+fn the_reported_objective_is_the_objective_recomputed_over_all_rows() {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+    let warm = QpSettings::default();
+    let (mut compared, mut cut_short) = (0, 0);
+    for case in 0..200 {
+        let n = 3 + case % 10;
+        let mut qp = random_qp(&mut rng, n, 4 * n);
+        for round in 0..4 {
+            if round % 2 == 1 {
+                renew_limits(&mut rng, &mut qp);
+            } else if round > 0 {
+                qp.reset_except_rows();
+                random_hessian(&mut rng, &mut qp);
+                fill_limits(&mut rng, &mut qp);
+            }
+            // Cut short now and then: stopped early, inactive rows can be
+            // violated, and then they must not be skipped.
+            let settings = QpSettings {
+                max_iterations: if case % 3 == 0 { 1 + round as u32 } else { 200 },
+                ..warm
+            };
+            let report = qp.solve(&settings);
+            if !matches!(report.status, QpStatus::Optimal | QpStatus::IterationLimit) {
+                continue;
+            }
+            cut_short += usize::from(report.status == QpStatus::IterationLimit);
+            let m = qp.rows();
+            let ranges = (
+                &qp.scratch.row_first.as_flattened()[..m],
+                &qp.scratch.row_end.as_flattened()[..m],
+            );
+            let full = qp
+                .problem()
+                .objective_on_ranges(qp.solution(), Some(ranges), |_| false);
+            assert_eq!(report.objective, full, "case {case} round {round}");
+            compared += 1;
+        }
+    }
+    assert!(
+        compared > 600 && cut_short > 100,
+        "{compared} compared, {cut_short} cut short"
+    );
+}
