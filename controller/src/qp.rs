@@ -525,9 +525,18 @@ impl<const N: usize> QpWorkspace<N> {
     /// on linear constraints): the next solve skips the rows' scan.
     pub fn reset_except_rows(&mut self) {
         let n = self.variables;
+        matrix_flat_mut(&mut self.hessian)[..n * n].fill(0.0);
+        self.reset_except_rows_and_hessian();
+    }
+
+    /// [`reset_except_rows`](Self::reset_except_rows) that leaves H's
+    /// entries as they are (its factors are discarded), for a caller that
+    /// writes every one of them next: the MPC, whose Hessian fill covers all
+    /// n² entries. Zeroing them first was 1.6 % of a typical MPC solve's
+    /// instructions.
+    pub(crate) fn reset_except_rows_and_hessian(&mut self) {
         self.factors_current = false;
         self.cholesky_current = false;
-        matrix_flat_mut(&mut self.hessian)[..n * n].fill(0.0);
         self.reset_limits();
     }
 

@@ -1657,8 +1657,9 @@ mod tests {
         true
     }
 
-    /// Both models are symmetric; Gauss-Newton's is positive definite
-    /// everywhere (the exact one only where the residual is small).
+    /// Both models are symmetric and fill every entry; Gauss-Newton's is
+    /// positive definite everywhere (the exact one only where the residual
+    /// is small).
     #[test]
     fn hessian_is_symmetric_and_gauss_newton_positive_definite() {
         with_setup(|setup| {
@@ -1670,10 +1671,13 @@ mod tests {
                 HessianModel::ExactTracking,
                 HessianModel::Exact,
             ] {
-                let mut h = vec![0.0; n * n];
+                // NaN first: every entry must be written (the SQP does not
+                // zero H before a new fill, `reset_except_rows_and_hessian`).
+                let mut h = vec![f64::NAN; n * n];
                 hessian(setup, &stages, &mut h, model);
                 for i in 0..n {
                     for j in 0..n {
+                        assert!(h[i * n + j].is_finite(), "({i}, {j}) not written");
                         assert_eq!(h[i * n + j], h[j * n + i]);
                     }
                 }

@@ -208,7 +208,8 @@ fn build_qp<const N: usize>(
     keep_rows: bool,
 ) -> Result<(), SolveError> {
     if keep_rows {
-        qp.reset_except_rows();
+        // The Hessian is written whole below (`QpParts::hessian`).
+        qp.reset_except_rows_and_hessian();
     } else {
         qp.reset(setup.variables(), setup.rows())
             .map_err(SolveError::QpSetup)?;

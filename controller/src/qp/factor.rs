@@ -307,7 +307,16 @@ mod tests {
 
     #[test]
     fn all_finite_finds_every_non_finite_value_anywhere() {
-        let finite = [0.0, -0.0, 1.0, -1e308, f64::MAX, f64::MIN_POSITIVE, 5e-324, -5e-324];
+        let finite = [
+            0.0,
+            -0.0,
+            1.0,
+            -1e308,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+            5e-324,
+            -5e-324,
+        ];
         assert!(all_finite(&finite));
         assert!(all_finite(&[]));
         for bad in [f64::NAN, -f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
