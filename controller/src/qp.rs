@@ -833,6 +833,19 @@ impl<const N: usize> QpWorkspace<N> {
         )
     }
 
+    /// Every row's limits and L1 weight, `(lower, upper, weight)`, each of
+    /// length [`rows`](Self::rows); the weight is zero for hard rows. For
+    /// loops over all rows (a KKT test) without [`row`](Self::row)'s
+    /// per-row lookups.
+    pub fn row_limits(&self) -> (&[f64], &[f64], &[f64]) {
+        let m = self.rows;
+        (
+            &self.row_lower.as_flattened()[..m],
+            &self.row_upper.as_flattened()[..m],
+            &self.row_weight.as_flattened()[..m],
+        )
+    }
+
     /// Checks the data the `*_mut` accessors can write: H, f and the rows
     /// finite (rows also with a finite squared norm, so entries beyond
     /// ~1e154 count as non-finite), bounds not NaN and not inverted.

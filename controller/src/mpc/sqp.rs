@@ -304,16 +304,6 @@ fn renew_hessian<const N: usize>(
     settle_hessian_model(setup, stages, qp);
 }
 
-/// `(lower, upper)` of row `i` at `d = 0`, and its L1 weight if soft.
-fn row_data<const N: usize>(qp: &QpWorkspace<N>, i: usize) -> (&[f64], f64, f64, Option<f64>) {
-    let (a, lower, upper, softness) = qp.row(i);
-    let weight = match softness {
-        Softness::Soft { l1_weight } => Some(l1_weight),
-        Softness::Hard => None,
-    };
-    (a, lower, upper, weight)
-}
-
 /// KKT residual of the NLP at the point the QP was built at, with the given
 /// multipliers (the QP's, or those of the previous QP): the largest of
 /// - stationarity `‖∇f + Σ_i y_i·a_i + z‖_∞` (exact cost gradient, rows are
@@ -351,8 +341,11 @@ fn kkt_residual<const N: usize>(
     if row_multipliers.len() < qp.rows() || z.len() < n {
         return f64::INFINITY;
     }
-    for (i, &yi) in row_multipliers.iter().enumerate().take(qp.rows()) {
-        let (_, lower, upper, weight) = row_data(qp, i);
+    let (lowers, uppers, weights) = qp.row_limits();
+    let rows = row_multipliers
+        .iter()
+        .zip(lowers.iter().zip(uppers).zip(weights));
+    for (i, (&yi, ((&lower, &upper), &weight))) in rows.enumerate() {
         // Most rows are inactive; their term is zero.
         if yi != 0.0 {
             let (offset, a) = qp.row_support(i);
@@ -367,10 +360,12 @@ fn kkt_residual<const N: usize>(
             -yi * (-lower).max(0.0)
         };
         worst = worst.max(side);
-        match weight {
-            None => worst = worst.max(violation),
-            Some(rho) => worst = worst.max((rho - yi.abs()).max(0.0) * violation),
-        }
+        // A soft row's violation is consistent with a multiplier at ±ρ.
+        worst = worst.max(if weight > 0.0 {
+            (weight - yi.abs()).max(0.0) * violation
+        } else {
+            violation
+        });
     }
     stationarity.iter().fold(worst, |acc, s| {
         if s.is_nan() {
@@ -389,10 +384,10 @@ fn kkt_residual<const N: usize>(
 /// only `m(0)`, the soft rows' violation at `d = 0`, is summed here: the
 /// dense `dᵀHd` was 3.5 % of a typical solve's instructions.
 fn predicted_decrease<const N: usize>(qp: &QpWorkspace<N>) -> f64 {
+    let (lowers, uppers, weights) = qp.row_limits();
     let mut at_zero = 0.0;
-    for i in 0..qp.rows() {
-        let (_, lower, upper, weight) = row_data(qp, i);
-        if let Some(rho) = weight {
+    for ((&lower, &upper), &rho) in lowers.iter().zip(uppers).zip(weights) {
+        if rho > 0.0 {
             at_zero += rho * lower.max(-upper).max(0.0);
         }
     }

@@ -652,7 +652,18 @@ fn copy_problem_from_reproduces_every_datum() {
     assert_eq!(copy.bounds(), source.bounds());
     for i in 0..20 {
         assert_eq!(copy.row(i), source.row(i), "row {i}");
+        let (lower, upper, weight) = copy.row_limits();
+        let (_, row_lower, row_upper, softness) = copy.row(i);
+        let row_weight = match softness {
+            Softness::Soft { l1_weight } => l1_weight,
+            Softness::Hard => 0.0,
+        };
+        assert_eq!(
+            (lower[i], upper[i], weight[i]),
+            (row_lower, row_upper, row_weight)
+        );
     }
+    assert_eq!(copy.row_limits().0.len(), 20);
 }
 
 /// A random positive definite H with the condensed MPC's block pattern
