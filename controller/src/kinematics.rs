@@ -32,7 +32,8 @@ fn perp(v: Vector2<f64>) -> Vector2<f64> {
 }
 
 fn unit(angle: f64) -> Vector2<f64> {
-    Vector2::new(libm::cos(angle), libm::sin(angle))
+    let (sin, cos) = crate::math::sin_cos(angle);
+    Vector2::new(cos, sin)
 }
 
 impl LinkFrames {

@@ -1,5 +1,5 @@
 //! Elementary functions the solver's inner loop needs faster than `libm`
-//! gives them.
+//! gives them: the barrier's `exp` and the link frames' `sin_cos`.
 //!
 //! # Why not `libm::exp`
 //! Every sphere of every stage of every NLP evaluation takes one exponential
@@ -93,9 +93,82 @@ pub(crate) fn exp(x: f64) -> f64 {
     }
 }
 
+/// `π/2` in three parts (Cody and Waite): the first two have their 21
+/// lowest mantissa bits zero, so `k·PIO2_HI` and `k·PIO2_MID` are exact for
+/// `|k| < 2²¹`, and the three sum to `π/2` within about `1e-37`.
+const PIO2_HI: f64 = 1.570_796_326_734_125_6;
+const PIO2_MID: f64 = 6.077_100_506_303_966e-11;
+const PIO2_LO: f64 = 2.022_266_248_795_950_6e-21;
+/// Beyond this `|x|` (or for a non-finite one) [`sin_cos`] defers to `libm`,
+/// whose reduction is exact everywhere.
+const SIN_COS_REDUCED_RANGE: f64 = 1e5;
+
+/// Taylor coefficients of `sin y / y` and `cos y` in `z = y²` beyond the
+/// constant term: `(−1)^i/(2i+1)!` and `(−1)^i/(2i)!`, `i = 1..`. On the
+/// reduced range `|y| ≤ π/4` the first neglected terms, `y¹⁹/19!` and
+/// `y²⁰/20!`, are below `1e-19`.
+const SIN_TAYLOR: [f64; 8] = alternating_factorials(3);
+const COS_TAYLOR: [f64; 9] = alternating_factorials(2);
+
+/// `(−1)^i / (first + 2(i − 1))!` for `i = 1..=LEN`, each from the last.
+const fn alternating_factorials<const LEN: usize>(first: usize) -> [f64; LEN] {
+    let mut c = [0.0; LEN];
+    let mut value = 1.0;
+    let mut n = 1;
+    while n < first {
+        n += 1;
+        value /= n as f64;
+    }
+    let mut i = 0;
+    while i < LEN {
+        c[i] = if i % 2 == 0 { -value } else { value };
+        value /= ((n + 1) * (n + 2)) as f64;
+        n += 2;
+        i += 1;
+    }
+    c
+}
+
+/// `(sin x, cos x)` in one reduction, within 2 ulp of `libm` (the tests
+/// check it over the joint angles' range and beyond). The link frames take
+/// three of these per stage, about 160 per solve at the baseline ξ, and
+/// `libm`'s `sin` and `cos` each reduce the argument separately: 2.4 % of a
+/// typical solve's instructions (callgrind, `benches/README.md`).
+///
+/// Method: `x = k·π/2 + y` with `k` the nearest integer to `2x/π` and
+/// `|y| ≤ π/4` (three-part Cody-Waite), Taylor polynomials of `sin y` and
+/// `cos y` by Horner's scheme in `y²`, and the quadrant `k mod 4`.
+#[inline]
+pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
+    if !(libm::fabs(x) <= SIN_COS_REDUCED_RANGE) {
+        return (libm::sin(x), libm::cos(x));
+    }
+    let kf = (x * core::f64::consts::FRAC_2_PI + ROUNDING_SHIFT) - ROUNDING_SHIFT;
+    let y = ((x - kf * PIO2_HI) - kf * PIO2_MID) - kf * PIO2_LO;
+    let z = y * y;
+    let mut sin_part = SIN_TAYLOR[SIN_TAYLOR.len() - 1];
+    for &c in SIN_TAYLOR.iter().rev().skip(1) {
+        sin_part = sin_part * z + c;
+    }
+    let mut cos_part = COS_TAYLOR[COS_TAYLOR.len() - 1];
+    for &c in COS_TAYLOR.iter().rev().skip(1) {
+        cos_part = cos_part * z + c;
+    }
+    // The leading terms added last keep the small parts' rounding small.
+    let sin_y = y + y * (z * sin_part);
+    let cos_y = 1.0 + z * cos_part;
+    // |x| ≤ 1e5, so |k| < 2¹⁷ and the cast is exact.
+    match (kf as i64) & 3 {
+        0 => (sin_y, cos_y),
+        1 => (cos_y, -sin_y),
+        2 => (-sin_y, -cos_y),
+        _ => (-cos_y, sin_y),
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::{LN2_HI, LN2_LO, exp};
+    use super::{LN2_HI, LN2_LO, PIO2_HI, PIO2_LO, PIO2_MID, exp, sin_cos};
 
     #[test]
     fn the_split_of_ln2_is_exact_where_it_must_be() {
@@ -141,6 +214,49 @@ mod tests {
         // within rounding, so a perfect match everywhere would mean the
         // reference was not consulted.
         assert!(worst >= 1);
+    }
+
+    #[test]
+    fn the_split_of_half_pi_is_exact_where_it_must_be() {
+        assert!(PIO2_HI.to_bits().trailing_zeros() >= 21);
+        assert!(PIO2_MID.to_bits().trailing_zeros() >= 21);
+        assert_eq!(PIO2_HI + PIO2_MID + PIO2_LO, core::f64::consts::FRAC_PI_2);
+    }
+
+    #[test]
+    fn sin_cos_agrees_with_libm_within_two_ulp() {
+        // Joint angles and well beyond, densely near zero and the quadrant
+        // boundaries; an irrational step avoids multiples of π/2.
+        let mut worst = 0;
+        for (lo, hi, count) in [
+            (-1e5, 1e5, 2_000_000u32),
+            (-10.0, 10.0, 2_000_000),
+            (-1e-3, 1e-3, 100_000),
+        ] {
+            for i in 0..=count {
+                let x = lo + (hi - lo) * (f64::from(i) + 0.318_309_886) / f64::from(count);
+                let (s, c) = sin_cos(x);
+                for (ours, reference) in [(s, libm::sin(x)), (c, libm::cos(x))] {
+                    if reference.abs() < 1e-6 {
+                        // Near a zero the reduction's absolute error counts.
+                        assert!((ours - reference).abs() <= 1e-21, "x {x}");
+                    } else {
+                        assert_eq!(ours.signum(), reference.signum(), "x {x}");
+                        let error = ulps(ours.abs(), reference.abs());
+                        assert!(error <= 2, "x {x}: {ours:e} vs {reference:e}");
+                        worst = worst.max(error);
+                    }
+                }
+            }
+        }
+        assert!(worst >= 1);
+        // Beyond the reduced range and for non-finite input: libm's values.
+        for x in [2e5, -3.7e9, 1e300, f64::INFINITY, f64::NAN] {
+            let (s, c) = sin_cos(x);
+            assert_eq!(s.to_bits(), libm::sin(x).to_bits(), "{x}");
+            assert_eq!(c.to_bits(), libm::cos(x).to_bits(), "{x}");
+        }
+        assert_eq!(sin_cos(0.0), (0.0, 1.0));
     }
 
     #[test]
