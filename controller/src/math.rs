@@ -140,7 +140,8 @@ const fn alternating_factorials<const LEN: usize>(first: usize) -> [f64; LEN] {
 /// `cos y` by Horner's scheme in `y²`, and the quadrant `k mod 4`.
 #[inline]
 pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
-    if !(libm::fabs(x) <= SIN_COS_REDUCED_RANGE) {
+    // NaN fails the comparison too.
+    if x.is_nan() || libm::fabs(x) > SIN_COS_REDUCED_RANGE {
         return (libm::sin(x), libm::cos(x));
     }
     let kf = (x * core::f64::consts::FRAC_2_PI + ROUNDING_SHIFT) - ROUNDING_SHIFT;
