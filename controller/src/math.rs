@@ -235,7 +235,8 @@ mod tests {
             (-1e-3, 1e-3, 100_000),
         ] {
             for i in 0..=count {
-                let x = lo + (hi - lo) * (f64::from(i) + 0.318_309_886) / f64::from(count);
+                let x = lo
+                    + (hi - lo) * (f64::from(i) + core::f64::consts::FRAC_1_PI) / f64::from(count);
                 let (s, c) = sin_cos(x);
                 for (ours, reference) in [(s, libm::sin(x)), (c, libm::cos(x))] {
                     if reference.abs() < 1e-6 {
