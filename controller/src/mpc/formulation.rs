@@ -265,51 +265,76 @@ pub(crate) fn sigmoid_barrier(sd: f64, c1: f64, c2: f64, c3: f64) -> (f64, f64, 
     )
 }
 
-/// One sphere's exact barrier Hessian in `q` (its gradient is
-/// [`barrier_gradient`]'s):
+/// The planar part of the barrier's curvature at one planar point, summed
+/// over its spheres: `A = Σ (B''·∇sd ∇sdᵀ + B'·∇²sd)` (x-y blocks, as
+/// `(xx, xy, yy)`) and `b = Σ B'·∇sd`, with the point's centre.
+#[derive(Clone, Copy)]
+struct PlanarCurvature {
+    curvature: [f64; 3],
+    slope: [f64; 2],
+    centre: [f64; 2],
+    used: bool,
+}
+
+impl PlanarCurvature {
+    const ZERO: Self = PlanarCurvature {
+        curvature: [0.0; 3],
+        slope: [0.0; 2],
+        centre: [0.0; 2],
+        used: false,
+    };
+
+    /// Adds one sphere's term, found at `centre` (the x-y of every sphere
+    /// of the point).
+    #[inline(always)]
+    fn add(&mut self, term: &SphereTerm, centre: &[f64; 4]) {
+        let [nx, ny] = term.gradient;
+        let [hxx, hxy, hyy] = term.hessian;
+        let (slope, bend) = (term.slope, term.bend);
+        self.curvature[0] += bend * nx * nx + slope * hxx;
+        self.curvature[1] += bend * nx * ny + slope * hxy;
+        self.curvature[2] += bend * ny * ny + slope * hyy;
+        self.slope[0] += slope * nx;
+        self.slope[1] += slope * ny;
+        self.centre = [centre[0], centre[1]];
+        self.used = true;
+    }
+}
+
+/// A planar point's exact barrier Hessian in `q` (its gradient is the sum
+/// of its spheres' [`barrier_gradient`]s): per sphere
 /// `B''·∇sd ∇sdᵀ + B'·(J_cᵀ ∇²sd J_c + Σ_a ∂sd/∂c_a ∂²c_a/∂q²)`, with `J_c`
 /// the planar Jacobian of the centre `c` (heights are fixed, so only the
-/// x-y block of the ESDF Hessian enters). For revolute joints `i, j` of a
-/// planar chain, `∂²c/∂q_i∂q_j = −(c − o_{max(i, j)})`, `o` the joint
-/// origin; the prismatic rail contributes no second derivative.
-fn barrier_hessian(
-    frames: &LinkFrames,
-    link: usize,
-    centre: &Vector3<f64>,
-    term: &SphereTerm,
-) -> Matrix3<f64> {
-    let SphereTerm {
-        gradient,
-        hessian: [hxx, hxy, hyy],
-        slope,
-        bend,
-    } = *term;
-    let c = centre.xy();
-    let n = Vector2::from(gradient);
-    let columns = centre_jacobian_columns(frames, link, centre);
-    let g = Vector3::new(n.dot(&columns[0]), n.dot(&columns[1]), n.dot(&columns[2]));
-    let h_times = |v: &Vector2<f64>| Vector2::new(hxx * v.x + hxy * v.y, hxy * v.x + hyy * v.y);
-    let hc = [
-        h_times(&columns[0]),
-        h_times(&columns[1]),
-        h_times(&columns[2]),
+/// x-y block of the ESDF Hessian enters), which is `J_cᵀ A J_c` plus the
+/// chain's term in `b` for the sums of [`PlanarCurvature`]. For revolute
+/// joints `i, j` of a planar chain, `∂²c/∂q_i∂q_j = −(c − o_{max(i, j)})`,
+/// `o` the joint origin; the prismatic rail contributes no second
+/// derivative.
+fn barrier_hessian(frames: &LinkFrames, link: usize, point: &PlanarCurvature) -> Matrix3<f64> {
+    let [axx, axy, ayy] = point.curvature;
+    let b = Vector2::from(point.slope);
+    let c = Vector2::from(point.centre);
+    let columns = centre_jacobian_columns(frames, link, &c);
+    let a_times = |v: &Vector2<f64>| Vector2::new(axx * v.x + axy * v.y, axy * v.x + ayy * v.y);
+    let ac = [
+        a_times(&columns[0]),
+        a_times(&columns[1]),
+        a_times(&columns[2]),
     ];
-    // Second derivatives of the chain, `−n·(c − o_{max(i, j)})` for the
+    // Second derivatives of the chain, `−b·(c − o_{max(i, j)})` for the
     // revolute joints q2 (about origins[1]) and q3 (about origins[2]), each
-    // present only if the sphere's link follows it.
+    // present only if the point's link follows it.
     let about_arm = if link >= 1 {
-        -n.dot(&(c - frames.origins[1]))
+        -b.dot(&(c - frames.origins[1]))
     } else {
         0.0
     };
     let about_c_arm = if link >= 2 {
-        -n.dot(&(c - frames.origins[2]))
+        -b.dot(&(c - frames.origins[2]))
     } else {
         0.0
     };
-    let entry = |i: usize, j: usize, chain: f64| {
-        bend * g[i] * g[j] + slope * (columns[i].dot(&hc[j]) + chain)
-    };
+    let entry = |i: usize, j: usize, chain: f64| columns[i].dot(&ac[j]) + chain;
     let (m00, m01, m02) = (entry(0, 0, 0.0), entry(0, 1, 0.0), entry(0, 2, 0.0));
     let (m11, m12, m22) = (
         entry(1, 1, about_arm),
@@ -325,9 +350,9 @@ fn barrier_hessian(
 fn centre_jacobian_columns(
     frames: &LinkFrames,
     link: usize,
-    centre: &Vector3<f64>,
+    c: &Vector2<f64>,
 ) -> [Vector2<f64>; 3] {
-    let c = centre.xy();
+    let c = *c;
     let zero = Vector2::zeros();
     [
         frames.headings[0],
@@ -857,13 +882,25 @@ pub(crate) fn curvature<const N: usize>(setup: &Setup, u: &[[f64; 3]], stages: &
     let robot = setup.robot;
     for k in 1..=setup.np.min(N) {
         let frames = &stages.stage_frames[k - 1];
-        let mut curvature = Matrix3::zeros();
+        // Spheres on one planar point share the centre's Jacobian and the
+        // chain's second derivatives: their planar terms are summed first
+        // and taken through the chain once per point (12 spheres, 8 points
+        // on the C-arm).
+        let mut points = [PlanarCurvature::ZERO; MAX_SPHERES];
         let terms = stages.sphere_terms[k - 1].iter();
         let centres = stages.distance_cache[k - 1].iter();
-        for ((sphere, term), centre) in robot.spheres.iter().zip(terms).zip(centres) {
+        for (index, (term, centre)) in terms.zip(centres).enumerate().take(robot.spheres.len()) {
             if term.slope != 0.0 || term.bend != 0.0 {
-                let centre = Vector3::new(centre[0], centre[1], centre[2]);
-                curvature += barrier_hessian(frames, sphere.link.index(), &centre, term);
+                let leader = setup.planar_leader.get(index).copied().unwrap_or(index);
+                if let Some(point) = points.get_mut(leader) {
+                    point.add(term, centre);
+                }
+            }
+        }
+        let mut curvature = Matrix3::zeros();
+        for (point, sphere) in points.iter().zip(robot.spheres.iter()) {
+            if point.used {
+                curvature += barrier_hessian(frames, sphere.link.index(), point);
             }
         }
         let exact = (curvature + curvature.transpose()) * 0.5;
@@ -1347,7 +1384,10 @@ mod tests {
         assert!(a.sphere_terms[..np].iter().any(|t| t[4].slope != 0.0));
         for k in 0..params.prediction_horizon {
             assert_eq!(a.barrier_gradient[k], b.barrier_gradient[k], "stage {k}");
-            assert_eq!(a.barrier_curvature[k], b.barrier_curvature[k], "stage {k}");
+            // The curvature sums a point's spheres before the chain: the
+            // same up to rounding.
+            let (ca, cb) = (a.barrier_curvature[k], b.barrier_curvature[k]);
+            assert!((ca - cb).amax() <= 1e-12 * (1.0 + cb.amax()), "stage {k}");
             assert_eq!(a.sphere_terms[k][4], b.sphere_terms[k][4], "stage {k}");
         }
     }
@@ -1377,7 +1417,9 @@ mod tests {
                 slope,
                 bend,
             };
-            let hessian = barrier_hessian(&frames, link, &centre, &term);
+            let mut point = PlanarCurvature::ZERO;
+            point.add(&term, &[centre.x, centre.y, centre.z, sd]);
+            let hessian = barrier_hessian(&frames, link, &point);
             (value, gradient, hessian)
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
