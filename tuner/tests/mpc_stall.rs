@@ -74,10 +74,16 @@ fn a_poor_step_at_the_damping_cap_ends_the_solve() {
     let ts = model.sample_time;
     let mut watch = CapWatch::default();
     let mut stopped = 0;
-    // Movement 16 holds a solve that stalled with a joint at its limit
-    // (movements 8 and 19 did, before the warm start was the unshifted plan).
-    {
-        let movement = &movements[16];
+    // Which movement holds such a solve (a joint at its limit) depends on
+    // the solver's rounding: 8 and 19 did, then 16, then others. So the
+    // movements are replayed in order until one has; every such solve met
+    // on the way is checked.
+    let mut replayed = 0;
+    for movement in &movements {
+        if watch.events > 0 {
+            break;
+        }
+        replayed += 1;
         workspace.reset();
         let mut input = MpcInput {
             q: movement.initial_q,
@@ -127,7 +133,7 @@ fn a_poor_step_at_the_damping_cap_ends_the_solve() {
     // The scenario must still contain the case, or the test checks nothing.
     assert!(
         watch.events > 0 && stopped == watch.events,
-        "{} events",
+        "{} events in {replayed} movements",
         watch.events
     );
 }
