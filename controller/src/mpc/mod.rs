@@ -26,11 +26,11 @@
 //!   the whole tail of the closed-loop benchmark. So the QP gets the exact
 //!   tracking Hessian, with the residual's curvature (`Σ_i w_i·∇²(J_e u_k)_i`,
 //!   closed form, same block pattern), wherever the whole Hessian is then
-//!   positive definite, and Gauss-Newton elsewhere (the test is the
-//!   QP's Cholesky factorization for the Hessian's block pattern, which it
-//!   then uses). At the baseline ξ's
-//!   closed loop: 3.02 instead of 3.64 SQP iterations per solve, p99 14
-//!   instead of 20, and 14 % fewer instructions;
+//!   positive definite, and Gauss-Newton elsewhere (the test is the QP's
+//!   Cholesky factorization for the Hessian's block pattern, which it then
+//!   uses). At the baseline ξ's closed loop: 3.02 instead of 3.64 SQP
+//!   iterations per solve, p99 14 instead of 20, and 14 % fewer
+//!   instructions;
 //! - the barrier's curvature is exact and then convexified per stage: the
 //!   Hessian of `Σ_m B(sd_m(q_k))` in `q_k` (sigmoid curvature, the ESDF
 //!   spline's Hessian and the kinematic chain's second derivatives), with

@@ -231,7 +231,7 @@ pub(crate) fn backward_substitution_transposed(
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     extern crate std;
     use std::vec;
     use std::vec::Vec;
@@ -240,7 +240,7 @@ mod tests {
     use crate::qp::factor::cholesky;
 
     /// A deterministic generator of values in [−1, 1).
-    struct Lcg(u64);
+    pub(in crate::qp) struct Lcg(pub(in crate::qp) u64);
 
     impl Lcg {
         fn next(&mut self) -> f64 {
@@ -264,7 +264,7 @@ mod tests {
     /// own term `GᵀG + shift·I`, and the sum of the later stages' squares
     /// shared by all earlier inputs, plus a coupling of input and state.
     /// Positive definite for shift > 0.
-    fn patterned(nc: usize, rng: &mut Lcg, shift: f64) -> Vec<f64> {
+    pub(in crate::qp) fn patterned(nc: usize, rng: &mut Lcg, shift: f64) -> Vec<f64> {
         let n = 3 * nc;
         let mut diagonal = vec![[[0.0; 3]; 3]; nc];
         let mut shared = vec![[[0.0; 3]; 3]; nc];

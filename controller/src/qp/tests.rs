@@ -667,56 +667,14 @@ fn copy_problem_from_reproduces_every_datum() {
 }
 
 /// A random positive definite H with the condensed MPC's block pattern
-/// (every block above the diagonal in a block column the same): the sum of
-/// random squares, a later input's shared by all earlier ones, plus a
-/// small coupling term.
+/// (every block above the diagonal in a block column the same), from the
+/// generator of the factor's own tests.
 fn random_patterned_hessian(rng: &mut rand_chacha::ChaCha8Rng, qp: &mut Small) {
+    use super::semiseparable::tests::{Lcg, patterned};
     use rand::Rng;
-    let n = qp.variables();
-    let nc = n / 3;
-    let mut square = || {
-        let b: std::vec::Vec<f64> = (0..9).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let mut s = [[0.0; 3]; 3];
-        for r in 0..3 {
-            for c in 0..3 {
-                s[r][c] = (0..3).map(|k| b[3 * k + r] * b[3 * k + c]).sum::<f64>();
-            }
-        }
-        (s, b)
-    };
-    let mut blocks = std::vec::Vec::new();
-    let mut suffix = [[0.0; 3]; 3];
-    for _ in 0..nc {
-        let (own, coupling) = square();
-        let (later, _) = square();
-        let mut diagonal = own;
-        let mut shared = suffix;
-        for r in 0..3 {
-            diagonal[r][r] += 0.5;
-            for c in 0..3 {
-                diagonal[r][c] += suffix[r][c];
-                shared[r][c] += 0.05 * coupling[3 * r + c];
-                suffix[r][c] += later[r][c];
-            }
-        }
-        blocks.push((diagonal, shared));
-    }
-    // Built from the last block backwards: block l's suffix is the later ones'.
-    blocks.reverse();
-    let h = qp.hessian_mut();
-    for j in 0..nc {
-        for l in 0..nc {
-            for r in 0..3 {
-                for c in 0..3 {
-                    h[(3 * j + r) * n + 3 * l + c] = match j.cmp(&l) {
-                        core::cmp::Ordering::Equal => blocks[l].0[r][c],
-                        core::cmp::Ordering::Less => blocks[l].1[r][c],
-                        core::cmp::Ordering::Greater => blocks[j].1[c][r],
-                    };
-                }
-            }
-        }
-    }
+    let nc = qp.variables() / 3;
+    let h = patterned(nc, &mut Lcg(rng.random()), 0.5);
+    qp.hessian_mut().copy_from_slice(&h);
 }
 
 /// Solves with the block-semiseparable factor match the dense solver's,
