@@ -28,6 +28,7 @@
 //! `WORST_CASE_PARAMS=Np,Nc,Qx,Qy,Qθ,c1,c2` adds a third ξ;
 //! `WORST_CASE_HESSIAN=exact-tracking` (or `gauss-newton`) caps the QP's
 //! Hessian model (`SolverSettings::hessian_model`; default `exact`).
+//! `WORST_CASE_SLOWEST=40` lists that many of the slowest samples (default 5).
 //! `WORST_CASE_PROFILE=typical` (or `tail`) replays that class
 //! of instances through `profiled_solve` after the measurement, for
 //! `valgrind --tool=callgrind --toggle-collect='*profiled_solve*'`.
@@ -367,7 +368,11 @@ fn report_builtin(measured: &[Measured], passes: usize) {
     let mut slowest: Vec<&Measured> = measured.iter().collect();
     slowest.sort_by_key(|m| std::cmp::Reverse(m.time_ns));
     println!("  slowest samples (movement/step: µs, SQP its, QP its, status, clearance m):");
-    for m in slowest.iter().take(5) {
+    let shown = std::env::var("WORST_CASE_SLOWEST")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5);
+    for m in slowest.iter().take(shown) {
         let (sqp, qp, status) = m.report.as_ref().map_or((0, 0, "error".into()), |r| {
             (r.sqp_iterations, r.qp_iterations, status_name(&r.status))
         });

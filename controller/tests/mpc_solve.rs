@@ -825,3 +825,61 @@ fn a_warm_started_solve_starts_from_the_last_damping_and_a_fresh_one_from_the_fl
     let again = run(&mut ws, 1);
     assert_eq!(again[0], settings.regularization);
 }
+
+/// With layers, the start's collision check reads them (the model the
+/// solve uses): it refuses exactly the states the 3D table refuses, away
+/// from the rounding of the layers' `f32` values at the surface.
+#[test]
+fn the_collision_check_at_the_start_agrees_between_layers_and_the_table() {
+    let robot = robot();
+    let table = room_table();
+    let esdf = controller::EsdfView::from_bytes(&table).unwrap();
+    let mut buffer = vec![0.0f32; controller::EsdfLayers::required_len(&esdf, &robot)];
+    let layers = controller::EsdfLayers::build(&esdf, &robot, &mut buffer).unwrap();
+    let base = MpcParams::baseline();
+    let plain = problem(&robot, &table, base);
+    let layered = controller::mpc::MpcProblem {
+        layers: Some(layers),
+        ..plain
+    };
+    let settings = SolverSettings::default();
+    let mut ws = workspace();
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let limits = &robot.limits;
+    let (mut refused, mut compared) = (0, 0);
+    for _ in 0..3000 {
+        let q: [f64; 3] = core::array::from_fn(|j| {
+            rng.random_range(limits.position_min[j]..=limits.position_max[j])
+        });
+        let frames = controller::kinematics::LinkFrames::new(&robot, &q);
+        let nearest = robot
+            .spheres
+            .iter()
+            .map(|s| {
+                esdf.distance(&controller::kinematics::sphere_centre(&frames, s))
+                    .abs()
+            })
+            .fold(f64::INFINITY, f64::min);
+        if nearest < 1e-4 {
+            continue;
+        }
+        let input = at_rest(q, [0.0; 3]);
+        let in_collision =
+            |r: &Result<_, SolveError>| matches!(r, Err(SolveError::StartsInCollision { .. }));
+        let a = solve(&plain, &input, &settings, &mut *ws);
+        ws.forget_warm_start();
+        let b = solve(&layered, &input, &settings, &mut *ws);
+        ws.forget_warm_start();
+        assert_eq!(in_collision(&a), in_collision(&b), "q {q:?}: {a:?} / {b:?}");
+        if let (Err(a), Err(b)) = (&a, &b) {
+            assert_eq!(a, b, "q {q:?}");
+        }
+        refused += usize::from(in_collision(&a));
+        compared += 1;
+    }
+    // Both kinds of state were met.
+    assert!(
+        refused > 100 && compared - refused > 100,
+        "{refused} of {compared}"
+    );
+}

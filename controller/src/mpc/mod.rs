@@ -371,8 +371,9 @@ pub enum SolveError {
         /// Joint index, 0-based.
         joint: usize,
     },
-    /// A sphere's centre lies inside an obstacle (negative distance), where
-    /// the barrier is flat and gives no direction out.
+    /// A sphere's centre lies inside an obstacle (negative distance, read
+    /// from the layers where the problem has them), where the barrier is
+    /// flat and gives no direction out.
     StartsInCollision {
         /// Sphere index.
         sphere: usize,

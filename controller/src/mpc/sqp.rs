@@ -124,7 +124,14 @@ pub(super) fn validate<const N: usize>(
         if !problem.esdf.covers(&centre) {
             return Err(SolveError::EsdfDoesNotCoverRobot { sphere });
         }
-        if problem.esdf.distance(&centre) < 0.0 {
+        // The layers, checked above against this table and robot, are its
+        // spline at the sphere heights: the model the solve then uses, and a
+        // third of the 3D query's work (1 % of a typical solve).
+        let distance = match &problem.layers {
+            Some(layers) => layers.planar(sphere, centre.x, centre.y).distance,
+            None => problem.esdf.distance(&centre),
+        };
+        if distance < 0.0 {
             return Err(SolveError::StartsInCollision { sphere });
         }
     }
