@@ -356,6 +356,21 @@ fn report_builtin(measured: &[Measured], passes: usize) {
     }
     let counts: Vec<String> = statuses.iter().map(|(k, v)| format!("{k} {v}")).collect();
     println!("  statuses: {}", counts.join(", "));
+    // What the closed loop did with the commands (a time budget changes
+    // them): its nearest approach and the summed cost of the solves.
+    let clearance = measured
+        .iter()
+        .map(|m| m.sample.clearance)
+        .fold(f64::INFINITY, f64::min);
+    let colliding = measured.iter().filter(|m| m.sample.clearance < 0.0).count();
+    let cost: f64 = measured
+        .iter()
+        .filter_map(|m| m.report.as_ref())
+        .map(|r| r.cost)
+        .sum();
+    println!(
+        "  closed loop: minimum clearance {clearance:.4} m, {colliding} samples in collision, summed cost {cost:.3}"
+    );
     let reports = || measured.iter().filter_map(|m| m.report.as_ref());
     iteration_stats(
         "SQP iterations per solve",
