@@ -12,7 +12,7 @@ use controller::mpc::{
     Clock, MpcInput, MpcParams, MpcWorkspace, NoClock, ParamsError, SolveError, SolveStatus,
     SolverSettings, SqpObserver, safe_command, solve, solve_with,
 };
-use controller::qp::{BuiltinQp, QpReport, QpSettings, QpWorkspace, Softness};
+use controller::qp::{BuiltinQp, QpReport, QpSettings, QpStatus, QpWorkspace, Softness};
 use mpc_support::*;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
@@ -589,42 +589,30 @@ fn qp_failure_is_a_status_not_an_error() {
     let table = room_table();
     let problem = problem(&robot, &table, MpcParams::baseline());
     let mut ws = workspace();
-    let input = at_rest([3.0, 0.0, 0.0], [0.25, 0.1, 0.3]);
-    // Regularization zero and α = 0 far from obstacles: H is singular.
-    let params = MpcParams {
-        blending: 0.0,
-        ..MpcParams::baseline()
-    };
-    let flat = problem_with(&robot, &table, params);
+    // A cold start from rest towards a fast reference activates tens of
+    // jerk and acceleration rows; one active-set iteration cannot solve its
+    // first QP. (A singular H no longer makes one fail: the SQP shifts it.)
     let settings = SolverSettings {
-        regularization: 0.0,
+        max_qp_iterations: 1,
         warm_start: false,
         ..SolverSettings::default()
     };
     let (u, report) = solve(
-        &flat,
-        &at_rest([1.0, 0.0, 0.0], [0.1, 0.0, 0.0]),
+        &problem,
+        &at_rest([1.0, 0.0, 0.0], [0.2, 0.2, 0.3]),
         &settings,
         &mut *ws,
     )
     .unwrap();
-    assert!(
-        matches!(report.status, SolveStatus::QpFailure(_)),
+    assert_eq!(
+        report.status,
+        SolveStatus::QpFailure(QpStatus::IterationLimit),
         "{report:?}"
     );
     // The first QP failed: the command is the initial iterate's, the
     // previous command (zero) held.
     assert_eq!(report.sqp_iterations, 1);
     assert_eq!(u, [0.0; 3]);
-    let _ = (problem, input);
-}
-
-fn problem_with<'a>(
-    robot: &'a controller::RobotModel,
-    table: &'a [u8],
-    params: MpcParams,
-) -> controller::mpc::MpcProblem<'a> {
-    mpc_support::problem(robot, table, params)
 }
 
 #[test]
@@ -793,12 +781,13 @@ fn a_warm_started_solve_starts_from_the_last_damping_and_a_fresh_one_from_the_fl
     let settings = SolverSettings::default();
     let problem = problem(&robot, &table, MpcParams::baseline());
     let mut ws = workspace();
-    // Near the singularity (the arm across the rail), with a reference the
-    // limits keep the robot from following: the model is nearly flat along
-    // the self-motion and the solves need damping.
+    // Driven into the walls' corner: the barrier's curvature changes
+    // faster than the model follows, and some solves need damping. (Near
+    // the singularity they did too, until the indefinite exact Hessian was
+    // shifted instead of dropped for the Gauss-Newton one.)
     let run = |ws: &mut MpcWorkspace<40>, steps: usize| {
         let mut observer = FirstDamping::default();
-        let mut input = at_rest([3.0, -1.5, 0.3], [-0.05, -0.19, 0.24]);
+        let mut input = at_rest([5.5, 1.0, 1.0], [0.2, 0.1, 0.2]);
         for _ in 0..steps {
             let (u, _) = solve_with(
                 &problem,

@@ -43,8 +43,14 @@
 //!   clipped negative eigenvalue makes the model too curved and the steps
 //!   too short (a linear rate of 0.76 over 20 full steps, traced at the
 //!   tuned ξ). The exact Hessian is positive definite in four QPs of five;
-//!   otherwise the SQP steps down [`HessianModel`] (exact tracking with the
-//!   projected barrier, then Gauss-Newton). On 12 closed-loop movements:
+//!   otherwise the SQP first shifts it, `H + δ·I` with `δ` = 1e-4, 1e-3,
+//!   1e-2 (an inertia correction as in IPOPT), then steps down
+//!   [`HessianModel`] (exact tracking with the projected barrier, shifted
+//!   up to 0.1, then Gauss-Newton). The shift replaced a direct fall to
+//!   Gauss-Newton, which is flat along the self-motion near the C-arm's
+//!   singularity: on the closed-loop benchmark it took the baseline ξ from
+//!   1.63 to 1.53 SQP iterations per solve, the tuned ξ's stayed at 1.72
+//!   (see `settle_hessian_model` in `sqp.rs`). On 12 closed-loop movements:
 //!   2.81 → 2.56 SQP iterations per solve at the baseline ξ, 2.88 → 2.51 at
 //!   the tuned ξ, −1 % and −7 % instructions
 //!   ([`SolverSettings::hessian_model`] caps the model);
@@ -85,6 +91,15 @@
 //! factor 10 and the Gauss-Newton barrier model) it cut SQP
 //! iterations from 7378 to 5332 and QP iterations from 55651 to 27443, and
 //! the 0.8 % of samples at the iteration cap to none.
+//!
+//! A model too curved along the step (a shifted one, or a clipped barrier)
+//! shows in a full step achieving more than 1.8 times the predicted
+//! decrease: the SQP then probes the minimum of the quadratic through the
+//! merit at 0 and 1 (at most ten steps out) and takes it if the merit is
+//! lower there. One closed-loop solve had run 30 full steps at a linear
+//! rate of 0.87; with the probe both ξ's closed loops reach the KKT
+//! tolerance in all but one of 32 000 solves (`EXTRAPOLATION_RATIO` in
+//! `sqp.rs`).
 //!
 //! In the local phase (from the second SQP step on, once the KKT residual
 //! falls tenfold per step), a full step that leaves the damping as it was

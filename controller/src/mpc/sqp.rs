@@ -53,6 +53,25 @@ const KEEP_CONTRACTION: f64 = 0.1;
 /// decrease is accepted.
 const MERIT_ROUNDING: f64 = 1e-12;
 
+/// Where the exact Hessian (or the exact tracking one) is not positive
+/// definite, the shifts `δ` tried, in turn, before the next model: the QP
+/// gets `H + δ·I`. Up to [`SHIFT_BEFORE_CLIPPING`] while the barrier's
+/// projection is still to come, up to the last one after it.
+const HESSIAN_SHIFTS: [f64; 4] = [1e-4, 1e-3, 1e-2, 1e-1];
+/// The largest shift of the exact Hessian where projecting the barrier's
+/// curvature comes next: a clipped negative eigenvalue is a better model
+/// than a large shift of it (at the tuned ξ, shifting up to 0.1 first took
+/// 1.72 → 1.82 SQP iterations per solve and 3 → 28 solves to the cap).
+const SHIFT_BEFORE_CLIPPING: f64 = 1e-2;
+
+/// A full step that achieved more than this times the predicted merit
+/// decrease came from a model too curved along it (for a quadratic merit
+/// the ratio is `2 − T/M`, true over model curvature): the step is then
+/// extended to the minimum of the quadratic through the merit at 0 and 1.
+const EXTRAPOLATION_RATIO: f64 = 1.8;
+/// The longest extension, in steps.
+const MAX_EXTRAPOLATION: f64 = 10.0;
+
 /// Growth and shrink factor of the damping.
 const LM_FACTOR: f64 = 3.0;
 /// Smallest damping once it is switched on, and its cap (the Hessian's
@@ -266,12 +285,64 @@ fn settle_hessian_model<const N: usize>(
             // The QP's own factorization then reports it.
             return;
         }
+        let clipping_next = model == HessianModel::Exact && stages.barrier_clipped(setup.np);
+        let cap = if clipping_next {
+            SHIFT_BEFORE_CLIPPING
+        } else {
+            f64::INFINITY
+        };
+        if shift_to_positive_definite(qp, cap) {
+            return;
+        }
         model = match model {
             // Without a clipped stage the two are the same matrix.
             HessianModel::Exact if stages.barrier_clipped(setup.np) => HessianModel::ExactTracking,
             _ => HessianModel::GaussNewton,
         };
         formulation::hessian(setup, stages, qp.hessian_mut(), model);
+    }
+}
+
+/// Adds the [`HESSIAN_SHIFTS`] up to `cap` to the QP's Hessian diagonal in
+/// turn until its factorization passes; true if one did (H then holds the
+/// shifted matrix, factored). Otherwise H holds the last shift tried, and
+/// the caller writes the next model over it.
+///
+/// Why: near the C-arm's singularity the exact tracking Hessian is slightly
+/// indefinite along the self-motion, and the Gauss-Newton model that came
+/// next is flat there: its steps ran far along it, the line search cut
+/// them, the damping jumped to 0.1 and decayed again, a cycle that held
+/// two closed-loop solves at the 30-iteration cap. Shifting the exact
+/// model instead (an inertia correction, as IPOPT's), the baseline ξ's
+/// closed loop took 1.63 → 1.53 SQP iterations per solve.
+fn shift_to_positive_definite<const N: usize>(qp: &mut QpWorkspace<N>, cap: f64) -> bool {
+    let n = qp.variables();
+    let mut applied = 0.0;
+    for &shift in HESSIAN_SHIFTS.iter().filter(|&&s| s <= cap) {
+        let h = qp.hessian_mut();
+        for i in 0..n {
+            if let Some(x) = h.get_mut(i * n + i) {
+                *x += shift - applied;
+            }
+        }
+        applied = shift;
+        if qp.factor_semiseparable_hessian() {
+            return true;
+        }
+    }
+    false
+}
+
+/// The step, in units of a full step that achieved `achieved` times the
+/// predicted merit decrease, to the minimum of the quadratic through the
+/// merit at 0 (slope `−2·predicted`, the QP model's) and at 1: `1/(2 − r)`,
+/// at most [`MAX_EXTRAPOLATION`].
+fn extrapolated_step(achieved: f64) -> f64 {
+    let curvature = 2.0 - achieved;
+    if curvature > 1.0 / MAX_EXTRAPOLATION {
+        1.0 / curvature
+    } else {
+        MAX_EXTRAPOLATION
     }
 }
 
@@ -707,6 +778,28 @@ pub(super) fn solve<const N: usize>(
             *saved += step * (fresh - *saved);
         }
         have_multipliers = true;
+        if step == 1.0 && achieved > EXTRAPOLATION_RATIO {
+            // Too curved a model (a shifted one, or a clipped barrier) gives
+            // full steps that each cover a fraction of the way: one
+            // closed-loop solve ran 30 of them at a linear rate of 0.87.
+            // Probed at the cost's level only: most probes fail (580 of
+            // 600 on the closed loop at the baseline ξ), and a failed one
+            // must leave the stage data of the iterate as they are.
+            let extension = extrapolated_step(achieved) - 1.0;
+            for (tj, (uj, dj)) in trial.iter_mut().zip(u.iter().zip(d.chunks_exact(3))) {
+                for i in 0..3 {
+                    tj[i] = uj[i] + extension * dj[i];
+                }
+            }
+            setup.project_hard(trial);
+            let probe = formulation::evaluate(&setup, trial, stages, Derivatives::None);
+            if probe.merit(rho) < merit - MERIT_ROUNDING * merit.abs().max(1.0) {
+                eval = formulation::evaluate(&setup, trial, stages, Derivatives::Gradient);
+                merit = eval.merit(rho);
+                u.copy_from_slice(trial);
+                keep_hessian = false;
+            }
+        }
     }
     report.cost = eval.cost;
     report.max_constraint_violation = eval.max_violation;
@@ -724,7 +817,62 @@ pub(super) fn solve<const N: usize>(
 
 #[cfg(test)]
 mod tests {
-    use super::backtrack;
+    use super::{
+        HESSIAN_SHIFTS, MAX_EXTRAPOLATION, backtrack, extrapolated_step, shift_to_positive_definite,
+    };
+    use crate::qp::QpWorkspace;
+
+    #[test]
+    fn the_extrapolated_step_is_the_minimum_of_a_quadratic_merit() {
+        // φ(t) = φ0 − 2p·t + c·t²: the QP model predicts p for t = 1 (its
+        // slope is −2p), and the minimum is at p / c.
+        let p = 0.3;
+        for c in [0.31, 0.2, 0.1, 0.05, 0.04] {
+            let achieved = (2.0 * p - c) / p;
+            let minimum = p / c;
+            let got = extrapolated_step(achieved);
+            assert!(
+                (got - minimum.min(MAX_EXTRAPOLATION)).abs() < 1e-12,
+                "c {c}: {got} against {minimum}"
+            );
+        }
+        // Flat or concave along the step: the cap.
+        for achieved in [2.0, 2.5, f64::INFINITY] {
+            assert_eq!(extrapolated_step(achieved), MAX_EXTRAPOLATION);
+        }
+    }
+
+    #[test]
+    fn the_hessian_is_shifted_just_enough_to_be_positive_definite() {
+        // Two 3 × 3 blocks, block diagonal (the condensed pattern with the
+        // blocks above the diagonal zero), one slightly negative pivot.
+        let diagonal = |h: &[f64]| -> [f64; 6] { core::array::from_fn(|i| h[i * 6 + i]) };
+        let set = |qp: &mut QpWorkspace<4>, d: [f64; 6]| {
+            qp.reset(6, 0).unwrap();
+            let h = qp.hessian_mut();
+            for (i, x) in d.into_iter().enumerate() {
+                h[i * 6 + i] = x;
+            }
+        };
+        let mut qp = QpWorkspace::<4>::new();
+        let start = [2.0, 2.0, -5e-4, 2.0, 1.0, 2.0];
+        set(&mut qp, start);
+        assert!(!qp.factor_semiseparable_hessian());
+        assert!(shift_to_positive_definite(&mut qp, f64::INFINITY));
+        // 1e-4 is not enough, 1e-3 is.
+        let shifted = diagonal(qp.hessian());
+        for (got, was) in shifted.iter().zip(start) {
+            assert!((got - (was + 1e-3)).abs() < 1e-15, "{shifted:?}");
+        }
+        // Below the cap no shift is enough.
+        set(&mut qp, start);
+        assert!(!shift_to_positive_definite(&mut qp, 1e-4));
+        // Nor is the largest for a clearly indefinite matrix.
+        set(&mut qp, [2.0, -1.0, 2.0, 2.0, 2.0, 2.0]);
+        assert!(!shift_to_positive_definite(&mut qp, f64::INFINITY));
+        let last = HESSIAN_SHIFTS[HESSIAN_SHIFTS.len() - 1];
+        assert!((diagonal(qp.hessian())[1] - (-1.0 + last)).abs() < 1e-15);
+    }
 
     #[test]
     fn backtracking_finds_the_minimum_of_a_quadratic_merit_within_its_safeguards() {
