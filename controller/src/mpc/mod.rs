@@ -94,7 +94,8 @@
 //!
 //! A model too curved along the step (a shifted one, or a clipped barrier)
 //! shows in a full step achieving more than 1.8 times the predicted
-//! decrease: the SQP then probes the minimum of the quadratic through the
+//! decrease, or more than 1.5 times twice running: the SQP then probes the
+//! minimum of the quadratic through the
 //! merit at 0 and 1 (at most ten steps out) and takes it if the merit is
 //! lower there. One closed-loop solve had run 30 full steps at a linear
 //! rate of 0.87; with the probe both ξ's closed loops reach the KKT

@@ -69,6 +69,11 @@ const SHIFT_BEFORE_CLIPPING: f64 = 1e-2;
 /// the ratio is `2 − T/M`, true over model curvature): the step is then
 /// extended to the minimum of the quadratic through the merit at 0 and 1.
 const EXTRAPOLATION_RATIO: f64 = 1.8;
+/// The ratio above which two full steps in a row are extended as well:
+/// with it the tuned ξ's closed loop took p99.9 from 459 to 365 µs (p99
+/// 157 → 165, the probes' cost on short solves), the baseline's max from
+/// 23 to 17 SQP iterations.
+const EXTRAPOLATION_STREAK_RATIO: f64 = 1.5;
 /// The longest extension, in steps.
 const MAX_EXTRAPOLATION: f64 = 10.0;
 
@@ -621,6 +626,7 @@ pub(super) fn solve<const N: usize>(
     // the 30-iteration cap, 17 iterations after the damping got there: 4 ms
     // of the tuned ξ's closed loop for a command that no longer changed.
     let mut stalled = false;
+    let mut previous_too_curved = false;
     loop {
         if report.sqp_iterations == 0 {
             // Cleared until the build below completes.
@@ -778,7 +784,13 @@ pub(super) fn solve<const N: usize>(
             *saved += step * (fresh - *saved);
         }
         have_multipliers = true;
-        if step == 1.0 && achieved > EXTRAPOLATION_RATIO {
+        // A ratio above the streak threshold twice running is the linear
+        // rate of a too curved model too (22/177: 23 full steps at a rate
+        // of 0.77, each achieving 1.77 times the prediction).
+        let too_curved = step == 1.0 && achieved > EXTRAPOLATION_STREAK_RATIO;
+        let streak = too_curved && previous_too_curved;
+        previous_too_curved = too_curved;
+        if (step == 1.0 && achieved > EXTRAPOLATION_RATIO) || streak {
             // Too curved a model (a shifted one, or a clipped barrier) gives
             // full steps that each cover a fraction of the way: one
             // closed-loop solve ran 30 of them at a linear rate of 0.87.
