@@ -594,8 +594,8 @@ pub(crate) struct Stages<const N: usize> {
     /// the in-line one it replaced.
     stage_frames: [LinkFrames; N],
     /// Per stage `k − 1` and sphere: the centre `(x, y, z)` and ESDF distance
-    /// of the last lookup there, or a distance of `−inf` for none (see
-    /// [`DISTANCE_LIPSCHITZ`]).
+    /// of the last lookup there by an evaluation with derivatives, or a
+    /// distance of `−inf` for none (see [`DISTANCE_LIPSCHITZ`]).
     distance_cache: [[[f64; 4]; MAX_SPHERES]; N],
 }
 
@@ -783,7 +783,11 @@ pub(crate) fn evaluate<const N: usize>(
                     }
                 };
                 let sd = query.distance;
-                if let Some(entry) = entry {
+                // Only with derivatives: the curvature pass reads these as the
+                // centres of the stored sphere terms, which an evaluation
+                // without derivatives (the SQP's probe of a longer step) does
+                // not write either.
+                if let (Some(entry), true) = (entry, derivatives) {
                     *entry = [centre.x, centre.y, centre.z, sd];
                 }
                 let (value, slope, bend) = sigmoid_barrier(sd, c1, c2, sphere.radius);
@@ -1323,6 +1327,9 @@ mod tests {
         let mut reused = Stages::<N>::new();
         evaluate(&setup, &before, &mut reused, Derivatives::Hessian);
         let values = evaluate(&setup, &here, &mut reused, Derivatives::Gradient);
+        // An evaluation without derivatives elsewhere in between (the SQP's
+        // probe of a longer step) changes nothing the pass reads.
+        evaluate(&setup, &before, &mut reused, Derivatives::None);
         curvature(&setup, &here, &mut reused);
         let mut fresh = Stages::<N>::new();
         let fresh_values = evaluate(&setup, &here, &mut fresh, Derivatives::Hessian);
