@@ -96,8 +96,9 @@
 //! shows in a full step achieving more than 1.8 times the predicted
 //! decrease, or more than 1.5 times twice running: the SQP then probes the
 //! minimum of the quadratic through the
-//! merit at 0 and 1 (at most ten steps out) and takes it if the merit is
-//! lower there. One closed-loop solve had run 30 full steps at a linear
+//! merit at 0 and 1 (at most ten steps out, and not past the first row or
+//! bound of the QP that the step moves towards) and takes it if the merit
+//! is lower there. One closed-loop solve had run 30 full steps at a linear
 //! rate of 0.87; with the probe both ξ's closed loops reach the KKT
 //! tolerance in all but one of 32 000 solves (`EXTRAPOLATION_RATIO` in
 //! `sqp.rs`).

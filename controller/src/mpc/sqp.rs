@@ -351,6 +351,44 @@ fn extrapolated_step(achieved: f64) -> f64 {
     }
 }
 
+/// How far, in multiples of the QP's step `d`, the step can go before a
+/// row or bound of the QP (linearized at the point `d` starts from) reaches
+/// its limit: the ratio test of the extension. Rows the step does not
+/// move (those active before and after it, to rounding) do not limit it.
+fn extension_room<const N: usize>(qp: &QpWorkspace<N>, d: &[f64]) -> f64 {
+    let room = |value: f64, lower: f64, upper: f64| {
+        if value > STILL_ROW {
+            upper / value
+        } else if value < -STILL_ROW {
+            lower / value
+        } else {
+            f64::INFINITY
+        }
+    };
+    let (lower, upper, _) = qp.row_limits();
+    let mut smallest = f64::INFINITY;
+    for (i, (&lo, &hi)) in lower.iter().zip(upper).enumerate() {
+        let (first, coefficients) = qp.row_support(i);
+        let value: f64 = coefficients
+            .iter()
+            .zip(d.get(first..).unwrap_or(&[]))
+            .map(|(a, x)| a * x)
+            .sum();
+        smallest = smallest.min(room(value, lo, hi));
+    }
+    let (lower, upper) = qp.bounds();
+    for ((&dj, &lo), &hi) in d.iter().zip(lower).zip(upper) {
+        smallest = smallest.min(room(dj, lo, hi));
+    }
+    smallest
+}
+
+/// The shortest extension worth a probe, in steps beyond the full one.
+const MIN_EXTENSION: f64 = 0.5;
+
+/// A row value (rad/s) below which the step leaves a row where it was.
+const STILL_ROW: f64 = 1e-12;
+
 /// Renews the QP built at an earlier iterate of the same solve for `u`:
 /// gradient, bounds and row limits. The row coefficients stay (they do not
 /// depend on u), and so do the Hessian and the QP's factorizations until
@@ -794,22 +832,27 @@ pub(super) fn solve<const N: usize>(
             // Too curved a model (a shifted one, or a clipped barrier) gives
             // full steps that each cover a fraction of the way: one
             // closed-loop solve ran 30 of them at a linear rate of 0.87.
-            // Probed at the cost's level only: most probes fail (580 of
-            // 600 on the closed loop at the baseline ξ), and a failed one
-            // must leave the stage data of the iterate as they are.
-            let extension = extrapolated_step(achieved) - 1.0;
-            for (tj, (uj, dj)) in trial.iter_mut().zip(u.iter().zip(d.chunks_exact(3))) {
-                for i in 0..3 {
-                    tj[i] = uj[i] + extension * dj[i];
+            // Not past the first row or bound the step moves towards: the
+            // jerk rows are tight, and probes ten steps out crossed them
+            // (a soft violation of 1e-2, a penalty of 100; only 26 of 600
+            // probes succeeded at the baseline ξ before this test). Probed
+            // at the cost's level only: a failed probe must leave the
+            // stage data of the iterate as they are.
+            let extension = extrapolated_step(achieved).min(extension_room(qp, d)) - 1.0;
+            if extension >= MIN_EXTENSION {
+                for (tj, (uj, dj)) in trial.iter_mut().zip(u.iter().zip(d.chunks_exact(3))) {
+                    for i in 0..3 {
+                        tj[i] = uj[i] + extension * dj[i];
+                    }
                 }
-            }
-            setup.project_hard(trial);
-            let probe = formulation::evaluate(&setup, trial, stages, Derivatives::None);
-            if probe.merit(rho) < merit - MERIT_ROUNDING * merit.abs().max(1.0) {
-                eval = formulation::evaluate(&setup, trial, stages, Derivatives::Gradient);
-                merit = eval.merit(rho);
-                u.copy_from_slice(trial);
-                keep_hessian = false;
+                setup.project_hard(trial);
+                let probe = formulation::evaluate(&setup, trial, stages, Derivatives::None);
+                if probe.merit(rho) < merit - MERIT_ROUNDING * merit.abs().max(1.0) {
+                    eval = formulation::evaluate(&setup, trial, stages, Derivatives::Gradient);
+                    merit = eval.merit(rho);
+                    u.copy_from_slice(trial);
+                    keep_hessian = false;
+                }
             }
         }
     }
@@ -830,9 +873,41 @@ pub(super) fn solve<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::{
-        HESSIAN_SHIFTS, MAX_EXTRAPOLATION, backtrack, extrapolated_step, shift_to_positive_definite,
+        HESSIAN_SHIFTS, MAX_EXTRAPOLATION, backtrack, extension_room, extrapolated_step,
+        shift_to_positive_definite,
     };
-    use crate::qp::QpWorkspace;
+    use crate::qp::{QpWorkspace, Softness};
+
+    #[test]
+    fn the_extension_stops_at_the_first_limit_the_step_moves_towards() {
+        let mut qp = QpWorkspace::<4>::new();
+        qp.reset(3, 3).unwrap();
+        // x0 ∈ [−1, 0.5]; x0 + x1 ≤ 0.3 (soft); x2 held at its (zero) limit.
+        qp.row_mut(0)[0] = 1.0;
+        qp.row_mut(1)[..2].copy_from_slice(&[1.0, 1.0]);
+        qp.row_mut(2)[2] = 1.0;
+        qp.set_row_limits(0, -1.0, 0.5, Softness::Hard).unwrap();
+        qp.set_row_limits(1, f64::NEG_INFINITY, 0.3, Softness::Soft { l1_weight: 1e4 })
+            .unwrap();
+        qp.set_row_limits(2, -1e-17, 1e-17, Softness::Hard).unwrap();
+        {
+            let (lb, ub) = qp.bounds_mut();
+            lb.fill(-2.0);
+            ub.fill(2.0);
+        }
+        // Row 1 allows 0.3 / 0.1 = 3 steps, row 0 five, the bounds more;
+        // row 2 is left where it is (1e-17 against 1e-13 of movement).
+        let room = extension_room(&qp, &[0.1, 0.0, 1e-13]);
+        assert!((room - 3.0).abs() < 1e-12, "{room}");
+        // Backwards: row 0's lower limit after ten steps, the bound of x1
+        // after four.
+        let room = extension_room(&qp, &[-0.1, -0.5, 0.0]);
+        assert!((room - 4.0).abs() < 1e-12, "{room}");
+        // A step onto a limit leaves no room.
+        assert_eq!(extension_room(&qp, &[0.5, -0.2, 0.0]), 1.0);
+        // Nothing moving, nothing limiting.
+        assert_eq!(extension_room(&qp, &[0.0; 3]), f64::INFINITY);
+    }
 
     #[test]
     fn the_extrapolated_step_is_the_minimum_of_a_quadratic_merit() {
