@@ -31,6 +31,11 @@ fn perp(v: Vector2<f64>) -> Vector2<f64> {
     Vector2::new(-v.y, v.x)
 }
 
+/// The rail's unit heading, `(cos, sin)` of the rail angle.
+pub(crate) fn rail_heading(robot: &RobotModel) -> Vector2<f64> {
+    unit(robot.rail_angle)
+}
+
 fn unit(angle: f64) -> Vector2<f64> {
     let (sin, cos) = crate::math::sin_cos(angle);
     Vector2::new(cos, sin)
@@ -39,7 +44,13 @@ fn unit(angle: f64) -> Vector2<f64> {
 impl LinkFrames {
     /// Computes all link frames for joint positions `q`.
     pub fn new(robot: &RobotModel, q: &[f64; NUM_JOINTS]) -> Self {
-        let rail = unit(robot.rail_angle);
+        Self::on_rail(robot, rail_heading(robot), q)
+    }
+
+    /// [`new`](Self::new) with the rail's unit heading given
+    /// ([`rail_heading`]): it is the same for every configuration, and the
+    /// MPC's evaluation builds the frames of 25 stages twice per solve.
+    pub(crate) fn on_rail(robot: &RobotModel, rail: Vector2<f64>, q: &[f64; NUM_JOINTS]) -> Self {
         let carriage = Vector2::new(robot.rail_origin[0], robot.rail_origin[1]) + rail * q[0];
         let arm_heading = unit(robot.rail_angle + q[1]);
         let theta = robot.rail_angle + q[1] + q[2];

@@ -18,7 +18,7 @@ use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::esdf::EsdfView;
 use crate::esdf_layers::{EsdfLayers, PlanarDistance};
-use crate::kinematics::{LinkFrames, sphere_centre};
+use crate::kinematics::{LinkFrames, rail_heading, sphere_centre};
 use crate::robot::{MAX_SPHERES, RobotModel};
 
 use super::params::MpcParams;
@@ -721,8 +721,9 @@ pub(crate) fn evaluate<const N: usize>(
     let c1 = setup.barrier_scale;
     let c2 = setup.barrier_steepness;
     let mut start_jacobian = Matrix3::zeros();
+    let rail = rail_heading(robot);
     for k in 0..=setup.np {
-        let frames = LinkFrames::new(robot, &[q.x, q.y, q.z]);
+        let frames = LinkFrames::on_rail(robot, rail, &[q.x, q.y, q.z]);
         if k >= 1 {
             // Barrier and position limits on q_k, k = 1..N_p.
             if derivatives {
