@@ -76,6 +76,10 @@ const EXTRAPOLATION_RATIO: f64 = 1.8;
 const EXTRAPOLATION_STREAK_RATIO: f64 = 1.5;
 /// The longest extension, in steps.
 const MAX_EXTRAPOLATION: f64 = 10.0;
+/// The shortest extension worth a probe, in steps beyond the full one.
+const MIN_EXTENSION: f64 = 0.5;
+/// A row value (rad/s) below which the step leaves a row where it was.
+const STILL_ROW: f64 = 1e-12;
 
 /// Growth and shrink factor of the damping.
 const LM_FACTOR: f64 = 3.0;
@@ -338,6 +342,17 @@ fn shift_to_positive_definite<const N: usize>(qp: &mut QpWorkspace<N>, cap: f64)
     false
 }
 
+/// `trial = u + step·d`, moved onto the hard constraint set: the points
+/// the line search and the step extension evaluate.
+fn step_along(setup: &Setup, u: &[[f64; 3]], d: &[f64], step: f64, trial: &mut [[f64; 3]]) {
+    for (t, (uj, dj)) in trial.iter_mut().zip(u.iter().zip(d.chunks_exact(3))) {
+        for i in 0..3 {
+            t[i] = uj[i] + step * dj[i];
+        }
+    }
+    setup.project_hard(trial);
+}
+
 /// The step, in units of a full step that achieved `achieved` times the
 /// predicted merit decrease, to the minimum of the quadratic through the
 /// merit at 0 (slope `−2·predicted`, the QP model's) and at 1: `1/(2 − r)`,
@@ -382,12 +397,6 @@ fn extension_room<const N: usize>(qp: &QpWorkspace<N>, d: &[f64]) -> f64 {
     }
     smallest
 }
-
-/// The shortest extension worth a probe, in steps beyond the full one.
-const MIN_EXTENSION: f64 = 0.5;
-
-/// A row value (rad/s) below which the step leaves a row where it was.
-const STILL_ROW: f64 = 1e-12;
 
 /// Renews the QP built at an earlier iterate of the same solve for `u`:
 /// gradient, bounds and row limits. The row coefficients stay (they do not
@@ -746,12 +755,7 @@ pub(super) fn solve<const N: usize>(
         let mut step = 1.0;
         let mut accepted = false;
         for _ in 0..settings.max_line_search_steps {
-            for (t, (uj, dj)) in trial.iter_mut().zip(u.iter().zip(d.chunks_exact(3))) {
-                for i in 0..3 {
-                    t[i] = uj[i] + step * dj[i];
-                }
-            }
-            setup.project_hard(trial);
+            step_along(&setup, u, d, step, trial);
             let candidate = formulation::evaluate(&setup, trial, stages, Derivatives::Gradient);
             let candidate_merit = candidate.merit(rho);
             // Differences below the merit's rounding are no evidence
@@ -840,12 +844,7 @@ pub(super) fn solve<const N: usize>(
             // stage data of the iterate as they are.
             let extension = extrapolated_step(achieved).min(extension_room(qp, d)) - 1.0;
             if extension >= MIN_EXTENSION {
-                for (tj, (uj, dj)) in trial.iter_mut().zip(u.iter().zip(d.chunks_exact(3))) {
-                    for i in 0..3 {
-                        tj[i] = uj[i] + extension * dj[i];
-                    }
-                }
-                setup.project_hard(trial);
+                step_along(&setup, u, d, extension, trial);
                 let probe = formulation::evaluate(&setup, trial, stages, Derivatives::None);
                 if probe.merit(rho) < merit - MERIT_ROUNDING * merit.abs().max(1.0) {
                     eval = formulation::evaluate(&setup, trial, stages, Derivatives::Gradient);
