@@ -788,7 +788,7 @@ pub(crate) fn evaluate<const N: usize>(
                 // centres of the stored sphere terms, which an evaluation
                 // without derivatives (the SQP's probe of a longer step) does
                 // not write either.
-                if let (Some(entry), true) = (entry, derivatives) {
+                if derivatives && let Some(entry) = entry {
                     *entry = [centre.x, centre.y, centre.z, sd];
                 }
                 let (value, slope, bend) = sigmoid_barrier(sd, c1, c2, sphere.radius);
