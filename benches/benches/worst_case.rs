@@ -209,6 +209,15 @@ fn main() {
         Ok(core) => println!("pinned to core {core}"),
         Err(e) => println!("WARNING: could not pin to one core: {e}"),
     }
+    // Timings depend on the instruction set the build may use (`RUSTFLAGS=
+    // "-C target-cpu=native"` enables AVX2 and FMA here): say which.
+    println!(
+        "built for {}: avx2 {}, fma {}, avx512f {}",
+        std::env::consts::ARCH,
+        cfg!(target_feature = "avx2"),
+        cfg!(target_feature = "fma"),
+        cfg!(target_feature = "avx512f"),
+    );
     let movements = common::movements(movements_count);
     let samples_total: usize = movements.iter().map(|m| m.sample_count(0.05)).sum();
     println!(
