@@ -209,8 +209,9 @@ fn main() {
         Ok(core) => println!("pinned to core {core}"),
         Err(e) => println!("WARNING: could not pin to one core: {e}"),
     }
-    // Timings depend on the instruction set the build may use (`RUSTFLAGS=
-    // "-C target-cpu=native"` enables AVX2 and FMA here): say which.
+    // Timings depend on the instruction set the build may use (x86-64-v3 by
+    // the workspace's `.cargo/config.toml`, unless `RUSTFLAGS` is set): say
+    // which.
     println!(
         "built for {}: avx2 {}, fma {}, avx512f {}",
         std::env::consts::ARCH,

@@ -5,6 +5,8 @@
  * Build the static library with
  *     cargo rustc -p controller --lib --release --features capi --crate-type staticlib
  * and link target/release/libcontroller.a; on Linux add -lpthread -ldl -lm.
+ * On x86-64 Linux this workspace builds for x86-64-v3 (AVX2, FMA; see
+ * .cargo/config.toml); prefix RUSTFLAGS= for a CPU without them.
  *
  * Memory: the caller owns everything. The workspace is an opaque block of
  * MPC_WORKSPACE_SIZE bytes aligned to MPC_WORKSPACE_ALIGN (for example a

@@ -34,7 +34,10 @@
 //! handler and the unwinding runtime; on a bare-metal target (`target_os =
 //! "none"`) this module supplies a panic handler that halts, which never
 //! runs since the controller does not panic. Link the archive on Linux with
-//! `-lpthread -ldl -lm` (the `std` runtime's dependencies).
+//! `-lpthread -ldl -lm` (the `std` runtime's dependencies). Built in this
+//! workspace for x86-64 Linux, the archive uses AVX2 and FMA (the
+//! workspace's `.cargo/config.toml`); for a CPU without them, build it with
+//! `RUSTFLAGS=` (baseline x86-64) or `RUSTFLAGS="-C target-cpu=<cpu>"`.
 
 #[cfg(not(target_os = "none"))]
 extern crate std;
