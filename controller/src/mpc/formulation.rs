@@ -741,7 +741,11 @@ pub(crate) fn evaluate<const N: usize>(
             for (index, sphere) in robot.spheres.iter().enumerate() {
                 let centre = sphere_centre(&frames, sphere);
                 let entry = stage_cache.as_mut().and_then(|c| c.next());
-                if let Some(entry) = &entry {
+                // The distance moved only where the skip can fire at all
+                // (most spheres are within the cutoff: a norm per sphere saved).
+                if let Some(entry) = &entry
+                    && entry[3] - sphere.radius > far
+                {
                     let moved = (centre - Vector3::new(entry[0], entry[1], entry[2])).norm();
                     if entry[3] - DISTANCE_LIPSCHITZ * moved - sphere.radius > far {
                         if derivatives {
