@@ -528,8 +528,10 @@ impl AxisStencil {
             return (0, Self::CONSTANT);
         }
         // The nearest centre and the offset from it, in [-1/2, 1/2].
-        // `t` is within [0, n − 1], so the cast cannot wrap.
-        let centre = ((t + 0.5) as usize).min(n - 1);
+        // `t` is within [0, n − 1], so the cast cannot wrap. Through `i64`:
+        // x86-64 converts a double to a signed integer in one instruction,
+        // to an unsigned 64-bit one only with a fix-up around 2⁶³.
+        let centre = (((t + 0.5) as i64).max(0) as usize).min(n - 1);
         let f = t - centre as f64;
         // Uniform quadratic B-spline on (centre − 1, centre, centre + 1).
         let mut weight = [
