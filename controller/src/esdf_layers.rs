@@ -121,6 +121,58 @@ pub(crate) struct PlanarStencil {
     finite: bool,
 }
 
+/// Lanes of a batched query ([`EsdfLayers::sample_spheres`]): lane `i` is
+/// sphere `i`.
+pub(crate) const LANES: usize = MAX_SPHERES;
+
+/// The planar queries of every sphere at one stage, lane by lane: what
+/// [`EsdfLayers::planar`] gives for each sphere, bit for bit.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct PlanarBatch {
+    distance: [f64; LANES],
+    gradient: [[f64; LANES]; 2],
+    hessian: [[f64; LANES]; 3],
+}
+
+impl PlanarBatch {
+    /// Every lane [`PlanarDistance::INVALID`].
+    pub(crate) const INVALID: Self = PlanarBatch {
+        distance: [INVALID_QUERY_DISTANCE; LANES],
+        gradient: [[0.0; LANES]; 2],
+        hessian: [[0.0; LANES]; 3],
+    };
+
+    /// The query of lane `lane` (an unknown lane gives
+    /// [`PlanarDistance::INVALID`]).
+    #[inline(always)]
+    pub(crate) fn get(&self, lane: usize) -> PlanarDistance {
+        if lane >= LANES {
+            return PlanarDistance::INVALID;
+        }
+        PlanarDistance {
+            distance: self.distance[lane],
+            gradient: [self.gradient[0][lane], self.gradient[1][lane]],
+            hessian: [
+                self.hessian[0][lane],
+                self.hessian[1][lane],
+                self.hessian[2][lane],
+            ],
+        }
+    }
+
+    fn set(&mut self, lane: usize, query: &PlanarDistance) {
+        if lane >= LANES {
+            return;
+        }
+        self.distance[lane] = query.distance;
+        self.gradient[0][lane] = query.gradient[0];
+        self.gradient[1][lane] = query.gradient[1];
+        self.hessian[0][lane] = query.hessian[0];
+        self.hessian[1][lane] = query.hessian[1];
+        self.hessian[2][lane] = query.hessian[2];
+    }
+}
+
 /// The distinct sphere heights of `robot`, and each sphere's index among them.
 fn distinct_heights(robot: &RobotModel) -> ([f64; MAX_SPHERES], usize, [usize; MAX_SPHERES]) {
     let mut heights = [0.0; MAX_SPHERES];
@@ -242,8 +294,8 @@ impl<'a> EsdfLayers<'a> {
 
     /// [`distance_hessian`](Self::distance_hessian) in the plane only, as
     /// the solver consumes it: the z parts are zero, and leaving them out
-    /// keeps a query's result in registers (it runs for every sphere of every
-    /// stage, 300 times per NLP evaluation at the baseline ξ).
+    /// keeps a query's result in registers. The solver's evaluation asks for
+    /// a whole stage at once ([`sample_spheres`](Self::sample_spheres)).
     #[inline]
     pub(crate) fn planar(&self, sphere: usize, x: f64, y: f64) -> PlanarDistance {
         self.sample(sphere, &self.stencil(x, y))
@@ -329,6 +381,121 @@ impl<'a> EsdfLayers<'a> {
             return PlanarDistance::INVALID;
         }
         out
+    }
+
+    /// [`planar`](Self::planar) for every sphere at once, sphere `i` at
+    /// `(x[i], y[i])`, into `out` (lanes beyond the robot's spheres are
+    /// [`PlanarDistance::INVALID`]).
+    ///
+    /// Why a batch: a stage's spheres are independent, so the spline's
+    /// arithmetic runs lane-wise over arrays, which the compiler turns into
+    /// vector instructions where the target has them (four lanes with
+    /// AVX2); one query at a time, each sphere's chain of dependent steps
+    /// ran alone. The common case, a point inside the grid with the
+    /// interior stencil on both axes, takes the lane-wise path with the
+    /// same operations in the same order as `planar`, so every lane equals
+    /// it bit for bit; the other lanes (near the grid's faces, outside it,
+    /// non-finite) are answered by `planar` itself.
+    pub(crate) fn sample_spheres(&self, x: &[f64; LANES], y: &[f64; LANES], out: &mut PlanarBatch) {
+        let [nx, ny] = self.dims;
+        // The i32 casts below vectorize (f64 to i64 does not before
+        // AVX-512); grids beyond i32 take the one-at-a-time path.
+        let fits = nx < i32::MAX as usize && ny < i32::MAX as usize && nx >= 3 && ny >= 3;
+        let mut interior = [false; LANES];
+        for (lane, slot) in interior.iter_mut().enumerate().take(self.spheres) {
+            *slot = fits && lane < LANES;
+        }
+        // Per axis and lane: the offset from the nearest voxel centre and
+        // that centre (see `AxisStencil::at`).
+        let mut offset = [[0.0; LANES]; 2];
+        let mut centre = [[0i32; LANES]; 2];
+        for (axis, p) in [x, y].into_iter().enumerate() {
+            let n = self.dims[axis];
+            let top = n.saturating_sub(1) as f64;
+            let last = i32::try_from(n.saturating_sub(1)).unwrap_or(i32::MAX);
+            for lane in 0..LANES {
+                let g = (p[lane] - self.origin[axis]) * self.inv_voxel;
+                // `max` then `min` is `clamp` for every non-NaN g; a NaN
+                // lane fails the tolerance test below either way.
+                let clamped = g.max(0.0).min(top);
+                let c = ((clamped + 0.5) as i32).max(0).min(last);
+                offset[axis][lane] = clamped - f64::from(c);
+                centre[axis][lane] = c;
+                interior[lane] &= libm::fabs(g - clamped) <= FACE_TOLERANCE && c >= 1 && c < last;
+            }
+        }
+        // The 3 × 3 voxels of each interior lane (loads cannot be lane-wise).
+        let mut voxels = [[[0.0f64; LANES]; 3]; 3];
+        let layer_len = nx * ny;
+        for lane in 0..LANES.min(self.spheres) {
+            if !interior[lane] {
+                continue;
+            }
+            let base = self.layer_of_sphere[lane] * layer_len
+                + (centre[0][lane] - 1) as usize
+                + nx * (centre[1][lane] - 1) as usize;
+            for (b, row) in voxels.iter_mut().enumerate() {
+                let start = base + nx * b;
+                match self.values.get(start..start + 3) {
+                    Some(values) => {
+                        for (a, slot) in row.iter_mut().enumerate() {
+                            slot[lane] = f64::from(values[a]);
+                        }
+                    }
+                    None => interior[lane] = false,
+                }
+            }
+        }
+        // The spline sums of `sums::<3>` and the scaling of `sample`, lane-wise.
+        let scale = self.inv_voxel * self.inv_voxel;
+        for lane in 0..LANES {
+            let (fx, fy) = (offset[0][lane], offset[1][lane]);
+            let wx = [
+                0.5 * (0.5 - fx) * (0.5 - fx),
+                0.75 - fx * fx,
+                0.5 * (0.5 + fx) * (0.5 + fx),
+            ];
+            let sx = [fx - 0.5, -2.0 * fx, fx + 0.5];
+            let wy = [
+                0.5 * (0.5 - fy) * (0.5 - fy),
+                0.75 - fy * fy,
+                0.5 * (0.5 + fy) * (0.5 + fy),
+            ];
+            let sy = [fy - 0.5, -2.0 * fy, fy + 0.5];
+            let bend = [1.0, -2.0, 1.0];
+            let (mut v, mut gx, mut gy, mut hxx, mut hxy, mut hyy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+            for b in 0..3 {
+                let (mut lv, mut lx, mut lxx) = (0.0, 0.0, 0.0);
+                for a in 0..3 {
+                    let value = voxels[b][a][lane];
+                    lv += wx[a] * value;
+                    lx += sx[a] * value;
+                    lxx += bend[a] * value;
+                }
+                v += wy[b] * lv;
+                gx += wy[b] * lx;
+                gy += sy[b] * lv;
+                hxx += wy[b] * lxx;
+                hxy += sy[b] * lx;
+                hyy += bend[b] * lv;
+            }
+            let (gx, gy) = (gx * self.inv_voxel, gy * self.inv_voxel);
+            let (hxx, hxy, hyy) = (hxx * scale, hxy * scale, hyy * scale);
+            let finite = (v + gx + gy + hxx + hxy + hyy).is_finite();
+            out.distance[lane] = if finite { v } else { INVALID_QUERY_DISTANCE };
+            out.gradient[0][lane] = if finite { gx } else { 0.0 };
+            out.gradient[1][lane] = if finite { gy } else { 0.0 };
+            out.hessian[0][lane] = if finite { hxx } else { 0.0 };
+            out.hessian[1][lane] = if finite { hxy } else { 0.0 };
+            out.hessian[2][lane] = if finite { hyy } else { 0.0 };
+        }
+        for lane in 0..LANES {
+            if lane >= self.spheres {
+                out.set(lane, &PlanarDistance::INVALID);
+            } else if !interior[lane] {
+                out.set(lane, &self.planar(lane, x[lane], y[lane]));
+            }
+        }
     }
 
     /// The spline sums over rows `0..rows` of the stencil from `base`:
@@ -434,6 +601,75 @@ mod tests {
                     h2.fixed_view::<2, 2>(0, 0).into_owned(),
                 );
                 assert!((h3xy - h2xy).amax() < 1e-3, "{p}: {h3} vs {h2}");
+            }
+        }
+    }
+
+    /// The batch is `planar` lane by lane, bit for bit: inside the grid,
+    /// on and near its faces, outside it, and at non-finite points; lanes
+    /// beyond the robot's spheres are invalid.
+    #[test]
+    fn a_batch_query_is_each_spheres_query_bit_for_bit() {
+        let robot = crate::kinematics::tests::test_robot();
+        let bytes = table();
+        let view = EsdfView::from_bytes(&bytes).unwrap();
+        let mut buffer = vec![0.0f32; EsdfLayers::required_len(&view, &robot)];
+        let layers = EsdfLayers::build(&view, &robot, &mut buffer).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        // The grid's voxel centres span x -0.5..7.3 and y 2.0..7.8.
+        let special = [
+            -0.5,
+            2.0,
+            7.3,
+            7.8,
+            -0.5 + 0.2,
+            7.3 - 0.2,
+            -0.5 + 1e-10,
+            7.8 - 1e-10,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        let mut batch = PlanarBatch::INVALID;
+        for round in 0..3000 {
+            let mut xs = [0.0; LANES];
+            let mut ys = [0.0; LANES];
+            for lane in 0..LANES {
+                let pick = |rng: &mut rand_chacha::ChaCha8Rng, lo: f64, hi: f64| {
+                    if round % 4 == 0 && rng.random_bool(0.3) {
+                        special[rng.random_range(0..special.len())]
+                    } else {
+                        rng.random_range(lo..hi)
+                    }
+                };
+                xs[lane] = pick(&mut rng, -1.5, 8.5);
+                ys[lane] = pick(&mut rng, 1.0, 9.0);
+            }
+            layers.sample_spheres(&xs, &ys, &mut batch);
+            for lane in 0..LANES {
+                let expected = if lane < robot.spheres.len() {
+                    layers.planar(lane, xs[lane], ys[lane])
+                } else {
+                    PlanarDistance::INVALID
+                };
+                let found = batch.get(lane);
+                let bits = |d: &PlanarDistance| {
+                    [
+                        d.distance.to_bits(),
+                        d.gradient[0].to_bits(),
+                        d.gradient[1].to_bits(),
+                        d.hessian[0].to_bits(),
+                        d.hessian[1].to_bits(),
+                        d.hessian[2].to_bits(),
+                    ]
+                };
+                assert_eq!(
+                    bits(&found),
+                    bits(&expected),
+                    "lane {lane} at ({}, {}): {found:?} vs {expected:?}",
+                    xs[lane],
+                    ys[lane]
+                );
             }
         }
     }

@@ -17,7 +17,7 @@
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::esdf::EsdfView;
-use crate::esdf_layers::{EsdfLayers, PlanarDistance};
+use crate::esdf_layers::{EsdfLayers, LANES, PlanarBatch, PlanarDistance};
 use crate::kinematics::{LinkFrames, rail_heading, sphere_centre};
 use crate::robot::{MAX_SPHERES, RobotModel};
 
@@ -79,8 +79,8 @@ pub(crate) struct Setup<'a> {
     pub jerk_step: Vector3<f64>,
     /// Per sphere, the first sphere on the same link at the same planar
     /// offset (itself if none): their centres project onto the same point,
-    /// so a layer query's x-y stencil serves them all. On the C-arm, 12
-    /// spheres stand on 8 such points.
+    /// so the curvature pass takes their summed planar terms through the
+    /// kinematic chain once. On the C-arm, 12 spheres stand on 8 such points.
     pub planar_leader: [usize; MAX_SPHERES],
 }
 
@@ -722,6 +722,8 @@ pub(crate) fn evaluate<const N: usize>(
     let c2 = setup.barrier_steepness;
     let mut start_jacobian = Matrix3::zeros();
     let rail = rail_heading(robot);
+    // The layer queries of one stage, written by `sample_spheres` per stage.
+    let mut batch = PlanarBatch::INVALID;
     for k in 0..=setup.np {
         let frames = LinkFrames::on_rail(robot, rail, &[q.x, q.y, q.z]);
         if k >= 1 {
@@ -734,55 +736,65 @@ pub(crate) fn evaluate<const N: usize>(
             let mut gradient = Vector3::zeros();
             // Distances beyond this give a barrier term of exactly zero.
             let far = BARRIER_CUTOFF / c2;
-            // The x-y stencils of this stage's planar points, by leader.
-            let mut stencils = [None; MAX_SPHERES];
+            // The centres, and which spheres the distance cache answers.
+            let mut centres = [Vector3::zeros(); MAX_SPHERES];
+            let mut skipped = [false; MAX_SPHERES];
             let stage_cache = stages.distance_cache.get_mut(k - 1);
-            let mut stage_cache = stage_cache.map(|c| c.iter_mut());
-            for (index, sphere) in robot.spheres.iter().enumerate() {
-                let centre = sphere_centre(&frames, sphere);
-                let entry = stage_cache.as_mut().and_then(|c| c.next());
+            for (index, (sphere, (centre, skip))) in robot
+                .spheres
+                .iter()
+                .zip(centres.iter_mut().zip(skipped.iter_mut()))
+                .enumerate()
+            {
+                *centre = sphere_centre(&frames, sphere);
                 // The distance moved only where the skip can fire at all
                 // (most spheres are within the cutoff: a norm per sphere saved).
-                if let Some(entry) = &entry
+                if let Some(entry) = stage_cache.as_ref().and_then(|c| c.get(index))
                     && entry[3] - sphere.radius > far
                 {
-                    let moved = (centre - Vector3::new(entry[0], entry[1], entry[2])).norm();
-                    if entry[3] - DISTANCE_LIPSCHITZ * moved - sphere.radius > far {
-                        if derivatives {
-                            // No stale term for the curvature pass.
-                            if let Some(term) = stages
-                                .sphere_terms
-                                .get_mut(k - 1)
-                                .and_then(|t| t.get_mut(index))
-                            {
-                                *term = SphereTerm::ZERO;
-                            }
-                        }
-                        continue;
+                    let moved = (*centre - Vector3::new(entry[0], entry[1], entry[2])).norm();
+                    *skip = entry[3] - DISTANCE_LIPSCHITZ * moved - sphere.radius > far;
+                }
+            }
+            let spheres = robot.spheres.len();
+            let layered = match setup.layers {
+                Some(layers) if skipped.iter().take(spheres).any(|&s| !s) => {
+                    let mut xs = [0.0; LANES];
+                    let mut ys = [0.0; LANES];
+                    for (c, (x, y)) in centres.iter().zip(xs.iter_mut().zip(ys.iter_mut())) {
+                        (*x, *y) = (c.x, c.y);
                     }
+                    layers.sample_spheres(&xs, &ys, &mut batch);
+                    true
+                }
+                _ => false,
+            };
+            let mut stage_cache = stage_cache.map(|c| c.iter_mut());
+            for (index, sphere) in robot.spheres.iter().enumerate() {
+                let centre = centres.get(index).copied().unwrap_or_default();
+                let entry = stage_cache.as_mut().and_then(|c| c.next());
+                if skipped.get(index).copied().unwrap_or(false) {
+                    if derivatives {
+                        // No stale term for the curvature pass.
+                        if let Some(term) = stages
+                            .sphere_terms
+                            .get_mut(k - 1)
+                            .and_then(|t| t.get_mut(index))
+                        {
+                            *term = SphereTerm::ZERO;
+                        }
+                    }
+                    continue;
                 }
                 // With derivatives, the distance's Hessian too: the
                 // curvature pass may need it later.
-                let query = match (setup.layers, derivatives) {
-                    (Some(layers), _) => {
-                        let leader = setup.planar_leader.get(index).copied().unwrap_or(index);
-                        let stencil = match stencils.get(leader).copied().flatten() {
-                            Some(stencil) => stencil,
-                            None => {
-                                let stencil = layers.stencil(centre.x, centre.y);
-                                if let Some(slot) = stencils.get_mut(leader) {
-                                    *slot = Some(stencil);
-                                }
-                                stencil
-                            }
-                        };
-                        layers.sample(index, &stencil)
-                    }
-                    (None, true) => {
+                let query = match (layered, derivatives) {
+                    (true, _) => batch.get(index),
+                    (false, true) => {
                         let (sd, g, h) = setup.esdf.distance_hessian(&centre);
                         PlanarDistance::from_3d(sd, &g, &h)
                     }
-                    (None, false) => {
+                    (false, false) => {
                         let (sd, g) = setup.esdf.distance_gradient(&centre);
                         PlanarDistance::from_3d(sd, &g, &Matrix3::zeros())
                     }
@@ -1362,10 +1374,11 @@ mod tests {
         );
     }
 
-    /// Spheres on one planar point share the layer query's x-y stencil: the
-    /// evaluation is bit for bit the one with a stencil per sphere.
+    /// Spheres on one planar point are taken through the kinematic chain
+    /// together by the curvature pass: the evaluation is bit for bit the one
+    /// with a point per sphere, and the curvature the same up to rounding.
     #[test]
-    fn spheres_on_one_planar_point_share_a_stencil_without_changing_anything() {
+    fn spheres_on_one_planar_point_share_the_chain_without_changing_anything() {
         let mut robot = robot();
         // Heights inside the test table's z range, and a fifth sphere above
         // the third, on the same link at the same planar offset.
