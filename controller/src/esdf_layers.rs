@@ -132,6 +132,10 @@ pub(crate) struct PlanarBatch {
     distance: [f64; LANES],
     gradient: [[f64; LANES]; 2],
     hessian: [[f64; LANES]; 3],
+    /// Scratch: the 3 × 3 voxels of each lane, `[row][column][lane]`. Kept
+    /// here so that a query does not clear it: every lane the sums read
+    /// was loaded by the same query or is replaced after them.
+    voxels: [[[f64; LANES]; 3]; 3],
 }
 
 impl PlanarBatch {
@@ -140,6 +144,7 @@ impl PlanarBatch {
         distance: [INVALID_QUERY_DISTANCE; LANES],
         gradient: [[0.0; LANES]; 2],
         hessian: [[0.0; LANES]; 3],
+        voxels: [[[0.0; LANES]; 3]; 3],
     };
 
     /// The query of lane `lane` (an unknown lane gives
@@ -401,10 +406,9 @@ impl<'a> EsdfLayers<'a> {
         // The i32 casts below vectorize (f64 to i64 does not before
         // AVX-512); grids beyond i32 take the one-at-a-time path.
         let fits = nx < i32::MAX as usize && ny < i32::MAX as usize && nx >= 3 && ny >= 3;
-        let mut interior = [false; LANES];
-        for (lane, slot) in interior.iter_mut().enumerate().take(self.spheres) {
-            *slot = fits && lane < LANES;
-        }
+        // The robot's lanes only (12 of 16 on the C-arm).
+        let active = self.spheres.min(LANES);
+        let mut interior = [fits; LANES];
         // Per axis and lane: the offset from the nearest voxel centre and
         // that centre (see `AxisStencil::at`).
         let mut offset = [[0.0; LANES]; 2];
@@ -413,7 +417,7 @@ impl<'a> EsdfLayers<'a> {
             let n = self.dims[axis];
             let top = n.saturating_sub(1) as f64;
             let last = i32::try_from(n.saturating_sub(1)).unwrap_or(i32::MAX);
-            for lane in 0..LANES {
+            for lane in 0..active {
                 let g = (p[lane] - self.origin[axis]) * self.inv_voxel;
                 // `max` then `min` is `clamp` for every non-NaN g; a NaN
                 // lane fails the tolerance test below either way.
@@ -425,9 +429,9 @@ impl<'a> EsdfLayers<'a> {
             }
         }
         // The 3 × 3 voxels of each interior lane (loads cannot be lane-wise).
-        let mut voxels = [[[0.0f64; LANES]; 3]; 3];
+        let voxels = &mut out.voxels;
         let layer_len = nx * ny;
-        for lane in 0..LANES.min(self.spheres) {
+        for lane in 0..active {
             if !interior[lane] {
                 continue;
             }
@@ -448,7 +452,7 @@ impl<'a> EsdfLayers<'a> {
         }
         // The spline sums of `sums::<3>` and the scaling of `sample`, lane-wise.
         let scale = self.inv_voxel * self.inv_voxel;
-        for lane in 0..LANES {
+        for lane in 0..active {
             let (fx, fy) = (offset[0][lane], offset[1][lane]);
             let wx = [
                 0.5 * (0.5 - fx) * (0.5 - fx),
@@ -467,7 +471,7 @@ impl<'a> EsdfLayers<'a> {
             for b in 0..3 {
                 let (mut lv, mut lx, mut lxx) = (0.0, 0.0, 0.0);
                 for a in 0..3 {
-                    let value = voxels[b][a][lane];
+                    let value = out.voxels[b][a][lane];
                     lv += wx[a] * value;
                     lx += sx[a] * value;
                     lxx += bend[a] * value;
