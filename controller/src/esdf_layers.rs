@@ -165,6 +165,12 @@ impl PlanarBatch {
         }
     }
 
+    /// The distances of all lanes.
+    #[inline(always)]
+    pub(crate) fn distances(&self) -> &[f64; LANES] {
+        &self.distance
+    }
+
     fn set(&mut self, lane: usize, query: &PlanarDistance) {
         if lane >= LANES {
             return;

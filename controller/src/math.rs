@@ -46,7 +46,9 @@ const fn taylor_coefficients() -> [f64; 14] {
     c
 }
 
-/// `2^k` for `k` within the normal exponents `−1022..=1023`.
+/// `2^k` for `k` within the normal exponents `−1022..=1023`. Outside them
+/// (down to `−1076`) the bits are meaningless but the call is harmless:
+/// [`exp`] computes both of its scalings and selects the valid one.
 #[inline(always)]
 fn pow2(k: i32) -> f64 {
     // In range, k + 1023 lies in 1..=2046: a valid biased exponent.
@@ -61,20 +63,16 @@ fn pow2(k: i32) -> f64 {
 /// `|r| ≤ ln2/2`, then `e^x = 2^k·e^r` with `e^r` from its Taylor polynomial
 /// of degree 13, evaluated by Estrin's scheme (depth four instead of
 /// Horner's thirteen dependent steps).
-#[inline]
+///
+/// Without a branch: the range cases are selects after the computation on
+/// the clamped argument, so that the barrier's loop over a stage's spheres
+/// (`sigmoid_barrier` in `mpc::formulation`) runs it in vector lanes.
+#[inline(always)]
 pub(crate) fn exp(x: f64) -> f64 {
-    if x.is_nan() {
-        return x;
-    }
-    if x < MIN_ARGUMENT {
-        // Below half the smallest subnormal.
-        return 0.0;
-    }
-    if x > MAX_ARGUMENT {
-        return f64::INFINITY;
-    }
-    let kf = (x * LOG2_E + ROUNDING_SHIFT) - ROUNDING_SHIFT;
-    let r = (x - kf * LN2_HI) - kf * LN2_LO;
+    // `max` returns the other operand for a NaN: a finite argument below.
+    let clamped = x.max(MIN_ARGUMENT).min(MAX_ARGUMENT);
+    let kf = (clamped * LOG2_E + ROUNDING_SHIFT) - ROUNDING_SHIFT;
+    let r = (clamped - kf * LN2_HI) - kf * LN2_LO;
     let c = &TAYLOR;
     let r2 = r * r;
     let r4 = r2 * r2;
@@ -83,13 +81,23 @@ pub(crate) fn exp(x: f64) -> f64 {
         + (c[4] + c[5] * r + (c[6] + c[7] * r) * r2) * r4;
     let high = (c[8] + c[9] * r + (c[10] + c[11] * r) * r2) + (c[12] + c[13] * r) * r4;
     let er = low + high * r8;
-    // |x| ≤ 745.2, so |k| ≤ 1076 and the cast is exact.
+    // |clamped| ≤ 745.2, so |k| ≤ 1076 and the cast is exact.
     let k = kf as i32;
-    if k.abs() <= SPLIT_EXPONENT {
+    let half = k / 2;
+    let scaled = if k.abs() <= SPLIT_EXPONENT {
         er * pow2(k)
     } else {
-        let half = k / 2;
         er * pow2(half) * pow2(k - half)
+    };
+    if x.is_nan() {
+        x
+    } else if x < MIN_ARGUMENT {
+        // Below half the smallest subnormal.
+        0.0
+    } else if x > MAX_ARGUMENT {
+        f64::INFINITY
+    } else {
+        scaled
     }
 }
 

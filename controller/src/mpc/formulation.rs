@@ -238,17 +238,12 @@ const BARRIER_CUTOFF: f64 = 36.736_800_569_677_1;
 
 /// The sigmoid barrier `c1 / (1 + exp(c2·(sd − c3)))` and its first and
 /// second derivative in `sd`. Written with `exp` of a non-positive argument
-/// only, so that no intermediate overflows for any finite `sd`. Inlined
-/// into the sphere loop (3 % of the closed loop's median solve time), where
-/// the exponentials of neighbouring spheres then overlap.
+/// only, so that no intermediate overflows for any finite `sd`, and without
+/// a branch (the cases are selects), so that the evaluation's loop over a
+/// stage's spheres runs it in vector lanes.
 #[inline(always)]
 pub(crate) fn sigmoid_barrier(sd: f64, c1: f64, c2: f64, c3: f64) -> (f64, f64, f64) {
     let z = c2 * (sd - c3);
-    // Beyond the cutoff the term is below c1·2⁻⁵³, under the resolution of
-    // one barrier term: skip the exponential (most spheres, most of the time).
-    if z > BARRIER_CUTOFF {
-        return (0.0, 0.0, 0.0);
-    }
     // p = 1 / (1 + e^z) and 1 − p, each from e^{-|z|} ∈ (0, 1].
     let e = crate::math::exp(-libm::fabs(z));
     let inverse = 1.0 / (1.0 + e);
@@ -258,11 +253,17 @@ pub(crate) fn sigmoid_barrier(sd: f64, c1: f64, c2: f64, c3: f64) -> (f64, f64, 
         (inverse, e * inverse)
     };
     let spread = p * one_minus_p;
-    (
-        c1 * p,
-        -c1 * c2 * spread,
-        c1 * c2 * c2 * spread * (one_minus_p - p),
-    )
+    // Beyond the cutoff the term is below c1·2⁻⁵³, under the resolution of
+    // one barrier term: exactly zero.
+    if z > BARRIER_CUTOFF {
+        (0.0, 0.0, 0.0)
+    } else {
+        (
+            c1 * p,
+            -c1 * c2 * spread,
+            c1 * c2 * c2 * spread * (one_minus_p - p),
+        )
+    }
 }
 
 /// The planar part of the barrier's curvature at one planar point, summed
@@ -724,6 +725,10 @@ pub(crate) fn evaluate<const N: usize>(
     let rail = rail_heading(robot);
     // The layer queries of one stage, written by `sample_spheres` per stage.
     let mut batch = PlanarBatch::INVALID;
+    let mut radii = [0.0; LANES];
+    for (radius, sphere) in radii.iter_mut().zip(robot.spheres.iter()) {
+        *radius = sphere.radius;
+    }
     for k in 0..=setup.np {
         let frames = LinkFrames::on_rail(robot, rail, &[q.x, q.y, q.z]);
         if k >= 1 {
@@ -769,6 +774,37 @@ pub(crate) fn evaluate<const N: usize>(
                 }
                 _ => false,
             };
+            // Without layers, the 3D table's queries, sphere by sphere.
+            let mut table_queries = [PlanarDistance::INVALID; MAX_SPHERES];
+            let mut distances = [0.0; LANES];
+            if layered {
+                distances = *batch.distances();
+            } else {
+                for (index, centre) in centres.iter().enumerate().take(spheres) {
+                    if skipped.get(index).copied().unwrap_or(false) {
+                        continue;
+                    }
+                    // With derivatives, the distance's Hessian too: the
+                    // curvature pass may need it later.
+                    let query = if derivatives {
+                        let (sd, g, h) = setup.esdf.distance_hessian(centre);
+                        PlanarDistance::from_3d(sd, &g, &h)
+                    } else {
+                        let (sd, g) = setup.esdf.distance_gradient(centre);
+                        PlanarDistance::from_3d(sd, &g, &Matrix3::zeros())
+                    };
+                    table_queries[index] = query;
+                    distances[index] = query.distance;
+                }
+            }
+            // The barrier's terms, lane by lane (skipped spheres' unused).
+            let mut barrier_terms = [[0.0; LANES]; 3];
+            for lane in 0..spheres.min(LANES) {
+                let (value, slope, bend) = sigmoid_barrier(distances[lane], c1, c2, radii[lane]);
+                barrier_terms[0][lane] = value;
+                barrier_terms[1][lane] = slope;
+                barrier_terms[2][lane] = bend;
+            }
             let mut stage_cache = stage_cache.map(|c| c.iter_mut());
             for (index, sphere) in robot.spheres.iter().enumerate() {
                 let centre = centres.get(index).copied().unwrap_or_default();
@@ -786,18 +822,13 @@ pub(crate) fn evaluate<const N: usize>(
                     }
                     continue;
                 }
-                // With derivatives, the distance's Hessian too: the
-                // curvature pass may need it later.
-                let query = match (layered, derivatives) {
-                    (true, _) => batch.get(index),
-                    (false, true) => {
-                        let (sd, g, h) = setup.esdf.distance_hessian(&centre);
-                        PlanarDistance::from_3d(sd, &g, &h)
-                    }
-                    (false, false) => {
-                        let (sd, g) = setup.esdf.distance_gradient(&centre);
-                        PlanarDistance::from_3d(sd, &g, &Matrix3::zeros())
-                    }
+                let query = if layered {
+                    batch.get(index)
+                } else {
+                    table_queries
+                        .get(index)
+                        .copied()
+                        .unwrap_or(PlanarDistance::INVALID)
                 };
                 let sd = query.distance;
                 // Only with derivatives: the curvature pass reads these as the
@@ -807,7 +838,13 @@ pub(crate) fn evaluate<const N: usize>(
                 if derivatives && let Some(entry) = entry {
                     *entry = [centre.x, centre.y, centre.z, sd];
                 }
-                let (value, slope, bend) = sigmoid_barrier(sd, c1, c2, sphere.radius);
+                let [value, slope, bend] = [0, 1, 2].map(|t| {
+                    barrier_terms
+                        .get(t)
+                        .and_then(|lanes| lanes.get(index))
+                        .copied()
+                        .unwrap_or(0.0)
+                });
                 barrier += value;
                 if derivatives {
                     if let Some(term) = stages
