@@ -407,6 +407,8 @@ impl<'a> EsdfLayers<'a> {
     /// same operations in the same order as `planar`, so every lane equals
     /// it bit for bit; the other lanes (near the grid's faces, outside it,
     /// non-finite) are answered by `planar` itself.
+    // Lane loops index several arrays by lane: clearer than zipped iterators.
+    #[allow(clippy::needless_range_loop)]
     pub(crate) fn sample_spheres(&self, x: &[f64; LANES], y: &[f64; LANES], out: &mut PlanarBatch) {
         let [nx, ny] = self.dims;
         // The i32 casts below vectorize (f64 to i64 does not before

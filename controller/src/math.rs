@@ -69,8 +69,8 @@ fn pow2(k: i32) -> f64 {
 /// (`sigmoid_barrier` in `mpc::formulation`) runs it in vector lanes.
 #[inline(always)]
 pub(crate) fn exp(x: f64) -> f64 {
-    // `max` returns the other operand for a NaN: a finite argument below.
-    let clamped = x.max(MIN_ARGUMENT).min(MAX_ARGUMENT);
+    // A NaN stays NaN here and is selected below.
+    let clamped = x.clamp(MIN_ARGUMENT, MAX_ARGUMENT);
     let kf = (clamped * LOG2_E + ROUNDING_SHIFT) - ROUNDING_SHIFT;
     let r = (clamped - kf * LN2_HI) - kf * LN2_LO;
     let c = &TAYLOR;
