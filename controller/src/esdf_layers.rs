@@ -171,7 +171,14 @@ impl PlanarBatch {
         &self.distance
     }
 
-    fn set(&mut self, lane: usize, query: &PlanarDistance) {
+    /// The x and y gradients of all lanes.
+    #[inline(always)]
+    pub(crate) fn gradients(&self) -> [&[f64; LANES]; 2] {
+        [&self.gradient[0], &self.gradient[1]]
+    }
+
+    /// Sets lane `lane` to `query` (an unknown lane is ignored).
+    pub(crate) fn set(&mut self, lane: usize, query: &PlanarDistance) {
         if lane >= LANES {
             return;
         }

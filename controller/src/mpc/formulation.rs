@@ -370,29 +370,38 @@ fn centre_jacobian_columns(
     ]
 }
 
-/// Adds one sphere's barrier gradient `B'·∇_q sd` to `gradient`: `∇sd`
-/// dotted with the columns of [`centre_jacobian_columns`], written out in
-/// scalars (`n·perp(v) = v_x·n_y − v_y·n_x`) because it runs for every
-/// sphere of every stage of every evaluation.
+/// One sphere's barrier gradient `B'·∇_q sd` in the rail and the two
+/// revolute joints, for a sphere on `link` centred at `(x, y)` with distance
+/// gradient `normal`: `∇sd` dotted with the columns of
+/// [`centre_jacobian_columns`], written out in scalars
+/// (`n·perp(v) = v_x·n_y − v_y·n_x`) because it runs for every sphere of
+/// every stage of every evaluation (lane by lane in `barrier_stage`). A
+/// joint the link does not follow gets zero.
 #[inline(always)]
 fn barrier_gradient(
     frames: &LinkFrames,
     link: usize,
-    centre: &Vector3<f64>,
-    sd: &PlanarDistance,
+    x: f64,
+    y: f64,
+    normal: [f64; 2],
     slope: f64,
-    gradient: &mut Vector3<f64>,
-) {
-    let [nx, ny] = sd.gradient;
+) -> [f64; 3] {
+    let [nx, ny] = normal;
     let rail = frames.headings[0];
-    let about = |origin: &Vector2<f64>| (centre.x - origin.x) * ny - (centre.y - origin.y) * nx;
-    gradient.x += slope * (nx * rail.x + ny * rail.y);
-    if link >= 1 {
-        gradient.y += slope * about(&frames.origins[1]);
-    }
-    if link >= 2 {
-        gradient.z += slope * about(&frames.origins[2]);
-    }
+    let about = |origin: &Vector2<f64>| (x - origin.x) * ny - (y - origin.y) * nx;
+    [
+        slope * (nx * rail.x + ny * rail.y),
+        if link >= 1 {
+            slope * about(&frames.origins[1])
+        } else {
+            0.0
+        },
+        if link >= 2 {
+            slope * about(&frames.origins[2])
+        } else {
+            0.0
+        },
+    ]
 }
 
 /// The nearest positive semidefinite matrix to the symmetric `m` (in the
@@ -700,6 +709,151 @@ pub(crate) enum Derivatives {
     Hessian,
 }
 
+/// The barrier over the spheres of stage `stage + 1` at `frames`: adds
+/// each sphere's term to `barrier` (in sphere order, as one sum over the
+/// horizon) and returns its gradient in `q`. With `derivatives` it also
+/// stores the sphere terms and the distance cache's entries that the
+/// curvature pass and the next evaluation read.
+///
+/// Lane by lane (see `EsdfLayers::sample_spheres`): the centres, then the
+/// distance queries of the spheres the cache does not answer, the sigmoid,
+/// and each sphere's gradient in the three joints, each as a loop over the
+/// stage's spheres that the compiler vectorizes; the sums and stores that
+/// follow run in sphere order, so every result equals the one-sphere-at-a-
+/// time loop this replaced bit for bit (a masked lane adds `+0.0` to a sum
+/// that starts at `+0.0`, which changes nothing).
+#[allow(clippy::needless_range_loop)] // lanes index several arrays
+#[inline(always)]
+fn barrier_stage<const N: usize>(
+    setup: &Setup,
+    frames: &LinkFrames,
+    stage: usize,
+    stages: &mut Stages<N>,
+    derivatives: bool,
+    batch: &mut PlanarBatch,
+    barrier: &mut f64,
+) -> Vector3<f64> {
+    let robot = setup.robot;
+    let spheres = robot.spheres.len().min(LANES);
+    let (c1, c2) = (setup.barrier_scale, setup.barrier_steepness);
+    // Distances beyond this give a barrier term of exactly zero.
+    let far = BARRIER_CUTOFF / c2;
+    let mut xs = [0.0; LANES];
+    let mut ys = [0.0; LANES];
+    let mut radii = [0.0; LANES];
+    let mut links = [0usize; LANES];
+    // Which spheres the distance cache answers.
+    let mut skipped = [false; LANES];
+    let cache = stages.distance_cache.get(stage);
+    for (index, sphere) in robot.spheres.iter().enumerate().take(LANES) {
+        let centre = sphere_centre(frames, sphere);
+        (xs[index], ys[index]) = (centre.x, centre.y);
+        radii[index] = sphere.radius;
+        links[index] = sphere.link.index();
+        // The distance moved only where the skip can fire at all (most
+        // spheres are within the cutoff: a norm per sphere saved).
+        if let Some(entry) = cache.and_then(|c| c.get(index))
+            && entry[3] - sphere.radius > far
+        {
+            let moved = (centre - Vector3::new(entry[0], entry[1], entry[2])).norm();
+            skipped[index] = entry[3] - DISTANCE_LIPSCHITZ * moved - sphere.radius > far;
+        }
+    }
+    if skipped[..spheres].iter().any(|&s| !s) {
+        match setup.layers {
+            Some(layers) => layers.sample_spheres(&xs, &ys, batch),
+            None => {
+                for (index, sphere) in robot.spheres.iter().enumerate().take(LANES) {
+                    if skipped[index] {
+                        continue;
+                    }
+                    let centre = Vector3::new(xs[index], ys[index], sphere.offset[2]);
+                    // With derivatives, the distance's Hessian too: the
+                    // curvature pass may need it later.
+                    let query = if derivatives {
+                        let (sd, g, h) = setup.esdf.distance_hessian(&centre);
+                        PlanarDistance::from_3d(sd, &g, &h)
+                    } else {
+                        let (sd, g) = setup.esdf.distance_gradient(&centre);
+                        PlanarDistance::from_3d(sd, &g, &Matrix3::zeros())
+                    };
+                    batch.set(index, &query);
+                }
+            }
+        }
+    }
+    let distances = batch.distances();
+    // The sigmoid (skipped lanes computed, never used).
+    let mut values = [0.0; LANES];
+    let mut slopes = [0.0; LANES];
+    let mut bends = [0.0; LANES];
+    for lane in 0..spheres {
+        (values[lane], slopes[lane], bends[lane]) =
+            sigmoid_barrier(distances[lane], c1, c2, radii[lane]);
+    }
+    // Each sphere's gradient in the rail and the two revolute joints (see
+    // `barrier_gradient`), zero where it does not apply.
+    let mut parts = [[0.0; LANES]; 3];
+    if derivatives {
+        let [normal_x, normal_y] = batch.gradients();
+        for lane in 0..spheres {
+            let normal = [normal_x[lane], normal_y[lane]];
+            let slope = slopes[lane];
+            let part = barrier_gradient(frames, links[lane], xs[lane], ys[lane], normal, slope);
+            let applies = !skipped[lane] && slope != 0.0;
+            for (joint, value) in part.into_iter().enumerate() {
+                parts[joint][lane] = if applies { value } else { 0.0 };
+            }
+        }
+    }
+    let mut gradient = Vector3::zeros();
+    for (index, sphere) in robot.spheres.iter().enumerate().take(LANES) {
+        if skipped[index] {
+            if derivatives
+                && let Some(term) = stages
+                    .sphere_terms
+                    .get_mut(stage)
+                    .and_then(|t| t.get_mut(index))
+            {
+                // No stale term for the curvature pass.
+                *term = SphereTerm::ZERO;
+            }
+            continue;
+        }
+        *barrier += values[index];
+        if derivatives {
+            let query = batch.get(index);
+            // Only with derivatives: the curvature pass reads these as the
+            // centres of the stored sphere terms, which an evaluation
+            // without derivatives (the SQP's probe of a longer step) does
+            // not write either.
+            if let Some(entry) = stages
+                .distance_cache
+                .get_mut(stage)
+                .and_then(|c| c.get_mut(index))
+            {
+                *entry = [xs[index], ys[index], sphere.offset[2], query.distance];
+            }
+            if let Some(term) = stages
+                .sphere_terms
+                .get_mut(stage)
+                .and_then(|t| t.get_mut(index))
+            {
+                *term = SphereTerm {
+                    gradient: query.gradient,
+                    hessian: query.hessian,
+                    slope: slopes[index],
+                    bend: bends[index],
+                };
+            }
+            gradient.x += parts[0][index];
+            gradient.y += parts[1][index];
+            gradient.z += parts[2][index];
+        }
+    }
+    gradient
+}
+
 /// Evaluates cost and constraint violations at `u` (length ≥ N_c) and
 /// stores the stage data that `derivatives` asks for.
 pub(crate) fn evaluate<const N: usize>(
@@ -719,16 +873,10 @@ pub(crate) fn evaluate<const N: usize>(
     let mut q = setup.q0;
     let mut before = setup.previous_in_box;
     let mut before_that = setup.before_previous;
-    let c1 = setup.barrier_scale;
-    let c2 = setup.barrier_steepness;
     let mut start_jacobian = Matrix3::zeros();
     let rail = rail_heading(robot);
-    // The layer queries of one stage, written by `sample_spheres` per stage.
+    // A stage's distance queries, renewed per stage.
     let mut batch = PlanarBatch::INVALID;
-    let mut radii = [0.0; LANES];
-    for (radius, sphere) in radii.iter_mut().zip(robot.spheres.iter()) {
-        *radius = sphere.radius;
-    }
     for k in 0..=setup.np {
         let frames = LinkFrames::on_rail(robot, rail, &[q.x, q.y, q.z]);
         if k >= 1 {
@@ -738,139 +886,15 @@ pub(crate) fn evaluate<const N: usize>(
                     *slot = frames;
                 }
             }
-            let mut gradient = Vector3::zeros();
-            // Distances beyond this give a barrier term of exactly zero.
-            let far = BARRIER_CUTOFF / c2;
-            // The centres, and which spheres the distance cache answers.
-            let mut centres = [Vector3::zeros(); MAX_SPHERES];
-            let mut skipped = [false; MAX_SPHERES];
-            let stage_cache = stages.distance_cache.get_mut(k - 1);
-            for (index, (sphere, (centre, skip))) in robot
-                .spheres
-                .iter()
-                .zip(centres.iter_mut().zip(skipped.iter_mut()))
-                .enumerate()
-            {
-                *centre = sphere_centre(&frames, sphere);
-                // The distance moved only where the skip can fire at all
-                // (most spheres are within the cutoff: a norm per sphere saved).
-                if let Some(entry) = stage_cache.as_ref().and_then(|c| c.get(index))
-                    && entry[3] - sphere.radius > far
-                {
-                    let moved = (*centre - Vector3::new(entry[0], entry[1], entry[2])).norm();
-                    *skip = entry[3] - DISTANCE_LIPSCHITZ * moved - sphere.radius > far;
-                }
-            }
-            let spheres = robot.spheres.len();
-            let layered = match setup.layers {
-                Some(layers) if skipped.iter().take(spheres).any(|&s| !s) => {
-                    let mut xs = [0.0; LANES];
-                    let mut ys = [0.0; LANES];
-                    for (c, (x, y)) in centres.iter().zip(xs.iter_mut().zip(ys.iter_mut())) {
-                        (*x, *y) = (c.x, c.y);
-                    }
-                    layers.sample_spheres(&xs, &ys, &mut batch);
-                    true
-                }
-                _ => false,
-            };
-            // Without layers, the 3D table's queries, sphere by sphere.
-            let mut table_queries = [PlanarDistance::INVALID; MAX_SPHERES];
-            let mut distances = [0.0; LANES];
-            if layered {
-                distances = *batch.distances();
-            } else {
-                for (index, centre) in centres.iter().enumerate().take(spheres) {
-                    if skipped.get(index).copied().unwrap_or(false) {
-                        continue;
-                    }
-                    // With derivatives, the distance's Hessian too: the
-                    // curvature pass may need it later.
-                    let query = if derivatives {
-                        let (sd, g, h) = setup.esdf.distance_hessian(centre);
-                        PlanarDistance::from_3d(sd, &g, &h)
-                    } else {
-                        let (sd, g) = setup.esdf.distance_gradient(centre);
-                        PlanarDistance::from_3d(sd, &g, &Matrix3::zeros())
-                    };
-                    table_queries[index] = query;
-                    distances[index] = query.distance;
-                }
-            }
-            // The barrier's terms, lane by lane (skipped spheres' unused).
-            let mut barrier_terms = [[0.0; LANES]; 3];
-            for lane in 0..spheres.min(LANES) {
-                let (value, slope, bend) = sigmoid_barrier(distances[lane], c1, c2, radii[lane]);
-                barrier_terms[0][lane] = value;
-                barrier_terms[1][lane] = slope;
-                barrier_terms[2][lane] = bend;
-            }
-            let mut stage_cache = stage_cache.map(|c| c.iter_mut());
-            for (index, sphere) in robot.spheres.iter().enumerate() {
-                let centre = centres.get(index).copied().unwrap_or_default();
-                let entry = stage_cache.as_mut().and_then(|c| c.next());
-                if skipped.get(index).copied().unwrap_or(false) {
-                    if derivatives {
-                        // No stale term for the curvature pass.
-                        if let Some(term) = stages
-                            .sphere_terms
-                            .get_mut(k - 1)
-                            .and_then(|t| t.get_mut(index))
-                        {
-                            *term = SphereTerm::ZERO;
-                        }
-                    }
-                    continue;
-                }
-                let query = if layered {
-                    batch.get(index)
-                } else {
-                    table_queries
-                        .get(index)
-                        .copied()
-                        .unwrap_or(PlanarDistance::INVALID)
-                };
-                let sd = query.distance;
-                // Only with derivatives: the curvature pass reads these as the
-                // centres of the stored sphere terms, which an evaluation
-                // without derivatives (the SQP's probe of a longer step) does
-                // not write either.
-                if derivatives && let Some(entry) = entry {
-                    *entry = [centre.x, centre.y, centre.z, sd];
-                }
-                let [value, slope, bend] = [0, 1, 2].map(|t| {
-                    barrier_terms
-                        .get(t)
-                        .and_then(|lanes| lanes.get(index))
-                        .copied()
-                        .unwrap_or(0.0)
-                });
-                barrier += value;
-                if derivatives {
-                    if let Some(term) = stages
-                        .sphere_terms
-                        .get_mut(k - 1)
-                        .and_then(|t| t.get_mut(index))
-                    {
-                        *term = SphereTerm {
-                            gradient: query.gradient,
-                            hessian: query.hessian,
-                            slope,
-                            bend,
-                        };
-                    }
-                }
-                if derivatives && slope != 0.0 {
-                    barrier_gradient(
-                        &frames,
-                        sphere.link.index(),
-                        &centre,
-                        &query,
-                        slope,
-                        &mut gradient,
-                    );
-                }
-            }
+            let gradient = barrier_stage(
+                setup,
+                &frames,
+                k - 1,
+                stages,
+                derivatives,
+                &mut batch,
+                &mut barrier,
+            );
             if derivatives {
                 stages.barrier_gradient[k - 1] = gradient;
             }
@@ -1470,9 +1494,15 @@ mod tests {
             let (sd, sd_gradient, sd_hessian) = esdf.distance_hessian(&centre);
             let query = PlanarDistance::from_3d(sd, &sd_gradient, &sd_hessian);
             let (value, slope, bend) = sigmoid_barrier(sd, c1, c2, sphere.radius);
-            let mut gradient = Vector3::zeros();
             let link = sphere.link.index();
-            barrier_gradient(&frames, link, &centre, &query, slope, &mut gradient);
+            let gradient = Vector3::from(barrier_gradient(
+                &frames,
+                link,
+                centre.x,
+                centre.y,
+                query.gradient,
+                slope,
+            ));
             let term = SphereTerm {
                 gradient: query.gradient,
                 hessian: query.hessian,
