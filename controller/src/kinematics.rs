@@ -27,6 +27,7 @@ pub struct LinkFrames {
 }
 
 /// Counter-clockwise quarter turn: the derivative of a rotating point.
+#[inline]
 fn perp(v: Vector2<f64>) -> Vector2<f64> {
     Vector2::new(-v.y, v.x)
 }
@@ -64,6 +65,7 @@ impl LinkFrames {
 
     /// World position of a point given in link `link_index`'s frame as
     /// (along, left).
+    #[inline]
     pub fn point(&self, link_index: usize, along: f64, left: f64) -> Vector2<f64> {
         let h = self.headings[link_index];
         self.origins[link_index] + h * along + perp(h) * left
@@ -103,7 +105,10 @@ pub fn ee_pose_jacobian(robot: &RobotModel, q: &[f64; NUM_JOINTS]) -> (Vector3<f
     (Vector3::new(p.x, p.y, frames.theta), jac)
 }
 
-/// Centre of one collision sphere in the world (x, y, z).
+/// Centre of one collision sphere in the world (x, y, z). Inlined: the
+/// solver's evaluation takes it for every sphere of every stage, and as a
+/// call (another codegen unit) it was 7 % of the closed loop's time.
+#[inline]
 pub fn sphere_centre(frames: &LinkFrames, sphere: &CollisionSphere) -> Vector3<f64> {
     let p = frames.point(sphere.link.index(), sphere.offset[0], sphere.offset[1]);
     Vector3::new(p.x, p.y, sphere.offset[2])
