@@ -149,7 +149,7 @@ impl PlanarBatch {
 
     /// The query of lane `lane` (an unknown lane gives
     /// [`PlanarDistance::INVALID`]).
-    #[inline(always)]
+    #[cfg(test)]
     pub(crate) fn get(&self, lane: usize) -> PlanarDistance {
         if lane >= LANES {
             return PlanarDistance::INVALID;
@@ -175,6 +175,12 @@ impl PlanarBatch {
     #[inline(always)]
     pub(crate) fn gradients(&self) -> [&[f64; LANES]; 2] {
         [&self.gradient[0], &self.gradient[1]]
+    }
+
+    /// The Hessians `(xx, xy, yy)` of all lanes.
+    #[inline(always)]
+    pub(crate) fn hessians(&self) -> [&[f64; LANES]; 3] {
+        [&self.hessian[0], &self.hessian[1], &self.hessian[2]]
     }
 
     /// Sets lane `lane` to `query` (an unknown lane is ignored).

@@ -597,7 +597,7 @@ pub(crate) struct Stages<const N: usize> {
     /// Per stage `k − 1` and sphere: the terms of the last evaluation with
     /// derivatives, from which [`curvature`] builds the barrier's Hessian
     /// (the centres are the distance cache's).
-    sphere_terms: [[SphereTerm; MAX_SPHERES]; N],
+    sphere_terms: [StageTerms; N],
     /// The link frames at `q_k`, index `k − 1`, of the last evaluation with
     /// derivatives: [`curvature`] needs them and recomputing them (two
     /// sines and cosines per stage) made the curvature pass 3 % dearer than
@@ -619,7 +619,7 @@ impl<const N: usize> Stages<N> {
             tracking_coupling: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
             barrier_gradient: [Vector3::new(0.0, 0.0, 0.0); N],
             barrier_curvature: [Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); N],
-            sphere_terms: [[SphereTerm::ZERO; MAX_SPHERES]; N],
+            sphere_terms: [StageTerms::ZERO; N],
             stage_frames: [LinkFrames {
                 origins: [Vector2::new(0.0, 0.0); 3],
                 headings: [Vector2::new(0.0, 0.0); 3],
@@ -663,13 +663,46 @@ pub(crate) struct SphereTerm {
     pub bend: f64,
 }
 
-impl SphereTerm {
-    const ZERO: Self = SphereTerm {
-        gradient: [0.0; 2],
-        hessian: [0.0; 3],
-        slope: 0.0,
-        bend: 0.0,
+/// The [`SphereTerm`]s of one stage's spheres, lane by lane (sphere `i` in
+/// lane `i`), as `barrier_stage` writes them from its lanes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct StageTerms {
+    gradient: [[f64; LANES]; 2],
+    hessian: [[f64; LANES]; 3],
+    slope: [f64; LANES],
+    bend: [f64; LANES],
+}
+
+impl StageTerms {
+    const ZERO: Self = StageTerms {
+        gradient: [[0.0; LANES]; 2],
+        hessian: [[0.0; LANES]; 3],
+        slope: [0.0; LANES],
+        bend: [0.0; LANES],
     };
+
+    /// Sphere `lane`'s term (zero for an unknown lane).
+    #[inline(always)]
+    pub fn get(&self, lane: usize) -> SphereTerm {
+        if lane >= LANES {
+            return SphereTerm {
+                gradient: [0.0; 2],
+                hessian: [0.0; 3],
+                slope: 0.0,
+                bend: 0.0,
+            };
+        }
+        SphereTerm {
+            gradient: [self.gradient[0][lane], self.gradient[1][lane]],
+            hessian: [
+                self.hessian[0][lane],
+                self.hessian[1][lane],
+                self.hessian[2][lane],
+            ],
+            slope: self.slope[lane],
+            bend: self.bend[lane],
+        }
+    }
 }
 
 /// Values of the NLP at one point.
@@ -806,23 +839,29 @@ fn barrier_stage<const N: usize>(
             }
         }
     }
+    if derivatives && let Some(terms) = stages.sphere_terms.get_mut(stage) {
+        // Skipped spheres get zero: no stale term for the curvature pass.
+        let [gx, gy] = batch.gradients();
+        let [hxx, hxy, hyy] = batch.hessians();
+        for lane in 0..spheres {
+            let keep = !skipped[lane];
+            let kept = |value: f64| if keep { value } else { 0.0 };
+            terms.gradient[0][lane] = kept(gx[lane]);
+            terms.gradient[1][lane] = kept(gy[lane]);
+            terms.hessian[0][lane] = kept(hxx[lane]);
+            terms.hessian[1][lane] = kept(hxy[lane]);
+            terms.hessian[2][lane] = kept(hyy[lane]);
+            terms.slope[lane] = kept(slopes[lane]);
+            terms.bend[lane] = kept(bends[lane]);
+        }
+    }
     let mut gradient = Vector3::zeros();
     for (index, sphere) in robot.spheres.iter().enumerate().take(LANES) {
         if skipped[index] {
-            if derivatives
-                && let Some(term) = stages
-                    .sphere_terms
-                    .get_mut(stage)
-                    .and_then(|t| t.get_mut(index))
-            {
-                // No stale term for the curvature pass.
-                *term = SphereTerm::ZERO;
-            }
             continue;
         }
         *barrier += values[index];
         if derivatives {
-            let query = batch.get(index);
             // Only with derivatives: the curvature pass reads these as the
             // centres of the stored sphere terms, which an evaluation
             // without derivatives (the SQP's probe of a longer step) does
@@ -832,19 +871,7 @@ fn barrier_stage<const N: usize>(
                 .get_mut(stage)
                 .and_then(|c| c.get_mut(index))
             {
-                *entry = [xs[index], ys[index], sphere.offset[2], query.distance];
-            }
-            if let Some(term) = stages
-                .sphere_terms
-                .get_mut(stage)
-                .and_then(|t| t.get_mut(index))
-            {
-                *term = SphereTerm {
-                    gradient: query.gradient,
-                    hessian: query.hessian,
-                    slope: slopes[index],
-                    bend: bends[index],
-                };
+                *entry = [xs[index], ys[index], sphere.offset[2], distances[index]];
             }
             gradient.x += parts[0][index];
             gradient.y += parts[1][index];
@@ -969,13 +996,14 @@ pub(crate) fn curvature<const N: usize>(setup: &Setup, u: &[[f64; 3]], stages: &
         // and taken through the chain once per point (12 spheres, 8 points
         // on the C-arm).
         let mut points = [PlanarCurvature::ZERO; MAX_SPHERES];
-        let terms = stages.sphere_terms[k - 1].iter();
+        let terms = &stages.sphere_terms[k - 1];
         let centres = stages.distance_cache[k - 1].iter();
-        for (index, (term, centre)) in terms.zip(centres).enumerate().take(robot.spheres.len()) {
+        for (index, centre) in centres.enumerate().take(robot.spheres.len()) {
+            let term = terms.get(index);
             if term.slope != 0.0 || term.bend != 0.0 {
                 let leader = setup.planar_leader.get(index).copied().unwrap_or(index);
                 if let Some(point) = points.get_mut(leader) {
-                    point.add(term, centre);
+                    point.add(&term, centre);
                 }
             }
         }
@@ -1416,7 +1444,7 @@ mod tests {
         let terms = || {
             fresh.sphere_terms[..np]
                 .iter()
-                .flat_map(|t| &t[..robot.spheres.len()])
+                .flat_map(|t| (0..robot.spheres.len()).map(|i| t.get(i)))
         };
         assert!(terms().any(|t| t.slope != 0.0), "no sphere in reach");
         assert!(terms().any(|t| t.slope == 0.0), "no sphere beyond reach");
@@ -1467,14 +1495,18 @@ mod tests {
         assert_eq!(ea.cost.to_bits(), eb.cost.to_bits());
         // The shared sphere is within the barrier's reach.
         let np = params.prediction_horizon;
-        assert!(a.sphere_terms[..np].iter().any(|t| t[4].slope != 0.0));
+        assert!(a.sphere_terms[..np].iter().any(|t| t.get(4).slope != 0.0));
         for k in 0..params.prediction_horizon {
             assert_eq!(a.barrier_gradient[k], b.barrier_gradient[k], "stage {k}");
             // The curvature sums a point's spheres before the chain: the
             // same up to rounding.
             let (ca, cb) = (a.barrier_curvature[k], b.barrier_curvature[k]);
             assert!((ca - cb).amax() <= 1e-12 * (1.0 + cb.amax()), "stage {k}");
-            assert_eq!(a.sphere_terms[k][4], b.sphere_terms[k][4], "stage {k}");
+            assert_eq!(
+                a.sphere_terms[k].get(4),
+                b.sphere_terms[k].get(4),
+                "stage {k}"
+            );
         }
     }
 
