@@ -520,6 +520,23 @@ impl AxisStencil {
         len: 1,
     };
 
+    /// The uniform quadratic B-spline on the voxels `(centre − 1, centre,
+    /// centre + 1)` at offset `f ∈ [−½, ½]` from the centre: the stencil of
+    /// every interior query.
+    #[inline(always)]
+    pub(crate) fn interior(f: f64) -> Self {
+        AxisStencil {
+            weight: [
+                0.5 * (0.5 - f) * (0.5 - f),
+                0.75 - f * f,
+                0.5 * (0.5 + f) * (0.5 + f),
+            ],
+            slope: [f - 0.5, -2.0 * f, f + 0.5],
+            bend: [1.0, -2.0, 1.0],
+            len: 3,
+        }
+    }
+
     /// The stencil at continuous index `t ∈ [0, n − 1]` (voxel centres at
     /// integers) on an axis of `n` voxels, and the index of its first voxel.
     #[inline(always)]
@@ -533,26 +550,17 @@ impl AxisStencil {
         // to an unsigned 64-bit one only with a fix-up around 2⁶³.
         let centre = (((t + 0.5) as i64).max(0) as usize).min(n - 1);
         let f = t - centre as f64;
-        // Uniform quadratic B-spline on (centre − 1, centre, centre + 1).
-        let mut weight = [
-            0.5 * (0.5 - f) * (0.5 - f),
-            0.75 - f * f,
-            0.5 * (0.5 + f) * (0.5 + f),
-        ];
-        let mut slope = [f - 0.5, -2.0 * f, f + 0.5];
-        let mut bend = [1.0, -2.0, 1.0];
+        let interior = Self::interior(f);
         if centre >= 1 && centre + 1 < n {
             // Interior: the common case.
-            return (
-                centre - 1,
-                AxisStencil {
-                    weight,
-                    slope,
-                    bend,
-                    len: 3,
-                },
-            );
+            return (centre - 1, interior);
         }
+        let AxisStencil {
+            mut weight,
+            mut slope,
+            mut bend,
+            ..
+        } = interior;
         // A neighbour beyond the grid is the linear extrapolation of the two
         // voxels inside, v(−1) = 2·v(0) − v(1) or v(n) = 2·v(n−1) − v(n−2),
         // folded into their weights. The stencil keeps three voxels where

@@ -471,39 +471,13 @@ impl<'a> EsdfLayers<'a> {
                 }
             }
         }
-        // The spline sums of `sums::<3>` and the scaling of `sample`, lane-wise.
+        // The spline sums and the scaling of `sample`, lane-wise.
         let scale = self.inv_voxel * self.inv_voxel;
         for lane in 0..active {
-            let (fx, fy) = (offset[0][lane], offset[1][lane]);
-            let wx = [
-                0.5 * (0.5 - fx) * (0.5 - fx),
-                0.75 - fx * fx,
-                0.5 * (0.5 + fx) * (0.5 + fx),
-            ];
-            let sx = [fx - 0.5, -2.0 * fx, fx + 0.5];
-            let wy = [
-                0.5 * (0.5 - fy) * (0.5 - fy),
-                0.75 - fy * fy,
-                0.5 * (0.5 + fy) * (0.5 + fy),
-            ];
-            let sy = [fy - 0.5, -2.0 * fy, fy + 0.5];
-            let bend = [1.0, -2.0, 1.0];
-            let (mut v, mut gx, mut gy, mut hxx, mut hxy, mut hyy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-            for b in 0..3 {
-                let (mut lv, mut lx, mut lxx) = (0.0, 0.0, 0.0);
-                for a in 0..3 {
-                    let value = out.voxels[b][a][lane];
-                    lv += wx[a] * value;
-                    lx += sx[a] * value;
-                    lxx += bend[a] * value;
-                }
-                v += wy[b] * lv;
-                gx += wy[b] * lx;
-                gy += sy[b] * lv;
-                hxx += wy[b] * lxx;
-                hxy += sy[b] * lx;
-                hyy += bend[b] * lv;
-            }
+            let sx = AxisStencil::interior(offset[0][lane]);
+            let sy = AxisStencil::interior(offset[1][lane]);
+            let voxels = &out.voxels;
+            let [v, gx, gy, hxx, hxy, hyy] = spline_sums(&sx, &sy, 3, 3, |b, a| voxels[b][a][lane]);
             let (gx, gy) = (gx * self.inv_voxel, gy * self.inv_voxel);
             let (hxx, hxy, hyy) = (hxx * scale, hxy * scale, hyy * scale);
             let finite = (v + gx + gy + hxx + hxy + hyy).is_finite();
@@ -537,26 +511,50 @@ impl<'a> EsdfLayers<'a> {
     ) -> Option<(f64, f64, f64, f64, f64, f64)> {
         let [nx, _] = self.dims;
         let len = if X == 3 { 3 } else { sx.len };
-        let (mut v, mut gx, mut gy, mut hxx, mut hxy, mut hyy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-        for b in 0..rows.min(3) {
-            let row = base + nx * b;
-            let values = self.values.get(row..row + len)?;
-            let (mut lv, mut lx, mut lxx) = (0.0, 0.0, 0.0);
-            for (a, &value) in values.iter().enumerate().take(3) {
-                let value = f64::from(value);
-                lv += sx.weight[a] * value;
-                lx += sx.slope[a] * value;
-                lxx += sx.bend[a] * value;
-            }
-            v += sy.weight[b] * lv;
-            gx += sy.weight[b] * lx;
-            gy += sy.slope[b] * lv;
-            hxx += sy.weight[b] * lxx;
-            hxy += sy.slope[b] * lx;
-            hyy += sy.bend[b] * lv;
+        let rows = rows.min(3);
+        if rows > 0 {
+            let last_row = base + nx * (rows - 1);
+            self.values.get(last_row..last_row + len)?;
         }
+        let [v, gx, gy, hxx, hxy, hyy] = spline_sums(sx, sy, rows, len, |b, a| {
+            self.values
+                .get(base + nx * b + a)
+                .map_or(0.0, |&v| f64::from(v))
+        });
         Some((v, gx, gy, hxx, hxy, hyy))
     }
+}
+
+/// The six sums of the quadratic B-spline over `rows × len` voxels (at
+/// most 3 × 3), `value(b, a)` the voxel in row `b` and column `a`: value,
+/// d/dx, d/dy, d²/dx², d²/dxdy, d²/dy² per voxel length. The one definition
+/// of the sums, and of their order: the one-at-a-time query and the batch
+/// both take it, so their results agree bit for bit.
+#[inline(always)]
+fn spline_sums(
+    sx: &AxisStencil,
+    sy: &AxisStencil,
+    rows: usize,
+    len: usize,
+    value: impl Fn(usize, usize) -> f64,
+) -> [f64; 6] {
+    let (mut v, mut gx, mut gy, mut hxx, mut hxy, mut hyy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for b in 0..rows.min(3) {
+        let (mut lv, mut lx, mut lxx) = (0.0, 0.0, 0.0);
+        for a in 0..len.min(3) {
+            let value = value(b, a);
+            lv += sx.weight[a] * value;
+            lx += sx.slope[a] * value;
+            lxx += sx.bend[a] * value;
+        }
+        v += sy.weight[b] * lv;
+        gx += sy.weight[b] * lx;
+        gy += sy.slope[b] * lv;
+        hxx += sy.weight[b] * lxx;
+        hxy += sy.slope[b] * lx;
+        hyy += sy.bend[b] * lv;
+    }
+    [v, gx, gy, hxx, hxy, hyy]
 }
 
 #[cfg(test)]
