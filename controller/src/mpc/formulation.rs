@@ -230,7 +230,10 @@ pub(crate) fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
 /// distance, minus this times the distance its centre moved since, is
 /// beyond the barrier's cutoff contributes exactly zero without a lookup.
 /// Most spheres are far from every obstacle most of the time, and the
-/// lookups were a quarter of a solve's instructions.
+/// lookups were a quarter of a solve's instructions. (With layers a stage's
+/// queries now run as one batch whenever any sphere needs one, so there the
+/// skip saves the stage's batch only when it answers every sphere; at the
+/// paper's c2 = 20 it never fires in the closed loop.)
 const DISTANCE_LIPSCHITZ: f64 = 2.0;
 
 /// `ln(2⁵³)`: where `exp(−z)` drops below the unit roundoff.
@@ -749,7 +752,9 @@ pub(crate) enum Derivatives {
 /// curvature pass and the next evaluation read.
 ///
 /// Lane by lane (see `EsdfLayers::sample_spheres`): the centres, then the
-/// distance queries of the spheres the cache does not answer, the sigmoid,
+/// distance queries (with layers, of all the stage's spheres at once unless
+/// the cache answers every one; without, of those it does not answer), the
+/// sigmoid,
 /// and each sphere's gradient in the three joints, each as a loop over the
 /// stage's spheres that the compiler vectorizes; the sums and stores that
 /// follow run in sphere order, so every result equals the one-sphere-at-a-
