@@ -45,26 +45,6 @@ use controller::mpc::{
 };
 use tuner::reference::ClarabelQp;
 
-/// Pins the process to the last core, so that the measurement does not
-/// migrate; returns the core, or why not.
-fn pin_to_one_core() -> Result<usize, String> {
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let core = cores - 1;
-    // SAFETY: `set` is a plain bit set that CPU_ZERO/CPU_SET initialize;
-    // pid 0 is the calling thread.
-    let status = unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_ZERO(&mut set);
-        libc::CPU_SET(core, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-    };
-    if status == 0 {
-        Ok(core)
-    } else {
-        Err(std::io::Error::last_os_error().to_string())
-    }
-}
-
 /// Percentile by nearest rank of sorted values.
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
@@ -205,7 +185,7 @@ fn main() {
         stride = 0;
         println!("time budget {budget_us} µs per solve (one pass, no clarabel)");
     }
-    match pin_to_one_core() {
+    match common::pin_to_one_core() {
         Ok(core) => println!("pinned to core {core}"),
         Err(e) => println!("WARNING: could not pin to one core: {e}"),
     }

@@ -57,6 +57,26 @@ pub fn layers() -> Option<controller::EsdfLayers<'static>> {
     })
 }
 
+/// Pins the process to the last core, so that a measurement does not
+/// migrate; returns the core, or why not.
+pub fn pin_to_one_core() -> Result<usize, String> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let core = cores - 1;
+    // SAFETY: `set` is a plain bit set that CPU_ZERO/CPU_SET initialize;
+    // pid 0 is the calling thread.
+    let status = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_ZERO(&mut set);
+        libc::CPU_SET(core, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if status == 0 {
+        Ok(core)
+    } else {
+        Err(std::io::Error::last_os_error().to_string())
+    }
+}
+
 /// The time budget's clock: nanoseconds since the closed loop began.
 pub struct MonotonicClock(pub std::time::Instant);
 
