@@ -291,7 +291,7 @@ impl PlanarCurvature {
     /// Adds one sphere's term, found at `centre` (the x-y of every sphere
     /// of the point).
     #[inline(always)]
-    fn add(&mut self, term: &SphereTerm, centre: &[f64; 4]) {
+    fn add(&mut self, term: &SphereTerm, centre: [f64; 2]) {
         let [nx, ny] = term.gradient;
         let [hxx, hxy, hyy] = term.hessian;
         let (slope, bend) = (term.slope, term.bend);
@@ -300,7 +300,7 @@ impl PlanarCurvature {
         self.curvature[2] += bend * ny * ny + slope * hyy;
         self.slope[0] += slope * nx;
         self.slope[1] += slope * ny;
-        self.centre = [centre[0], centre[1]];
+        self.centre = centre;
         self.used = true;
     }
 }
@@ -606,10 +606,10 @@ pub(crate) struct Stages<const N: usize> {
     /// sines and cosines per stage) made the curvature pass 3 % dearer than
     /// the in-line one it replaced.
     stage_frames: [LinkFrames; N],
-    /// Per stage `k − 1` and sphere: the centre `(x, y, z)` and ESDF distance
-    /// of the last lookup there by an evaluation with derivatives, or a
-    /// distance of `−inf` for none (see [`DISTANCE_LIPSCHITZ`]).
-    distance_cache: [[[f64; 4]; MAX_SPHERES]; N],
+    /// Per stage `k − 1`: the spheres' centres and ESDF distances at the
+    /// last lookups there by an evaluation with derivatives (see
+    /// [`StageCache`]).
+    distance_cache: [StageCache; N],
 }
 
 impl<const N: usize> Stages<N> {
@@ -628,7 +628,7 @@ impl<const N: usize> Stages<N> {
                 headings: [Vector2::new(0.0, 0.0); 3],
                 theta: 0.0,
             }; N],
-            distance_cache: [[[0.0, 0.0, 0.0, f64::NEG_INFINITY]; MAX_SPHERES]; N],
+            distance_cache: [StageCache::EMPTY; N],
         }
     }
 
@@ -646,9 +646,7 @@ impl<const N: usize> Stages<N> {
     /// the last solve's. Called once per solve.
     pub fn forget_distances(&mut self) {
         for stage in self.distance_cache.iter_mut() {
-            for entry in stage.iter_mut() {
-                entry[3] = f64::NEG_INFINITY;
-            }
+            stage.distance = [f64::NEG_INFINITY; LANES];
         }
     }
 }
@@ -664,6 +662,23 @@ pub(crate) struct SphereTerm {
     pub hessian: [f64; 3],
     pub slope: f64,
     pub bend: f64,
+}
+
+/// One stage's distance cache, lane by lane (sphere `i` in lane `i`): each
+/// sphere's centre `(x, y, z)` and ESDF distance at the last lookup there by
+/// an evaluation with derivatives, or a distance of `−inf` for none (see
+/// [`DISTANCE_LIPSCHITZ`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct StageCache {
+    centre: [[f64; LANES]; 3],
+    distance: [f64; LANES],
+}
+
+impl StageCache {
+    const EMPTY: Self = StageCache {
+        centre: [[0.0; LANES]; 3],
+        distance: [f64::NEG_INFINITY; LANES],
+    };
 }
 
 /// The [`SphereTerm`]s of one stage's spheres, lane by lane (sphere `i` in
@@ -780,21 +795,24 @@ fn barrier_stage<const N: usize>(
     let mut ys = [0.0; LANES];
     let mut radii = [0.0; LANES];
     let mut links = [0usize; LANES];
+    let mut heights = [0.0; LANES];
     // Which spheres the distance cache answers.
     let mut skipped = [false; LANES];
     let cache = stages.distance_cache.get(stage);
     for (index, sphere) in robot.spheres.iter().enumerate().take(LANES) {
         let centre = sphere_centre(frames, sphere);
-        (xs[index], ys[index]) = (centre.x, centre.y);
+        (xs[index], ys[index], heights[index]) = (centre.x, centre.y, centre.z);
         radii[index] = sphere.radius;
         links[index] = sphere.link.index();
         // The distance moved only where the skip can fire at all (most
         // spheres are within the cutoff: a norm per sphere saved).
-        if let Some(entry) = cache.and_then(|c| c.get(index))
-            && entry[3] - sphere.radius > far
+        if let Some(cache) = cache
+            && cache.distance[index] - sphere.radius > far
         {
-            let moved = (centre - Vector3::new(entry[0], entry[1], entry[2])).norm();
-            skipped[index] = entry[3] - DISTANCE_LIPSCHITZ * moved - sphere.radius > far;
+            let [x, y, z] = cache.centre;
+            let moved = (centre - Vector3::new(x[index], y[index], z[index])).norm();
+            skipped[index] =
+                cache.distance[index] - DISTANCE_LIPSCHITZ * moved - sphere.radius > far;
         }
     }
     if skipped[..spheres].iter().any(|&s| !s) {
@@ -860,24 +878,29 @@ fn barrier_stage<const N: usize>(
             terms.bend[lane] = kept(bends[lane]);
         }
     }
-    let mut gradient = Vector3::zeros();
-    for (index, sphere) in robot.spheres.iter().enumerate().take(LANES) {
-        if skipped[index] {
-            continue;
+    // Only with derivatives: the curvature pass reads these as the centres
+    // of the stored sphere terms, which an evaluation without derivatives
+    // (the SQP's probe of a longer step) does not write either. A skipped
+    // sphere keeps its entry.
+    if derivatives && let Some(cache) = stages.distance_cache.get_mut(stage) {
+        for lane in 0..spheres {
+            let keep = !skipped[lane];
+            let [x, y, z] = &mut cache.centre;
+            x[lane] = if keep { xs[lane] } else { x[lane] };
+            y[lane] = if keep { ys[lane] } else { y[lane] };
+            z[lane] = if keep { heights[lane] } else { z[lane] };
+            cache.distance[lane] = if keep {
+                distances[lane]
+            } else {
+                cache.distance[lane]
+            };
         }
-        *barrier += values[index];
+    }
+    // The sums in sphere order; a skipped sphere adds `+0.0`.
+    let mut gradient = Vector3::zeros();
+    for index in 0..spheres {
+        *barrier += if skipped[index] { 0.0 } else { values[index] };
         if derivatives {
-            // Only with derivatives: the curvature pass reads these as the
-            // centres of the stored sphere terms, which an evaluation
-            // without derivatives (the SQP's probe of a longer step) does
-            // not write either.
-            if let Some(entry) = stages
-                .distance_cache
-                .get_mut(stage)
-                .and_then(|c| c.get_mut(index))
-            {
-                *entry = [xs[index], ys[index], sphere.offset[2], distances[index]];
-            }
             gradient.x += parts[0][index];
             gradient.y += parts[1][index];
             gradient.z += parts[2][index];
@@ -1002,13 +1025,13 @@ pub(crate) fn curvature<const N: usize>(setup: &Setup, u: &[[f64; 3]], stages: &
         // on the C-arm).
         let mut points = [PlanarCurvature::ZERO; MAX_SPHERES];
         let terms = &stages.sphere_terms[k - 1];
-        let centres = stages.distance_cache[k - 1].iter();
-        for (index, centre) in centres.enumerate().take(robot.spheres.len()) {
+        let [x, y, _] = &stages.distance_cache[k - 1].centre;
+        for index in 0..robot.spheres.len().min(LANES) {
             let term = terms.get(index);
             if term.slope != 0.0 || term.bend != 0.0 {
                 let leader = setup.planar_leader.get(index).copied().unwrap_or(index);
                 if let Some(point) = points.get_mut(leader) {
-                    point.add(&term, centre);
+                    point.add(&term, [x[index], y[index]]);
                 }
             }
         }
@@ -1547,7 +1570,7 @@ mod tests {
                 bend,
             };
             let mut point = PlanarCurvature::ZERO;
-            point.add(&term, &[centre.x, centre.y, centre.z, sd]);
+            point.add(&term, [centre.x, centre.y]);
             let hessian = barrier_hessian(&frames, link, &point);
             (value, gradient, hessian)
         };
