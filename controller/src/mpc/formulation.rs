@@ -1081,10 +1081,14 @@ pub(crate) trait QpSink {
     fn set_row_limits(&mut self, i: usize, lower: f64, upper: f64, soft: Option<f64>) -> bool;
 }
 
-fn add_block(h: &mut [f64], n: usize, row_block: usize, col_block: usize, m: &Matrix3<f64>) {
+/// Writes the 3×3 block `m` at block row `row_block` and block column
+/// `col_block` of the row-major `n × n` matrix `h` (a block out of range is
+/// skipped), a row slice at a time.
+fn set_block(h: &mut [f64], n: usize, row_block: usize, col_block: usize, m: &Matrix3<f64>) {
     for r in 0..3 {
-        for c in 0..3 {
-            if let Some(x) = h.get_mut((3 * row_block + r) * n + 3 * col_block + c) {
+        let start = (3 * row_block + r) * n + 3 * col_block;
+        if let Some(row) = h.get_mut(start..start + 3) {
+            for (c, x) in row.iter_mut().enumerate() {
                 *x = m[(r, c)];
             }
         }
@@ -1203,11 +1207,11 @@ pub(crate) fn hessian<const N: usize>(
             + residual_suffix
             + stages.tracking_coupling[l] * residual
             + barrier_off * gamma;
-        add_block(h, n, l, l, &diag);
+        set_block(h, n, l, l, &diag);
         let off_t = off.transpose();
         for j in 0..l {
-            add_block(h, n, j, l, &off);
-            add_block(h, n, l, j, &off_t);
+            set_block(h, n, j, l, &off);
+            set_block(h, n, l, j, &off_t);
         }
         tracking_suffix += rate.transpose() * q * rate;
         residual_suffix += stages.tracking_curvature[l] * residual;
