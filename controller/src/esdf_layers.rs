@@ -121,6 +121,10 @@ pub(crate) struct PlanarStencil {
     finite: bool,
 }
 
+/// `2⁵²`: adding and subtracting it rounds a non-negative double below
+/// `2⁵¹` to the nearest integer.
+const ROUNDING_SHIFT: f64 = 4_503_599_627_370_496.0;
+
 /// Lanes of a batched query ([`EsdfLayers::sample_spheres`]): lane `i` is
 /// sphere `i`.
 pub(crate) const LANES: usize = MAX_SPHERES;
@@ -424,29 +428,37 @@ impl<'a> EsdfLayers<'a> {
     #[allow(clippy::needless_range_loop)]
     pub(crate) fn sample_spheres(&self, x: &[f64; LANES], y: &[f64; LANES], out: &mut PlanarBatch) {
         let [nx, ny] = self.dims;
-        // The i32 casts below vectorize (f64 to i64 does not before
-        // AVX-512); grids beyond i32 take the one-at-a-time path.
-        let fits = nx < i32::MAX as usize && ny < i32::MAX as usize && nx >= 3 && ny >= 3;
+        // The voxel indices are found in doubles (exact below 2⁵¹), so that
+        // they vectorize; larger grids take the one-at-a-time path.
+        let fits = nx < 1 << 51 && ny < 1 << 51 && nx >= 3 && ny >= 3;
         // The robot's lanes only (12 of 16 on the C-arm).
         let active = self.spheres.min(LANES);
         let mut interior = [fits; LANES];
         // Per axis and lane: the offset from the nearest voxel centre and
         // that centre (see `AxisStencil::at`).
         let mut offset = [[0.0; LANES]; 2];
-        let mut centre = [[0i32; LANES]; 2];
+        let mut centre = [[0.0; LANES]; 2];
         for (axis, p) in [x, y].into_iter().enumerate() {
             let n = self.dims[axis];
-            let top = n.saturating_sub(1) as f64;
-            let last = i32::try_from(n.saturating_sub(1)).unwrap_or(i32::MAX);
+            let last = n.saturating_sub(1) as f64;
             for lane in 0..active {
                 let g = (p[lane] - self.origin[axis]) * self.inv_voxel;
                 // `max` then `min` is `clamp` for every non-NaN g; a NaN
                 // lane fails the tolerance test below either way.
-                let clamped = g.max(0.0).min(top);
-                let c = ((clamped + 0.5) as i32).max(0).min(last);
-                offset[axis][lane] = clamped - f64::from(c);
+                let clamped = g.max(0.0).min(last);
+                // `(clamped + 0.5) as i64` of `AxisStencil::at`, the floor
+                // of a double in [0.5, 2⁵¹): rounded to the nearest integer
+                // by the 2⁵² shift, less one where that rounded up.
+                let shifted = clamped + 0.5;
+                let nearest = (shifted + ROUNDING_SHIFT) - ROUNDING_SHIFT;
+                let c = if nearest > shifted {
+                    nearest - 1.0
+                } else {
+                    nearest
+                };
+                offset[axis][lane] = clamped - c;
                 centre[axis][lane] = c;
-                interior[lane] &= libm::fabs(g - clamped) <= FACE_TOLERANCE && c >= 1 && c < last;
+                interior[lane] &= libm::fabs(g - clamped) <= FACE_TOLERANCE && c >= 1.0 && c < last;
             }
         }
         // The 3 × 3 voxels of each interior lane (loads cannot be lane-wise).
@@ -456,9 +468,11 @@ impl<'a> EsdfLayers<'a> {
             if !interior[lane] {
                 continue;
             }
+            // Interior: both centres are whole numbers in 1..n − 1 (through
+            // i64: one instruction on x86-64, as in `AxisStencil::at`).
             let base = self.layer_of_sphere[lane] * layer_len
-                + (centre[0][lane] - 1) as usize
-                + nx * (centre[1][lane] - 1) as usize;
+                + (centre[0][lane] as i64 - 1) as usize
+                + nx * (centre[1][lane] as i64 - 1) as usize;
             for (b, row) in voxels.iter_mut().enumerate() {
                 let start = base + nx * b;
                 match self.values.get(start..start + 3) {
@@ -649,6 +663,11 @@ mod tests {
             7.3 - 0.2,
             -0.5 + 1e-10,
             7.8 - 1e-10,
+            // Halfway between voxel centres (0.2 m apart): `t + 0.5` whole.
+            -0.4,
+            2.3,
+            3.1,
+            6.5,
             f64::NAN,
             f64::INFINITY,
             f64::NEG_INFINITY,
