@@ -136,10 +136,11 @@ pub(crate) struct PlanarBatch {
     distance: [f64; LANES],
     gradient: [[f64; LANES]; 2],
     hessian: [[f64; LANES]; 3],
-    /// Scratch: the 3 × 3 voxels of each lane, `[row][column][lane]`. Kept
-    /// here so that a query does not clear it: every lane the sums read
-    /// was loaded by the same query or is replaced after them.
-    voxels: [[[f64; LANES]; 3]; 3],
+    /// Scratch: the 3 × 3 voxels of each lane, `[row][column][lane]`, as
+    /// the table stores them (converted lane-wise in the sums). Kept here so
+    /// that a query does not clear it: every lane the sums read was loaded
+    /// by the same query or is replaced after them.
+    voxels: [[[f32; LANES]; 3]; 3],
 }
 
 impl PlanarBatch {
@@ -148,7 +149,7 @@ impl PlanarBatch {
         distance: [INVALID_QUERY_DISTANCE; LANES],
         gradient: [[0.0; LANES]; 2],
         hessian: [[0.0; LANES]; 3],
-        voxels: [[[0.0; LANES]; 3]; 3],
+        voxels: [[[0.0f32; LANES]; 3]; 3],
     };
 
     /// The query of lane `lane` (an unknown lane gives
@@ -478,7 +479,7 @@ impl<'a> EsdfLayers<'a> {
                 match self.values.get(start..start + 3) {
                     Some(values) => {
                         for (a, slot) in row.iter_mut().enumerate() {
-                            slot[lane] = f64::from(values[a]);
+                            slot[lane] = values[a];
                         }
                     }
                     None => interior[lane] = false,
@@ -491,7 +492,8 @@ impl<'a> EsdfLayers<'a> {
             let sx = AxisStencil::interior(offset[0][lane]);
             let sy = AxisStencil::interior(offset[1][lane]);
             let voxels = &out.voxels;
-            let [v, gx, gy, hxx, hxy, hyy] = spline_sums(&sx, &sy, 3, 3, |b, a| voxels[b][a][lane]);
+            let [v, gx, gy, hxx, hxy, hyy] =
+                spline_sums(&sx, &sy, 3, 3, |b, a| f64::from(voxels[b][a][lane]));
             let (gx, gy) = (gx * self.inv_voxel, gy * self.inv_voxel);
             let (hxx, hxy, hyy) = (hxx * scale, hxy * scale, hyy * scale);
             let finite = (v + gx + gy + hxx + hxy + hyy).is_finite();
