@@ -431,7 +431,8 @@ impl<'a> EsdfLayers<'a> {
         let [nx, ny] = self.dims;
         // The voxel indices are found in doubles (exact below 2⁵¹), so that
         // they vectorize; larger grids take the one-at-a-time path.
-        let fits = nx < 1 << 51 && ny < 1 << 51 && nx >= 3 && ny >= 3;
+        let exact = |n: usize| u64::try_from(n).is_ok_and(|n| n < 1 << 51);
+        let fits = exact(nx) && exact(ny) && nx >= 3 && ny >= 3;
         // The robot's lanes only (12 of 16 on the C-arm).
         let active = self.spheres.min(LANES);
         let mut interior = [fits; LANES];
