@@ -429,8 +429,9 @@ impl<'a> EsdfLayers<'a> {
     #[allow(clippy::needless_range_loop)]
     pub(crate) fn sample_spheres(&self, x: &[f64; LANES], y: &[f64; LANES], out: &mut PlanarBatch) {
         let [nx, ny] = self.dims;
-        // The voxel indices are found in doubles (exact below 2⁵¹), so that
-        // they vectorize; larger grids take the one-at-a-time path.
+        // The voxel indices are found in doubles (exact below 2⁵¹) rather
+        // than by saturating casts, which took more instructions than the
+        // arithmetic; larger grids take the one-at-a-time path.
         let exact = |n: usize| u64::try_from(n).is_ok_and(|n| n < 1 << 51);
         let fits = exact(nx) && exact(ny) && nx >= 3 && ny >= 3;
         // The robot's lanes only (12 of 16 on the C-arm).
