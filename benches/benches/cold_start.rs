@@ -31,16 +31,9 @@ impl SqpObserver<N> for QpIterations {
     }
 }
 
-fn env_usize(name: &str, default: usize) -> usize {
-    std::env::var(name)
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
 fn main() {
-    let count = env_usize("COLD_START_MOVEMENTS", 40);
-    let repeats = env_usize("COLD_START_REPEATS", 5).max(1);
+    let count = common::env_usize("COLD_START_MOVEMENTS", 40);
+    let repeats = common::env_usize("COLD_START_REPEATS", 5).max(1);
     let (label, params) = match std::env::var("COLD_START_XI").as_deref() {
         Ok("tuned") => ("tuned", MpcParams::paper_tuned()),
         Ok("baseline") | Err(_) => ("baseline", MpcParams::baseline()),

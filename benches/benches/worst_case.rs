@@ -151,18 +151,11 @@ fn custom_params(list: &str) -> MpcParams {
     params
 }
 
-fn env_usize(name: &str, default: usize) -> usize {
-    std::env::var(name)
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
 fn main() {
     // `cargo bench` passes `--bench`; this harness takes no arguments.
-    let movements_count = env_usize("WORST_CASE_MOVEMENTS", 40);
-    let stride = env_usize("WORST_CASE_CLARABEL_STRIDE", 20);
-    let mut passes = env_usize("WORST_CASE_PASSES", 3).max(1);
+    let movements_count = common::env_usize("WORST_CASE_MOVEMENTS", 40);
+    let stride = common::env_usize("WORST_CASE_CLARABEL_STRIDE", 20);
+    let mut passes = common::env_usize("WORST_CASE_PASSES", 3).max(1);
     let mut stride = stride;
     let mut settings = SolverSettings::default();
     // Coarser Hessian models, for comparisons.

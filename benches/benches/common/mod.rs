@@ -57,6 +57,14 @@ pub fn layers() -> Option<controller::EsdfLayers<'static>> {
     })
 }
 
+/// An environment knob's value, or `default` when unset or not a number.
+pub fn env_usize(name: &str, default: usize) -> usize {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
 /// Pins the process to the last core, so that a measurement does not
 /// migrate; returns the core, or why not.
 pub fn pin_to_one_core() -> Result<usize, String> {
