@@ -252,6 +252,20 @@ pub enum QpError {
 pub trait QpBackend<const N: usize> {
     /// Solves the QP held by `qp` and leaves x and the multipliers in it.
     fn solve(&mut self, qp: &mut QpWorkspace<N>, settings: &QpSettings) -> QpReport;
+
+    /// As [`solve`](Self::solve), but `stop` is asked before each
+    /// iteration whether to give up (status [`QpStatus::IterationLimit`],
+    /// the working set kept for the next solve's warm start). A backend that
+    /// cannot stop early solves to the end; that is the default.
+    fn solve_interruptible(
+        &mut self,
+        qp: &mut QpWorkspace<N>,
+        settings: &QpSettings,
+        stop: &mut dyn FnMut() -> bool,
+    ) -> QpReport {
+        let _ = stop;
+        self.solve(qp, settings)
+    }
 }
 
 /// The built-in dual active-set solver as a backend (zero-sized).
@@ -261,6 +275,15 @@ pub struct BuiltinQp;
 impl<const N: usize> QpBackend<N> for BuiltinQp {
     fn solve(&mut self, qp: &mut QpWorkspace<N>, settings: &QpSettings) -> QpReport {
         qp.solve(settings)
+    }
+
+    fn solve_interruptible(
+        &mut self,
+        qp: &mut QpWorkspace<N>,
+        settings: &QpSettings,
+        stop: &mut dyn FnMut() -> bool,
+    ) -> QpReport {
+        qp.solve_interruptible(settings, stop)
     }
 }
 
@@ -932,7 +955,27 @@ impl<const N: usize> QpWorkspace<N> {
     /// [`last_error`](Self::last_error), x and the multipliers zero; use
     /// [`try_solve`](Self::try_solve) to get the error directly.
     pub fn solve(&mut self, settings: &QpSettings) -> QpReport {
-        match self.try_solve(settings) {
+        let outcome = self.attempt(settings, None);
+        self.report_of(outcome)
+    }
+
+    /// As [`solve`](Self::solve), asking `stop` before each active-set
+    /// iteration whether to give up: then the status is
+    /// [`QpStatus::IterationLimit`] with the last iterate, and the working
+    /// set stays for the next solve's warm start, which so resumes the
+    /// iteration where it stopped if the data is the same.
+    pub fn solve_interruptible(
+        &mut self,
+        settings: &QpSettings,
+        stop: &mut dyn FnMut() -> bool,
+    ) -> QpReport {
+        let outcome = self.attempt(settings, Some(stop));
+        self.report_of(outcome)
+    }
+
+    /// The report of a solve's outcome, invalid data as a status.
+    fn report_of(&self, outcome: Result<QpReport, QpError>) -> QpReport {
+        match outcome {
             Ok(report) => report,
             Err(error) => {
                 let status = match error {
@@ -953,9 +996,17 @@ impl<const N: usize> QpWorkspace<N> {
     /// positive definite, [`QpError::NotPositiveDefinite`]) as an error.
     /// After an error x and the multipliers are zero and the objective `+inf`.
     pub fn try_solve(&mut self, settings: &QpSettings) -> Result<QpReport, QpError> {
+        self.attempt(settings, None)
+    }
+
+    fn attempt(
+        &mut self,
+        settings: &QpSettings,
+        stop: Option<&mut dyn FnMut() -> bool>,
+    ) -> Result<QpReport, QpError> {
         let outcome = self
             .validate_except_rows()
-            .and_then(|()| self.run(settings));
+            .and_then(|()| self.run(settings, stop));
         match outcome {
             Ok(report) => {
                 self.last_error = None;
@@ -1034,7 +1085,11 @@ impl<const N: usize> QpWorkspace<N> {
     }
 
     /// The solve proper, on validated data.
-    fn run(&mut self, settings: &QpSettings) -> Result<QpReport, QpError> {
+    fn run(
+        &mut self,
+        settings: &QpSettings,
+        stop: Option<&mut dyn FnMut() -> bool>,
+    ) -> Result<QpReport, QpError> {
         let (n, m) = (self.variables, self.rows);
         let reuse = self.factors_current;
         let factored = reuse || self.cholesky_current;
@@ -1105,6 +1160,7 @@ impl<const N: usize> QpWorkspace<N> {
             working_len: 0,
             iterations: 0,
             max_iterations: settings.max_iterations,
+            stop,
             tolerance: if settings.tolerance > 0.0 {
                 settings.tolerance
             } else {
@@ -1311,7 +1367,7 @@ impl Factor<'_> {
 }
 
 /// One solve's state: borrowed problem, scratch and persistent working set.
-struct Solver<'a> {
+struct Solver<'a, 's> {
     problem: Problem<'a>,
     factor: Factor<'a>,
     ldl: &'a mut [f64],
@@ -1342,6 +1398,9 @@ struct Solver<'a> {
     working_len: usize,
     iterations: u32,
     max_iterations: u32,
+    /// Asked before each iteration whether to give up (see
+    /// [`QpWorkspace::solve_interruptible`]).
+    stop: Option<&'s mut dyn FnMut() -> bool>,
     tolerance: f64,
 }
 
@@ -1355,7 +1414,7 @@ enum AddOutcome {
     IterationLimit,
 }
 
-impl Solver<'_> {
+impl Solver<'_, '_> {
     /// Row norms (for scale-free violations) and nonzero ranges (rows of the
     /// condensed MPC are sparse: differences touch two stages) of rows
     /// `first_row..end_row`, the stale ones.
@@ -1714,7 +1773,9 @@ impl Solver<'_> {
     /// The main dual active-set loop; returns the status.
     fn iterate(&mut self) -> QpStatus {
         loop {
-            if self.iterations >= self.max_iterations {
+            if self.iterations >= self.max_iterations
+                || self.stop.as_mut().is_some_and(|stop| stop())
+            {
                 return QpStatus::IterationLimit;
             }
             self.iterations += 1;

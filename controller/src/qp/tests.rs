@@ -757,3 +757,49 @@ fn the_reported_objective_is_the_objective_recomputed_over_all_rows() {
         "{compared} compared, {cut_short} cut short"
     );
 }
+
+#[test]
+fn an_interrupted_solve_keeps_its_working_set_and_the_next_one_finishes_it() {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(29);
+    let warm = QpSettings::default();
+    let mut interrupted = 0;
+    for case in 0..200 {
+        let n = 4 + case % 9;
+        let mut qp = random_qp(&mut rng, n, 4 * n);
+        let mut reference = fresh_copy(&qp);
+        let want = reference.solve(&warm);
+        if want.status != QpStatus::Optimal || want.iterations < 3 {
+            continue;
+        }
+        // Stopped before its third iteration.
+        let mut asked = 0;
+        let mut stop = || {
+            asked += 1;
+            asked > 2
+        };
+        let cut = qp.solve_interruptible(&warm, &mut stop);
+        assert_eq!(cut.status, QpStatus::IterationLimit, "case {case}");
+        assert_eq!(cut.iterations, 2, "case {case}");
+        interrupted += 1;
+        // The same data again: the warm start resumes from the kept set.
+        let resumed = qp.solve(&warm);
+        assert_eq!(resumed.status, QpStatus::Optimal, "case {case}");
+        let scale = 1.0 + want.objective.abs();
+        assert!(
+            (resumed.objective - want.objective).abs() <= 1e-9 * scale,
+            "case {case}: {} vs {}",
+            resumed.objective,
+            want.objective
+        );
+        assert_close(qp.solution(), reference.solution(), 1e-7);
+        // A stop that never fires changes nothing.
+        let mut again = fresh_copy(&reference);
+        let same = again.solve_interruptible(&warm, &mut || false);
+        assert_eq!(same, want, "case {case}");
+    }
+    assert!(
+        interrupted > 100,
+        "only {interrupted} cases were interrupted"
+    );
+}
