@@ -76,7 +76,11 @@ typedef enum mpc_solve_status {
     MPC_SOLVE_TIME_BUDGET = 2,
     MPC_SOLVE_QP_FAILURE = 3,
     MPC_SOLVE_LINE_SEARCH_FAILURE = 4,
-    MPC_SOLVE_NOT_SOLVED = 5
+    MPC_SOLVE_NOT_SOLVED = 5,
+    /* The time budget ran out in the first QP: the command is zero at
+     * rest, else the last plan advanced by one sample (never twice in a
+     * row). */
+    MPC_SOLVE_BUDGET_FALLBACK = 6
 } mpc_solve_status_t;
 
 /* Why a QP subproblem failed (mpc_report_t.qp_failure). */

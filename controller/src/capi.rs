@@ -120,6 +120,9 @@ pub const MPC_SOLVE_QP_FAILURE: i32 = 3;
 pub const MPC_SOLVE_LINE_SEARCH_FAILURE: i32 = 4;
 /// No solve happened: the last [`mpc_solve`] returned an error.
 pub const MPC_SOLVE_NOT_SOLVED: i32 = 5;
+/// The time budget ran out in the first QP: the command is zero at rest,
+/// else the last plan advanced by one sample (never twice in a row).
+pub const MPC_SOLVE_BUDGET_FALLBACK: i32 = 6;
 
 // Why a QP failed ([`MpcReport::qp_failure`]).
 /// No QP failure.
@@ -354,6 +357,7 @@ impl MpcReport {
             SolveStatus::Converged => (MPC_SOLVE_CONVERGED, MPC_QP_NONE),
             SolveStatus::IterationLimit => (MPC_SOLVE_ITERATION_LIMIT, MPC_QP_NONE),
             SolveStatus::TimeBudget => (MPC_SOLVE_TIME_BUDGET, MPC_QP_NONE),
+            SolveStatus::BudgetFallback => (MPC_SOLVE_BUDGET_FALLBACK, MPC_QP_NONE),
             SolveStatus::LineSearchFailure => (MPC_SOLVE_LINE_SEARCH_FAILURE, MPC_QP_NONE),
             SolveStatus::QpFailure(qp) => (
                 MPC_SOLVE_QP_FAILURE,
@@ -819,6 +823,7 @@ mod tests {
                 MPC_SOLVE_LINE_SEARCH_FAILURE,
             ),
             ("MPC_SOLVE_NOT_SOLVED", MPC_SOLVE_NOT_SOLVED),
+            ("MPC_SOLVE_BUDGET_FALLBACK", MPC_SOLVE_BUDGET_FALLBACK),
             ("MPC_QP_NONE", MPC_QP_NONE),
             ("MPC_QP_ITERATION_LIMIT", MPC_QP_ITERATION_LIMIT),
             ("MPC_QP_INFEASIBLE", MPC_QP_INFEASIBLE),

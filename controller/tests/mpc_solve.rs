@@ -488,12 +488,15 @@ fn time_budget_stops_before_the_next_iteration_would_exceed_it() {
     let table = room_table();
     let problem = problem(&robot, &table, MpcParams::baseline());
     let mut ws = workspace();
-    // Starting from rest toward a far reference needs several iterations.
-    let input = at_rest([3.0, 0.0, 0.0], [0.25, 0.1, 0.3]);
+    // One step after rest toward a far reference still needs several
+    // iterations (at rest the first QP could stop at the budget too).
+    let mut input = at_rest([3.0, 0.0, 0.0], [0.25, 0.1, 0.3]);
     let settings = SolverSettings {
         warm_start: false,
         ..SolverSettings::default()
     };
+    let (u, _) = solve(&problem, &input, &settings, &mut *ws).unwrap();
+    apply_command(&mut input, &robot, u);
     let (_, free) = solve(&problem, &input, &settings, &mut *ws).unwrap();
     assert!(free.sqp_iterations >= 3, "{free:?}");
     // One tick per iteration: after two, elapsed 2 + mean 1 > 2.5.
@@ -518,6 +521,152 @@ fn time_budget_stops_before_the_next_iteration_would_exceed_it() {
     assert_eq!(report.status, SolveStatus::TimeBudget);
     assert_eq!(report.sqp_iterations, 2);
     assert!(u.iter().all(|x| x.is_finite()));
+}
+
+/// Each SQP iteration's QP iterations.
+#[derive(Default)]
+struct QpIterations(Vec<u32>);
+
+impl SqpObserver<N> for QpIterations {
+    fn qp_solved(&mut self, _iteration: u32, _qp: &QpWorkspace<N>, report: &QpReport) {
+        self.0.push(report.iterations);
+    }
+}
+
+#[test]
+fn a_budget_spent_in_the_first_qp_at_rest_keeps_the_robot_there_and_the_next_solve_resumes() {
+    let robot = robot();
+    let table = room_table();
+    let problem = problem(&robot, &table, MpcParams::baseline());
+    let input = at_rest([3.0, 0.0, 0.0], [0.25, 0.1, 0.3]);
+    let settings = SolverSettings::default();
+    let mut fresh = workspace();
+    let mut free_qps = QpIterations::default();
+    let (free_u, _) = solve_with(
+        &problem,
+        &input,
+        &settings,
+        &mut *fresh,
+        &mut BuiltinQp,
+        &mut NoClock,
+        &mut free_qps,
+    )
+    .unwrap();
+    assert!(free_qps.0[0] > 12, "{:?}", free_qps.0);
+    // One tick per clock reading: the first QP stops after about 8
+    // iterations (elapsed plus its mean iteration beyond 10 ticks).
+    let mut ws = workspace();
+    let budget = SolverSettings {
+        time_budget_ns: Some(10_000),
+        ..settings
+    };
+    let mut clock = Ticking {
+        now: 0,
+        tick: 1_000,
+    };
+    let (u, report) = solve_with(
+        &problem,
+        &input,
+        &budget,
+        &mut *ws,
+        &mut BuiltinQp,
+        &mut clock,
+        &mut controller::mpc::NoObserver,
+    )
+    .unwrap();
+    assert_eq!(report.status, SolveStatus::BudgetFallback);
+    assert_eq!(u, [0.0; 3]);
+    assert_eq!(report.sqp_iterations, 1);
+    assert!(
+        (1..free_qps.0[0]).contains(&report.qp_iterations),
+        "{report:?}"
+    );
+    // Still at rest, so the same QP: resumed, it needs the iterations that
+    // were left, and the solve ends where the uninterrupted one did.
+    let mut resumed = QpIterations::default();
+    let (again_u, again) = solve_with(
+        &problem,
+        &input,
+        &settings,
+        &mut *ws,
+        &mut BuiltinQp,
+        &mut NoClock,
+        &mut resumed,
+    )
+    .unwrap();
+    assert_eq!(again.status, SolveStatus::Converged);
+    assert!(
+        resumed.0[0] < free_qps.0[0],
+        "{:?} vs {:?}",
+        resumed.0,
+        free_qps.0
+    );
+    for (a, b) in again_u.iter().zip(&free_u) {
+        assert!((a - b).abs() <= 1e-7, "{again_u:?} vs {free_u:?}");
+    }
+}
+
+#[test]
+fn moving_a_budget_fallback_follows_the_last_plan_one_sample_and_never_twice_in_a_row() {
+    let robot = robot();
+    let table = room_table();
+    let problem = problem(&robot, &table, MpcParams::baseline());
+    let mut ws = workspace();
+    let mut input = at_rest([3.0, 0.0, 0.0], [0.25, 0.1, 0.3]);
+    for _ in 0..3 {
+        let (u, _) = solve(&problem, &input, &SolverSettings::default(), &mut *ws).unwrap();
+        apply_command(&mut input, &robot, u);
+    }
+    // No time at all: every clock reading is past the budget.
+    let budget = SolverSettings {
+        time_budget_ns: Some(1),
+        ..SolverSettings::default()
+    };
+    let mut clock = Ticking {
+        now: 0,
+        tick: 1_000,
+    };
+    let mut statuses = Vec::new();
+    for sample in 0..4 {
+        let plan = ws.last_solution().to_vec();
+        let (u, report) = solve_with(
+            &problem,
+            &input,
+            &budget,
+            &mut *ws,
+            &mut BuiltinQp,
+            &mut clock,
+            &mut controller::mpc::NoObserver,
+        )
+        .unwrap();
+        statuses.push(report.status);
+        if report.status == SolveStatus::BudgetFallback {
+            // The plan one sample on (inside the hard limits already).
+            assert_eq!(report.qp_iterations, 0, "sample {sample}");
+            for (a, b) in u.iter().zip(&plan[1]) {
+                assert!(
+                    (a - b).abs() <= 1e-12,
+                    "sample {sample}: {u:?} vs {:?}",
+                    plan[1]
+                );
+            }
+        } else {
+            // A whole first QP, then the budget.
+            assert_eq!(report.status, SolveStatus::TimeBudget, "sample {sample}");
+            assert_eq!(report.sqp_iterations, 1, "sample {sample}");
+        }
+        assert!(u.iter().all(|x| x.is_finite()));
+        apply_command(&mut input, &robot, u);
+    }
+    assert_eq!(
+        statuses,
+        [
+            SolveStatus::BudgetFallback,
+            SolveStatus::TimeBudget,
+            SolveStatus::BudgetFallback,
+            SolveStatus::TimeBudget
+        ]
+    );
 }
 
 #[test]

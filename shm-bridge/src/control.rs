@@ -306,6 +306,7 @@ impl SampleController for MpcController<'_> {
                     SolveStatus::Converged => CommandStatus::Converged,
                     SolveStatus::IterationLimit => CommandStatus::IterationLimit,
                     SolveStatus::TimeBudget => CommandStatus::TimeBudget,
+                    SolveStatus::BudgetFallback => CommandStatus::BudgetFallback,
                     SolveStatus::QpFailure(_) => CommandStatus::SolverFailed,
                     SolveStatus::LineSearchFailure => CommandStatus::LineSearchFailure,
                 },

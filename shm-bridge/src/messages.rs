@@ -77,6 +77,10 @@ pub enum CommandStatus {
     /// The line search found no decrease (or only poor steps with the
     /// damping at its cap); `u` is the best iterate.
     LineSearchFailure = 6,
+    /// The time budget ran out in the solver's first QP; `u` is the answer
+    /// that needs none: zero at rest, else the last plan advanced by one
+    /// sample (never twice in a row).
+    BudgetFallback = 7,
 }
 
 impl CommandStatus {
@@ -90,6 +94,7 @@ impl CommandStatus {
             4 => CommandStatus::NotConfigured,
             5 => CommandStatus::TimeBudget,
             6 => CommandStatus::LineSearchFailure,
+            7 => CommandStatus::BudgetFallback,
             _ => return None,
         })
     }
@@ -367,6 +372,7 @@ mod tests {
             CommandStatus::NotConfigured,
             CommandStatus::TimeBudget,
             CommandStatus::LineSearchFailure,
+            CommandStatus::BudgetFallback,
         ] {
             assert_eq!(CommandStatus::from_code(status as u32), Some(status));
         }

@@ -179,10 +179,12 @@
 //! failure, when the line search cannot decrease the merit (or a step is
 //! still poor with the damping at its cap), or when the
 //! time budget would be exceeded by one more iteration of the mean length so
-//! far (measured with a caller's [`Clock`]). It always returns the best
-//! iterate found (the merit decreases monotonically, up to its rounding:
-//! the line search accepts a trial within `1e-12·|merit|` of the required
-//! decrease, since below that it would compare noise) and its `u_0`.
+//! far (measured with a caller's [`Clock`]). It returns the best iterate
+//! found (the merit decreases monotonically, up to its rounding: the line
+//! search accepts a trial within `1e-12·|merit|` of the required decrease,
+//! since below that it would compare noise) and its `u_0`, except where the
+//! budget ran out in the first QP: then the answer is one that needs no
+//! step (see [`SolverSettings::time_budget_ns`]).
 //!
 //! After a step the KKT residual is first measured at the new iterate with
 //! the multipliers of the QP that led there (moved by the step length), as
@@ -194,7 +196,7 @@
 //! the heap with [`MpcWorkspace::init_in_place`], or in a static). Nearly
 //! all of it is the [`QpWorkspace<N>`] with its dense `3N × 3N` matrices and
 //! `12N × 3N` rows (about 1.1 MB for `N = 40`, see [`crate::qp`]); for
-//! `N = 40` its own storage takes 85472 bytes on top (stage Jacobians and
+//! `N = 40` its own storage takes 85480 bytes on top (stage Jacobians and
 //! link frames,
 //! tracking and barrier curvature blocks, the per-sphere terms the
 //! curvature pass reads (35840 bytes),
@@ -264,6 +266,20 @@ pub struct SolverSettings {
     pub tolerance: f64,
     /// Wall-time budget of one solve in nanoseconds, measured with the
     /// caller's [`Clock`]; `None` for no budget.
+    ///
+    /// The SQP stops before an iteration that its mean iteration so far
+    /// predicts would overrun ([`SolveStatus::TimeBudget`]). The first
+    /// iteration's QP is stopped too, before an active-set iteration that
+    /// the QP's mean iteration predicts would overrun, wherever an answer
+    /// without any step is safe ([`SolveStatus::BudgetFallback`]): at rest
+    /// (a zero command history), where the command is zero, and while
+    /// moving if the last solve did not fall back itself, where the command
+    /// is the last plan advanced by one sample. The QP keeps its working
+    /// set, so the next solve resumes it: at rest it meets the same QP
+    /// while the reference stays, and finishes it within a few samples
+    /// (the start is delayed by those). So the budget bounds every solve,
+    /// up to one QP iteration and the answer's evaluation, except one right
+    /// after a fallback while moving, whose first QP always finishes.
     pub time_budget_ns: Option<u64>,
     /// L1 weight ρ of every soft row (jerk, position, end-effector velocity).
     pub soft_penalty: f64,
@@ -340,8 +356,17 @@ pub enum SolveStatus {
     Converged,
     /// The SQP iteration cap was reached first.
     IterationLimit,
-    /// One more iteration would have exceeded the time budget.
+    /// One more iteration would have exceeded the time budget; the command
+    /// is the best iterate's, after at least one QP step.
     TimeBudget,
+    /// The time budget ran out in the first QP, so no step was taken, and
+    /// the command is the answer that needs none: at rest (a zero command
+    /// history) zero, so that the robot stays at rest; moving, the last
+    /// solve's plan advanced by one sample (never two solves in a row, so
+    /// an old plan is never followed further). The QP's working set is
+    /// kept, and the next solve resumes from it (see
+    /// [`SolverSettings::time_budget_ns`]).
+    BudgetFallback,
     /// The QP subproblem did not solve; the best iterate so far is returned.
     QpFailure(QpStatus),
     /// No step along the QP direction decreased the merit function (at a
@@ -529,6 +554,10 @@ pub struct MpcWorkspace<const N: usize> {
     /// The Levenberg-Marquardt damping the last solve ended with, where the
     /// next warm-started solve starts.
     warm_damping: f64,
+    /// Consecutive solves that a time budget stopped in their first QP while
+    /// moving, each answering with the stored plan advanced by one sample
+    /// (see [`SolverSettings::time_budget_ns`]).
+    stale_steps: u32,
     /// `(N_p, N_c)` of the last complete QP build, whose position,
     /// acceleration and jerk rows the QP still holds; `(0, 0)` for none.
     qp_rows_for: (usize, usize),
@@ -555,6 +584,7 @@ impl<const N: usize> MpcWorkspace<N> {
             warm: [[0.0; 3]; N],
             warm_len: 0,
             warm_damping: 0.0,
+            stale_steps: 0,
             qp_rows_for: (0, 0),
             scratch: [[0.0; 3]; N],
             saved_row_multipliers: [[0.0; ROWS_PER_STAGE]; N],

@@ -559,6 +559,10 @@ fn clamp_to_box(u: &[f64; 3], bound: &Vector3<f64>) -> ([f64; 3], bool) {
     (out, changed)
 }
 
+/// Consecutive samples a time budget may answer with the stored plan
+/// advanced (see [`SolverSettings::time_budget_ns`]).
+const MAX_STALE_STEPS: u32 = 1;
+
 /// The SQP. See the module documentation for the method.
 pub(super) fn solve<const N: usize>(
     problem: &MpcProblem,
@@ -585,6 +589,7 @@ pub(super) fn solve<const N: usize>(
         warm,
         warm_len,
         warm_damping,
+        stale_steps,
         qp_rows_for,
         scratch,
         saved_row_multipliers,
@@ -614,7 +619,8 @@ pub(super) fn solve<const N: usize>(
     // 2.35 SQP iterations per solve (median one QP, p99 6 instead of 9);
     // blends between the two (the unshifted weight rising along the
     // horizon) came in between.
-    if settings.warm_start && *warm_len == nc {
+    let warm_started = settings.warm_start && *warm_len == nc;
+    if warm_started {
         u.copy_from_slice(warm);
         // The damping carries over with the plan: consecutive samples pose
         // nearly the same problem, and where the last one needed damping
@@ -674,6 +680,12 @@ pub(super) fn solve<const N: usize>(
     // of the tuned ξ's closed loop for a command that no longer changed.
     let mut stalled = false;
     let mut previous_too_curved = false;
+    // A time budget may stop the first QP too where a safe answer exists
+    // without it: at rest (no command in the history) the initial
+    // iterate's command, which keeps the robot at rest; moving, the stored
+    // plan advanced by one sample, at most MAX_STALE_STEPS samples in a row.
+    let at_rest = input.previous_command == [0.0; 3] && input.command_before_previous == [0.0; 3];
+    let may_stop_first_qp = at_rest || (warm_started && *stale_steps < MAX_STALE_STEPS);
     loop {
         if report.sqp_iterations == 0 {
             // Cleared until the build below completes.
@@ -722,10 +734,52 @@ pub(super) fn solve<const N: usize>(
             renew_hessian(&setup, u, stages, qp);
         }
         observer.qp_built(iteration, qp);
-        let qp_report: QpReport = backend.solve(qp, &qp_settings);
+        let mut stopped = false;
+        let qp_report: QpReport = match settings.time_budget_ns {
+            Some(budget) if iteration == 0 && may_stop_first_qp => {
+                // From rest the first QP may stop at the budget: the
+                // command is then the initial iterate's (the robot stays
+                // at rest), and the next solve, which meets the same QP if
+                // the robot and the reference stayed, resumes it from the
+                // kept working set. Stopped when one more iteration of the
+                // mean length so far would overrun.
+                let qp_start = clock.now_ns();
+                let mut checks = 0u64;
+                let mut stop = || {
+                    let now = clock.now_ns();
+                    let mean = now.saturating_sub(qp_start) / checks.max(1);
+                    checks += 1;
+                    stopped = now.saturating_sub(start).saturating_add(mean) > budget;
+                    stopped
+                };
+                backend.solve_interruptible(qp, &qp_settings, &mut stop)
+            }
+            _ => backend.solve(qp, &qp_settings),
+        };
         report.sqp_iterations = iteration + 1;
         report.qp_iterations = report.qp_iterations.saturating_add(qp_report.iterations);
         observer.qp_solved(iteration, qp, &qp_report);
+        if stopped && qp_report.status == QpStatus::IterationLimit {
+            report.status = SolveStatus::BudgetFallback;
+            if at_rest {
+                // Zero history: the zero plan is hard-feasible.
+                if u.iter().flatten().any(|&x| x != 0.0) {
+                    u.fill([0.0; 3]);
+                    eval = formulation::evaluate(&setup, u, stages, Derivatives::None);
+                }
+                *stale_steps = 0;
+            } else {
+                // The stored plan one sample on, its last input held.
+                u.copy_within(1.., 0);
+                setup.project_hard(u);
+                eval = formulation::evaluate(&setup, u, stages, Derivatives::None);
+                *stale_steps += 1;
+            }
+            break;
+        }
+        if iteration == 0 {
+            *stale_steps = 0;
+        }
         if qp_report.status != QpStatus::Optimal || qp.solution().len() != n {
             report.status = SolveStatus::QpFailure(qp_report.status);
             break;
