@@ -233,6 +233,7 @@ fn main() {
         println!("\n== {name} ==");
         let measured = measure(params, &settings, &movements, passes, &mut workspace);
         report_builtin(&measured, passes);
+        report_realized(&measured, &robot);
         if let Ok(which) = std::env::var("WORST_CASE_PROFILE") {
             let problem = MpcProblem {
                 robot: &robot,
@@ -300,6 +301,44 @@ fn measure(
         }
     }
     measured
+}
+
+/// What the commands did, from consecutive samples of each movement: the
+/// RMS error of the end effector's velocity `J_e(q_t)·u_t` against the
+/// reference (the tracking the cost is about, as the plant realized it, so
+/// that runs whose solves predicted different costs compare), and how many
+/// samples a time budget held the robot at rest (see
+/// `SolverSettings::time_budget_ns`).
+fn report_realized(measured: &[Measured], robot: &controller::RobotModel) {
+    let (mut squared, mut count, mut held) = (0.0, 0usize, 0usize);
+    for pair in measured.windows(2) {
+        let (now, next) = (&pair[0], &pair[1]);
+        if now.sample.movement != next.sample.movement {
+            continue;
+        }
+        let input = &now.sample.input;
+        let command = next.sample.input.previous_command;
+        let (_, jacobian) = controller::kinematics::ee_pose_jacobian(robot, &input.q);
+        for (i, reference) in input.reference_velocity.iter().enumerate() {
+            let velocity: f64 = (0..3).map(|j| jacobian[(i, j)] * command[j]).sum();
+            squared += (velocity - reference).powi(2);
+        }
+        count += 1;
+        let at_rest = input.previous_command == [0.0; 3]
+            && input.command_before_previous == [0.0; 3]
+            && command == [0.0; 3];
+        if at_rest
+            && now
+                .report
+                .is_some_and(|r| r.status == SolveStatus::TimeBudget)
+        {
+            held += 1;
+        }
+    }
+    println!(
+        "  realized: RMS end-effector velocity error {:.5} over {count} samples; {held} held at rest by the time budget",
+        (squared / count.max(1) as f64).sqrt()
+    );
 }
 
 fn report_builtin(measured: &[Measured], passes: usize) {
