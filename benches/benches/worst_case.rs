@@ -330,7 +330,7 @@ fn report_realized(measured: &[Measured], robot: &controller::RobotModel) {
         if at_rest
             && now
                 .report
-                .is_some_and(|r| r.status == SolveStatus::TimeBudget)
+                .is_some_and(|r| r.status == SolveStatus::BudgetFallback)
         {
             held += 1;
         }

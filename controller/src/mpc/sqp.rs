@@ -563,6 +563,34 @@ fn clamp_to_box(u: &[f64; 3], bound: &Vector3<f64>) -> ([f64; 3], bool) {
 /// advanced (see [`SolverSettings::time_budget_ns`]).
 const MAX_STALE_STEPS: u32 = 1;
 
+/// The first QP of a solve whose budget may stop it (see
+/// [`SolverSettings::time_budget_ns`]): stopped before an active-set
+/// iteration that the QP's mean iteration so far predicts would end past
+/// `budget` after `start`. Returns the report and whether it stopped. Out
+/// of line: only budgeted solves take it.
+#[inline(never)]
+fn first_qp_within_budget<const N: usize>(
+    backend: &mut impl QpBackend<N>,
+    qp: &mut QpWorkspace<N>,
+    settings: &QpSettings,
+    clock: &mut impl Clock,
+    start: u64,
+    budget: u64,
+) -> (QpReport, bool) {
+    let qp_start = clock.now_ns();
+    let mut checks = 0u64;
+    let mut stopped = false;
+    let mut stop = || {
+        let now = clock.now_ns();
+        let mean = now.saturating_sub(qp_start) / checks.max(1);
+        checks += 1;
+        stopped = now.saturating_sub(start).saturating_add(mean) > budget;
+        stopped
+    };
+    let report = backend.solve_interruptible(qp, settings, &mut stop);
+    (report, stopped)
+}
+
 /// The SQP. See the module documentation for the method.
 pub(super) fn solve<const N: usize>(
     problem: &MpcProblem,
@@ -734,27 +762,11 @@ pub(super) fn solve<const N: usize>(
             renew_hessian(&setup, u, stages, qp);
         }
         observer.qp_built(iteration, qp);
-        let mut stopped = false;
-        let qp_report: QpReport = match settings.time_budget_ns {
+        let (qp_report, stopped) = match settings.time_budget_ns {
             Some(budget) if iteration == 0 && may_stop_first_qp => {
-                // From rest the first QP may stop at the budget: the
-                // command is then the initial iterate's (the robot stays
-                // at rest), and the next solve, which meets the same QP if
-                // the robot and the reference stayed, resumes it from the
-                // kept working set. Stopped when one more iteration of the
-                // mean length so far would overrun.
-                let qp_start = clock.now_ns();
-                let mut checks = 0u64;
-                let mut stop = || {
-                    let now = clock.now_ns();
-                    let mean = now.saturating_sub(qp_start) / checks.max(1);
-                    checks += 1;
-                    stopped = now.saturating_sub(start).saturating_add(mean) > budget;
-                    stopped
-                };
-                backend.solve_interruptible(qp, &qp_settings, &mut stop)
+                first_qp_within_budget(backend, qp, &qp_settings, clock, start, budget)
             }
-            _ => backend.solve(qp, &qp_settings),
+            _ => (backend.solve(qp, &qp_settings), false),
         };
         report.sqp_iterations = iteration + 1;
         report.qp_iterations = report.qp_iterations.saturating_add(qp_report.iterations);
