@@ -440,6 +440,7 @@ mod tests {
     fn failed_solve_statuses() {
         assert!(!is_failed_solve(CommandStatus::Converged as u32));
         assert!(!is_failed_solve(CommandStatus::IterationLimit as u32));
+        assert!(!is_failed_solve(CommandStatus::BudgetFallback as u32));
         assert!(is_failed_solve(CommandStatus::SolverFailed as u32));
         assert!(is_failed_solve(u32::MAX));
     }
