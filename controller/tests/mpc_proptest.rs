@@ -6,7 +6,10 @@
 
 mod mpc_support;
 
-use controller::mpc::{MpcInput, MpcParams, MpcWorkspace, SolverSettings, safe_command, solve};
+use controller::mpc::{
+    MpcInput, MpcParams, MpcWorkspace, NoObserver, SolverSettings, safe_command, solve, solve_with,
+};
+use controller::qp::BuiltinQp;
 use mpc_support::*;
 use proptest::prelude::*;
 use std::cell::RefCell;
@@ -134,8 +137,15 @@ proptest! {
         reference in triple(),
         previous in triple(),
         before in triple(),
+        at_rest in any::<bool>(),
+        // Clock readings (one µs each) a budget allows: from none to a
+        // whole solve, so that the first QP's fallback (at rest and
+        // moving, after whatever the shared workspace solved last) and the
+        // SQP's stop both occur.
+        budget_ticks in prop::option::of(0u64..60),
     ) {
         let robot = robot();
+        let (previous, before) = if at_rest { ([0.0; 3], [0.0; 3]) } else { (previous, before) };
         let input = MpcInput {
             q: [q.0, q.1, q.2],
             reference_velocity: reference,
@@ -143,9 +153,23 @@ proptest! {
             command_before_previous: before,
         };
         let finite = [reference, previous, before].iter().flatten().all(|x| x.is_finite());
+        let settings = SolverSettings {
+            time_budget_ns: budget_ticks.map(|ticks| ticks * 1_000),
+            ..SolverSettings::default()
+        };
+        let mut clock = Ticking { now: 0, tick: 1_000 };
         TABLE.with(|table| WORKSPACE.with(|ws| {
             let problem = problem(&robot, table, params);
-            match solve(&problem, &input, &SolverSettings::default(), &mut **ws.borrow_mut()) {
+            let result = solve_with(
+                &problem,
+                &input,
+                &settings,
+                &mut **ws.borrow_mut(),
+                &mut BuiltinQp,
+                &mut clock,
+                &mut NoObserver,
+            );
+            match result {
                 Ok((u, report)) => {
                     prop_assert!(finite);
                     prop_assert!(report.cost.is_finite() && !report.command_clamped);

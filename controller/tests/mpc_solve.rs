@@ -469,19 +469,6 @@ fn safe_command_brakes_within_the_acceleration_limit() {
     }
 }
 
-/// A clock that advances a fixed amount per reading.
-struct Ticking {
-    now: u64,
-    tick: u64,
-}
-
-impl Clock for Ticking {
-    fn now_ns(&mut self) -> u64 {
-        self.now += self.tick;
-        self.now
-    }
-}
-
 #[test]
 fn time_budget_stops_before_the_next_iteration_would_exceed_it() {
     let robot = robot();

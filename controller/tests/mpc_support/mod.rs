@@ -3,11 +3,27 @@
 #![allow(dead_code)] // each test file uses a different subset
 
 use controller::esdf::{EsdfHeader, EsdfView, HEADER_LEN, checksum};
-use controller::mpc::{MpcInput, MpcParams, MpcProblem, MpcWorkspace};
+use controller::mpc::{Clock, MpcInput, MpcParams, MpcProblem, MpcWorkspace};
 use controller::{CollisionSphere, JointLimits, Link, RobotModel};
 
 /// Capacity used by the tests: the tuner's largest horizon.
 pub const N: usize = 40;
+
+/// A clock that advances a fixed amount per reading, so that a time
+/// budget binds at a reproducible point of a solve.
+pub struct Ticking {
+    /// The last reading (ns).
+    pub now: u64,
+    /// The advance per reading (ns).
+    pub tick: u64,
+}
+
+impl Clock for Ticking {
+    fn now_ns(&mut self) -> u64 {
+        self.now += self.tick;
+        self.now
+    }
+}
 
 /// The kinematics tests' C-arm-like robot with six spheres.
 pub fn robot() -> RobotModel {
