@@ -9,7 +9,7 @@ mod mpc_support;
 
 use controller::kinematics::ee_pose_jacobian;
 use controller::mpc::{
-    Clock, MpcInput, MpcParams, MpcWorkspace, NoClock, ParamsError, SolveError, SolveStatus,
+    MpcInput, MpcParams, MpcWorkspace, NoClock, ParamsError, SolveError, SolveStatus,
     SolverSettings, SqpObserver, safe_command, solve, solve_with,
 };
 use controller::qp::{BuiltinQp, QpReport, QpSettings, QpStatus, QpWorkspace, Softness};
