@@ -311,9 +311,13 @@ fn measure(
 /// `SolverSettings::time_budget_ns`).
 fn report_realized(measured: &[Measured], robot: &controller::RobotModel) {
     let (mut squared, mut count, mut held) = (0.0, 0usize, 0usize);
+    // Held samples in a row, per movement: the longest and where.
+    let (mut run, mut longest) = (0usize, (0usize, 0usize));
+    let mut held_movements = std::collections::BTreeSet::new();
     for pair in measured.windows(2) {
         let (now, next) = (&pair[0], &pair[1]);
         if now.sample.movement != next.sample.movement {
+            run = 0;
             continue;
         }
         let input = &now.sample.input;
@@ -333,11 +337,21 @@ fn report_realized(measured: &[Measured], robot: &controller::RobotModel) {
                 .is_some_and(|r| r.status == SolveStatus::BudgetFallback)
         {
             held += 1;
+            run += 1;
+            held_movements.insert(now.sample.movement);
+            if run > longest.0 {
+                longest = (run, now.sample.movement);
+            }
+        } else {
+            run = 0;
         }
     }
     println!(
-        "  realized: RMS end-effector velocity error {:.5} over {count} samples; {held} held at rest by the time budget",
-        (squared / count.max(1) as f64).sqrt()
+        "  realized: RMS end-effector velocity error {:.5} over {count} samples; {held} held at rest by the time budget, in {} movements, at most {} in a row ({}/0)",
+        (squared / count.max(1) as f64).sqrt(),
+        held_movements.len(),
+        longest.0,
+        longest.1
     );
 }
 
