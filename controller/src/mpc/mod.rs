@@ -278,8 +278,9 @@ pub struct SolverSettings {
     /// set, so the next solve resumes it: at rest it meets the same QP
     /// while the reference stays, and finishes it within a few samples
     /// (the start is delayed by those). So the budget bounds every solve,
-    /// up to one QP iteration and the answer's evaluation, except one right
-    /// after a fallback while moving, whose first QP always finishes.
+    /// up to an iteration longer than the mean that predicted it and the
+    /// fallback's evaluation, except the one right after a fallback while
+    /// moving, whose first QP always finishes.
     pub time_budget_ns: Option<u64>,
     /// L1 weight ρ of every soft row (jerk, position, end-effector velocity).
     pub soft_penalty: f64,
