@@ -23,8 +23,11 @@
 //! `WORST_CASE_MOVEMENTS` (default 40), `WORST_CASE_PASSES` (default 3) and
 //! `WORST_CASE_CLARABEL_STRIDE` (default 20, 0 turns clarabel off) override
 //! the defaults; `WORST_CASE_ONLY=baseline` (or `tuned`) runs one ξ;
-//! `WORST_CASE_TIME_BUDGET_US=150` gives every solve that time budget
-//! (`SolverSettings::time_budget_ns`, one pass, no clarabel);
+//! After each ξ's unbudgeted passes, one more pass runs every solve under a
+//! 150 µs time budget (`SolverSettings::time_budget_ns`), the real-time
+//! mode: `WORST_CASE_ALSO_BUDGET_US` sets that budget (0 turns the pass
+//! off); `WORST_CASE_TIME_BUDGET_US=150` runs only budgeted solves (one
+//! pass, no clarabel);
 //! `WORST_CASE_PARAMS=Np,Nc,Qx,Qy,Qθ,c1,c2` adds a third ξ;
 //! `WORST_CASE_HESSIAN=exact-tracking` (or `gauss-newton`) caps the QP's
 //! Hessian model (`SolverSettings::hessian_model`; default `exact`).
@@ -167,6 +170,7 @@ fn main() {
             panic!("WORST_CASE_HESSIAN: {other:?} is not exact, exact-tracking or gauss-newton")
         }
     }
+    let also_budget_us = common::env_usize("WORST_CASE_ALSO_BUDGET_US", 150) as u64;
     if let Some(budget_us) = std::env::var("WORST_CASE_TIME_BUDGET_US")
         .ok()
         .and_then(|v| v.parse::<u64>().ok())
@@ -234,6 +238,18 @@ fn main() {
         let measured = measure(params, &settings, &movements, passes, &mut workspace);
         report_builtin(&measured, passes);
         report_realized(&measured, &robot);
+        if settings.time_budget_ns.is_none() && also_budget_us > 0 {
+            // The clock decides where a budgeted solve stops: one pass, its
+            // own times (no minimum over passes).
+            let budgeted = SolverSettings {
+                time_budget_ns: Some(also_budget_us * 1000),
+                ..settings
+            };
+            println!("-- the same ξ, every solve under a {also_budget_us} µs time budget --");
+            let measured = measure(params, &budgeted, &movements, 1, &mut workspace);
+            report_builtin(&measured, 1);
+            report_realized(&measured, &robot);
+        }
         if let Ok(which) = std::env::var("WORST_CASE_PROFILE") {
             let problem = MpcProblem {
                 robot: &robot,
@@ -346,12 +362,19 @@ fn report_realized(measured: &[Measured], robot: &controller::RobotModel) {
             run = 0;
         }
     }
+    let holds = if held == 0 {
+        "none held at rest by a time budget".to_owned()
+    } else {
+        format!(
+            "{held} held at rest by the time budget, in {} movements, at most {} in a row ({}/0)",
+            held_movements.len(),
+            longest.0,
+            longest.1
+        )
+    };
     println!(
-        "  realized: RMS end-effector velocity error {:.5} over {count} samples; {held} held at rest by the time budget, in {} movements, at most {} in a row ({}/0)",
-        (squared / count.max(1) as f64).sqrt(),
-        held_movements.len(),
-        longest.0,
-        longest.1
+        "  realized: RMS end-effector velocity error {:.5} over {count} samples; {holds}",
+        (squared / count.max(1) as f64).sqrt()
     );
 }
 
