@@ -495,16 +495,7 @@ fn time_budget_stops_before_the_next_iteration_would_exceed_it() {
         now: 0,
         tick: 1_000,
     };
-    let (u, report) = solve_with(
-        &problem,
-        &input,
-        &budget,
-        &mut *ws,
-        &mut BuiltinQp,
-        &mut clock,
-        &mut controller::mpc::NoObserver,
-    )
-    .unwrap();
+    let (u, report) = solve_ticking(&problem, &input, &budget, &mut ws, &mut clock);
     assert_eq!(report.status, SolveStatus::TimeBudget);
     assert_eq!(report.sqp_iterations, 2);
     assert!(u.iter().all(|x| x.is_finite()));
@@ -518,6 +509,26 @@ impl SqpObserver<N> for QpIterations {
     fn qp_solved(&mut self, _iteration: u32, _qp: &QpWorkspace<N>, report: &QpReport) {
         self.0.push(report.iterations);
     }
+}
+
+/// A solve timed by `clock` with the built-in QP.
+fn solve_ticking(
+    problem: &controller::mpc::MpcProblem,
+    input: &MpcInput,
+    settings: &SolverSettings,
+    ws: &mut MpcWorkspace<N>,
+    clock: &mut Ticking,
+) -> ([f64; 3], controller::mpc::SolveReport) {
+    solve_with(
+        problem,
+        input,
+        settings,
+        ws,
+        &mut BuiltinQp,
+        clock,
+        &mut controller::mpc::NoObserver,
+    )
+    .unwrap()
 }
 
 #[test]
@@ -551,16 +562,7 @@ fn a_budget_spent_in_the_first_qp_at_rest_keeps_the_robot_there_and_the_next_sol
         now: 0,
         tick: 1_000,
     };
-    let (u, report) = solve_with(
-        &problem,
-        &input,
-        &budget,
-        &mut *ws,
-        &mut BuiltinQp,
-        &mut clock,
-        &mut controller::mpc::NoObserver,
-    )
-    .unwrap();
+    let (u, report) = solve_ticking(&problem, &input, &budget, &mut ws, &mut clock);
     assert_eq!(report.status, SolveStatus::BudgetFallback);
     assert_eq!(u, [0.0; 3]);
     assert_eq!(report.sqp_iterations, 1);
@@ -616,16 +618,7 @@ fn moving_a_budget_fallback_follows_the_last_plan_one_sample_and_never_twice_in_
     let mut statuses = Vec::new();
     for sample in 0..4 {
         let plan = ws.last_solution().to_vec();
-        let (u, report) = solve_with(
-            &problem,
-            &input,
-            &budget,
-            &mut *ws,
-            &mut BuiltinQp,
-            &mut clock,
-            &mut controller::mpc::NoObserver,
-        )
-        .unwrap();
+        let (u, report) = solve_ticking(&problem, &input, &budget, &mut ws, &mut clock);
         statuses.push(report.status);
         if report.status == SolveStatus::BudgetFallback {
             // The plan one sample on (inside the hard limits already).

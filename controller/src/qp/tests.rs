@@ -782,17 +782,9 @@ fn an_interrupted_solve_keeps_its_working_set_and_the_next_one_finishes_it() {
         assert_eq!(cut.status, QpStatus::IterationLimit, "case {case}");
         assert_eq!(cut.iterations, 2, "case {case}");
         interrupted += 1;
-        // The same data again: the warm start resumes from the kept set.
-        let resumed = qp.solve(&warm);
-        assert_eq!(resumed.status, QpStatus::Optimal, "case {case}");
-        let scale = 1.0 + want.objective.abs();
-        assert!(
-            (resumed.objective - want.objective).abs() <= 1e-9 * scale,
-            "case {case}: {} vs {}",
-            resumed.objective,
-            want.objective
-        );
-        assert_close(qp.solution(), reference.solution(), 1e-7);
+        // The same data again: the warm start resumes from the kept set
+        // and ends where a fresh solve does.
+        assert!(solve_matches_a_fresh_copy(&mut qp, &warm, case));
         // A stop that never fires changes nothing.
         let mut again = fresh_copy(&reference);
         let same = again.solve_interruptible(&warm, &mut || false);
