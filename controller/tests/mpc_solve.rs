@@ -596,6 +596,57 @@ fn a_budget_spent_in_the_first_qp_at_rest_keeps_the_robot_there_and_the_next_sol
 }
 
 #[test]
+fn a_budget_that_runs_out_in_a_later_qp_answers_with_the_iterate_so_far() {
+    let robot = robot();
+    let table = room_table();
+    let problem = problem(&robot, &table, MpcParams::baseline());
+    // One step after rest, without a warm start: the first QP always
+    // finishes (no safe answer without a step), the later ones may stop.
+    let mut input = at_rest([3.0, 0.0, 0.0], [0.25, 0.1, 0.3]);
+    let settings = SolverSettings {
+        warm_start: false,
+        ..SolverSettings::default()
+    };
+    let mut ws = workspace();
+    let (u, _) = solve(&problem, &input, &settings, &mut *ws).unwrap();
+    apply_command(&mut input, &robot, u);
+    let mut qps = QpIterations::default();
+    solve_with(
+        &problem,
+        &input,
+        &settings,
+        &mut *ws,
+        &mut BuiltinQp,
+        &mut NoClock,
+        &mut qps,
+    )
+    .unwrap();
+    assert!(qps.0.len() >= 2 && qps.0[1] > 1, "{:?}", qps.0);
+    let one_step = SolverSettings {
+        max_sqp_iterations: 1,
+        ..settings
+    };
+    let (after_one_step, _) = solve(&problem, &input, &one_step, &mut *ws).unwrap();
+    // One tick per reading: the SQP's check before its second iteration
+    // passes (elapsed 1 + mean 1 ≤ 5); the second QP starts at 3, runs one
+    // active-set iteration (4 + 1 ≤ 5) and stops before the next (the
+    // mean since its start is 2: 4 + 2 > 5).
+    let budget = SolverSettings {
+        time_budget_ns: Some(5_000),
+        ..settings
+    };
+    let mut clock = Ticking {
+        now: 0,
+        tick: 1_000,
+    };
+    let (u, report) = solve_ticking(&problem, &input, &budget, &mut ws, &mut clock);
+    assert_eq!(report.status, SolveStatus::TimeBudget);
+    assert_eq!(report.sqp_iterations, 2);
+    assert_eq!(report.qp_iterations, qps.0[0] + 1);
+    assert_eq!(u, after_one_step);
+}
+
+#[test]
 fn moving_a_budget_fallback_follows_the_last_plan_one_sample_and_never_twice_in_a_row() {
     let robot = robot();
     let table = room_table();

@@ -268,10 +268,12 @@ pub struct SolverSettings {
     /// caller's [`Clock`]; `None` for no budget.
     ///
     /// The SQP stops before an iteration that its mean iteration so far
-    /// predicts would overrun ([`SolveStatus::TimeBudget`]). The first
-    /// iteration's QP is stopped too, before an active-set iteration that
-    /// the QP's mean iteration predicts would overrun, wherever an answer
-    /// without any step is safe ([`SolveStatus::BudgetFallback`]): at rest
+    /// predicts would overrun, and a QP after the first step stops before
+    /// an active-set iteration that the QP's mean iteration predicts would
+    /// overrun; the answer is then the iterate so far
+    /// ([`SolveStatus::TimeBudget`]). The first QP stops the same way
+    /// wherever an answer without any step is safe
+    /// ([`SolveStatus::BudgetFallback`]): at rest
     /// (a zero command history), where the command is zero, and while
     /// moving if the last solve did not fall back itself, where the command
     /// is the last plan advanced by one sample. The QP keeps its working
@@ -357,8 +359,9 @@ pub enum SolveStatus {
     Converged,
     /// The SQP iteration cap was reached first.
     IterationLimit,
-    /// One more iteration would have exceeded the time budget; the command
-    /// is the best iterate's, after at least one QP step.
+    /// One more iteration, or one more active-set iteration of a QP after
+    /// the first step, would have exceeded the time budget; the command is
+    /// the best iterate's, after at least one QP step.
     TimeBudget,
     /// The time budget ran out in the first QP, so no step was taken, and
     /// the command is the answer that needs none: at rest (a zero command

@@ -563,13 +563,13 @@ fn clamp_to_box(u: &[f64; 3], bound: &Vector3<f64>) -> ([f64; 3], bool) {
 /// advanced (see [`SolverSettings::time_budget_ns`]).
 const MAX_STALE_STEPS: u32 = 1;
 
-/// The first QP of a solve whose budget may stop it (see
+/// A QP that the solve's budget may stop (see
 /// [`SolverSettings::time_budget_ns`]): stopped before an active-set
 /// iteration that the QP's mean iteration so far predicts would end past
 /// `budget` after `start`. Returns the report and whether it stopped. Out
 /// of line: only budgeted solves take it.
 #[inline(never)]
-fn first_qp_within_budget<const N: usize>(
+fn qp_within_budget<const N: usize>(
     backend: &mut impl QpBackend<N>,
     qp: &mut QpWorkspace<N>,
     settings: &QpSettings,
@@ -763,14 +763,20 @@ pub(super) fn solve<const N: usize>(
         }
         observer.qp_built(iteration, qp);
         let (qp_report, stopped) = match settings.time_budget_ns {
-            Some(budget) if iteration == 0 && may_stop_first_qp => {
-                first_qp_within_budget(backend, qp, &qp_settings, clock, start, budget)
+            Some(budget) if iteration > 0 || may_stop_first_qp => {
+                qp_within_budget(backend, qp, &qp_settings, clock, start, budget)
             }
             _ => (backend.solve(qp, &qp_settings), false),
         };
         report.sqp_iterations = iteration + 1;
         report.qp_iterations = report.qp_iterations.saturating_add(qp_report.iterations);
         observer.qp_solved(iteration, qp, &qp_report);
+        if stopped && qp_report.status == QpStatus::IterationLimit && iteration > 0 {
+            // A step was taken: the iterate is the answer, as when the SQP
+            // stops before an iteration.
+            report.status = SolveStatus::TimeBudget;
+            break;
+        }
         if stopped && qp_report.status == QpStatus::IterationLimit {
             report.status = SolveStatus::BudgetFallback;
             if at_rest {
