@@ -218,6 +218,21 @@ int32_t mpc_last_report(void *workspace, mpc_report_t *out_report);
 /* Forgets the warm start, e.g. after the robot was moved by hand. */
 int32_t mpc_reset_warm_start(void *workspace);
 
+/* A monotonic clock: nanoseconds since any fixed origin. */
+typedef uint64_t (*mpc_clock_fn)(void *user);
+
+/*
+ * Gives every later mpc_solve a wall-time budget of budget_ns, measured
+ * with clock(user): the solve stops before an iteration that would
+ * overrun, and where no step fits answers with MPC_SOLVE_BUDGET_FALLBACK
+ * (zero at rest, else the last plan advanced one sample, never twice in a
+ * row). budget_ns == 0 or a NULL clock removes the budget. The clock is
+ * called from the thread that calls mpc_solve, must be monotonic and must
+ * not unwind.
+ */
+int32_t mpc_set_time_budget(void *workspace, uint64_t budget_ns, mpc_clock_fn clock,
+                            void *user);
+
 /* MPC_WORKSPACE_SIZE and MPC_WORKSPACE_ALIGN of the linked library, to
  * check this header against it at run time. */
 size_t mpc_workspace_size(void);

@@ -47,10 +47,10 @@ use core::ptr::addr_of_mut;
 
 use crate::esdf::EsdfView;
 use crate::mpc::{
-    MpcInput, MpcParams, MpcProblem, MpcWorkspace, SolveError, SolveReport, SolveStatus,
-    SolverSettings, safe_command, solve,
+    Clock, MpcInput, MpcParams, MpcProblem, MpcWorkspace, NoObserver, SolveError, SolveReport,
+    SolveStatus, SolverSettings, safe_command, solve, solve_with,
 };
-use crate::qp::QpStatus;
+use crate::qp::{BuiltinQp, QpStatus};
 use crate::robot::{CollisionSphere, JointLimits, Link, MAX_SPHERES, NUM_JOINTS, RobotModel};
 
 /// Horizon capacity `N` of the C ABI's workspace: `N_p ≤ 40`.
@@ -144,6 +144,25 @@ pub const MPC_LINK_C_ARM: u32 = 2;
 
 /// The solver workspace of the C ABI's capacity.
 type Solver = MpcWorkspace<MPC_HORIZON_CAPACITY>;
+
+/// A monotonic clock for [`mpc_set_time_budget`]: nanoseconds since any
+/// fixed origin, from the `user` pointer given with it.
+pub type MpcClockFn = Option<unsafe extern "C" fn(user: *mut core::ffi::c_void) -> u64>;
+
+/// The caller's clock and its `user` pointer, as the solver's [`Clock`].
+#[derive(Clone, Copy)]
+struct CallerClock {
+    read: unsafe extern "C" fn(user: *mut core::ffi::c_void) -> u64,
+    user: *mut core::ffi::c_void,
+}
+
+impl Clock for CallerClock {
+    fn now_ns(&mut self) -> u64 {
+        // SAFETY: the contract of `mpc_set_time_budget`: the function may be
+        // called with `user` from the solving thread while it is set.
+        unsafe { (self.read)(self.user) }
+    }
+}
 
 /// Marks an initialized workspace ("MPCWSv01" read as a little-endian
 /// `u64`), so that a zeroed or stale buffer is refused instead of used.
@@ -269,6 +288,8 @@ struct CWorkspace {
     last_report: Option<MpcReport>,
     params: MpcParams,
     settings: SolverSettings,
+    /// The clock of the time budget, when one is set.
+    clock: Option<CallerClock>,
     robot: RobotModel,
     esdf: EsdfView<'static>,
     solver: Solver,
@@ -509,6 +530,7 @@ pub unsafe extern "C" fn mpc_init(
         addr_of_mut!((*ws).esdf).write(view);
         addr_of_mut!((*ws).robot).write(model);
         addr_of_mut!((*ws).settings).write(SolverSettings::default());
+        addr_of_mut!((*ws).clock).write(None);
         addr_of_mut!((*ws).params).write(MpcParams::baseline());
         addr_of_mut!((*ws).last_report).write(None);
         addr_of_mut!((*ws).magic).write(WORKSPACE_MAGIC);
@@ -644,7 +666,19 @@ pub unsafe extern "C" fn mpc_solve(
         layers: None,
         params: ws.params,
     };
-    match solve(&problem, &input, &ws.settings, &mut ws.solver) {
+    let solved = match ws.clock {
+        Some(mut clock) => solve_with(
+            &problem,
+            &input,
+            &ws.settings,
+            &mut ws.solver,
+            &mut BuiltinQp,
+            &mut clock,
+            &mut NoObserver,
+        ),
+        None => solve(&problem, &input, &ws.settings, &mut ws.solver),
+    };
+    match solved {
         Ok((command, report)) => {
             write(command);
             ws.last_report = Some(MpcReport::solved(&report));
@@ -657,6 +691,45 @@ pub unsafe extern "C" fn mpc_solve(
             code
         }
     }
+}
+
+/// Gives every later [`mpc_solve`] a wall-time budget of `budget_ns`
+/// nanoseconds, measured with `clock(user)` (see the Rust
+/// `SolverSettings::time_budget_ns`: the solve stops before an iteration
+/// that would overrun, and where no step fits, answers with
+/// `MPC_SOLVE_BUDGET_FALLBACK`: zero at rest, else the last plan advanced
+/// one sample). A zero `budget_ns` or a null `clock` removes the budget.
+///
+/// Returns `MPC_OK`, `MPC_ERROR_NULL_POINTER`, `MPC_ERROR_NOT_INITIALIZED`
+/// or `MPC_ERROR_WORKSPACE_MISALIGNED`.
+///
+/// # Safety
+/// `workspace` as for [`mpc_set_params`]; while the budget is set,
+/// `clock` may be called with `user` from the thread that calls
+/// [`mpc_solve`], is monotonic and does not unwind.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpc_set_time_budget(
+    workspace: *mut core::ffi::c_void,
+    budget_ns: u64,
+    clock: MpcClockFn,
+    user: *mut core::ffi::c_void,
+) -> i32 {
+    // SAFETY: forwarded contract.
+    let ws = match unsafe { workspace_ref(workspace) } {
+        Ok(ws) => ws,
+        Err(code) => return code,
+    };
+    match clock {
+        Some(read) if budget_ns > 0 => {
+            ws.settings.time_budget_ns = Some(budget_ns);
+            ws.clock = Some(CallerClock { read, user });
+        }
+        _ => {
+            ws.settings.time_budget_ns = None;
+            ws.clock = None;
+        }
+    }
+    MPC_OK
 }
 
 /// Writes the report of the last [`mpc_solve`] to `out_report`.
@@ -1091,6 +1164,67 @@ mod tests {
         assert_eq!(command, [0.0; 3]);
         let status = unsafe { mpc_solve(p, &outside, core::ptr::null_mut()) };
         assert_eq!(status, MPC_ERROR_NULL_POINTER);
+    }
+
+    /// A clock that advances 1 µs per reading of the counter behind `user`.
+    unsafe extern "C" fn ticking(user: *mut core::ffi::c_void) -> u64 {
+        // SAFETY: the test passes a pointer to its own u64.
+        let now = unsafe { &mut *user.cast::<u64>() };
+        *now += 1_000;
+        *now
+    }
+
+    #[test]
+    fn a_time_budget_with_the_callers_clock_bounds_the_solve() {
+        let mut ws = buffer();
+        let p = ws.as_mut_ptr().cast::<core::ffi::c_void>();
+        let (robot, table) = (robot(), table());
+        let status =
+            unsafe { mpc_init(p, MPC_WORKSPACE_SIZE, &robot, table.as_ptr(), table.len()) };
+        assert_eq!(status, MPC_OK);
+        let mut now = 0u64;
+        let user = (&raw mut now).cast::<core::ffi::c_void>();
+        let mut report = MpcReport::failed(0, 0);
+        let mut command = [f64::NAN; 3];
+        let at_rest = input([1.0, 0.0, 0.0]);
+        // No time at all: from rest the answer is to stay there.
+        assert_eq!(
+            unsafe { mpc_set_time_budget(p, 1, Some(ticking), user) },
+            MPC_OK
+        );
+        assert_eq!(
+            unsafe { mpc_solve(p, &at_rest, command.as_mut_ptr()) },
+            MPC_OK
+        );
+        assert_eq!(unsafe { mpc_last_report(p, &mut report) }, MPC_OK);
+        assert_eq!(report.solve_status, MPC_SOLVE_BUDGET_FALLBACK);
+        assert_eq!(command, [0.0; 3]);
+        assert!(now > 0, "the caller's clock was read");
+        // Removed (a zero budget), the same solve moves the robot.
+        assert_eq!(
+            unsafe { mpc_set_time_budget(p, 0, Some(ticking), user) },
+            MPC_OK
+        );
+        let readings = now;
+        assert_eq!(
+            unsafe { mpc_solve(p, &at_rest, command.as_mut_ptr()) },
+            MPC_OK
+        );
+        assert_eq!(unsafe { mpc_last_report(p, &mut report) }, MPC_OK);
+        assert_eq!(report.solve_status, MPC_SOLVE_CONVERGED);
+        assert!(command[0] > 0.0, "{command:?}");
+        assert_eq!(now, readings, "no clock without a budget");
+        // A null clock removes it too; a null workspace is refused.
+        assert_eq!(unsafe { mpc_set_time_budget(p, 1_000, None, user) }, MPC_OK);
+        assert_eq!(
+            unsafe { mpc_solve(p, &at_rest, command.as_mut_ptr()) },
+            MPC_OK
+        );
+        assert_eq!(now, readings);
+        assert_eq!(
+            unsafe { mpc_set_time_budget(core::ptr::null_mut(), 1, Some(ticking), user) },
+            MPC_ERROR_NULL_POINTER
+        );
     }
 
     #[test]

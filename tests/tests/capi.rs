@@ -10,9 +10,9 @@ use std::process::Command;
 
 use controller::capi::{
     MPC_ERROR_INVALID_ESDF, MPC_ERROR_INVALID_PARAMS, MPC_ERROR_NO_REPORT,
-    MPC_ERROR_NON_FINITE_INPUT, MPC_ERROR_NOT_INITIALIZED, MPC_ERROR_WORKSPACE_TOO_SMALL, MPC_OK,
-    MPC_SOLVE_NOT_SOLVED, MPC_WORKSPACE_ALIGN, MPC_WORKSPACE_SIZE, MpcCInput, MpcCParams,
-    MpcReport, MpcRobot, MpcSphere,
+    MPC_ERROR_NON_FINITE_INPUT, MPC_ERROR_NOT_INITIALIZED, MPC_ERROR_NULL_POINTER,
+    MPC_ERROR_WORKSPACE_TOO_SMALL, MPC_OK, MPC_SOLVE_NOT_SOLVED, MPC_WORKSPACE_ALIGN,
+    MPC_WORKSPACE_SIZE, MpcCInput, MpcCParams, MpcReport, MpcRobot, MpcSphere,
 };
 use controller::mpc::{MpcInput, MpcParams, MpcProblem, MpcWorkspace, SolverSettings, solve};
 use controller::{Link, RobotModel};
@@ -245,6 +245,7 @@ fn c_example_runs_a_closed_loop_like_the_rust_api() {
     assert_eq!(code("not_initialized"), MPC_ERROR_NOT_INITIALIZED);
     assert_eq!(code("bad_params"), MPC_ERROR_INVALID_PARAMS);
     assert_eq!(code("no_report"), MPC_ERROR_NO_REPORT);
+    assert_eq!(code("budget_null"), MPC_ERROR_NULL_POINTER);
 
     // The loop: every step solved, the same trajectory as through Rust.
     let steps: Vec<Step> = lines

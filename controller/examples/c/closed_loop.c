@@ -14,15 +14,27 @@
  * Prints the struct sizes it was compiled with, one line per step
  * ("step k status solve_status sqp_iterations q[3] u[3]", %.17g), and the
  * results of a few deliberate errors, for tests/tests/capi.rs to check.
+ * The loop runs under a time budget with the caller's clock, as a real-time
+ * loop would.
  * All controller memory is the static workspace below; the ESDF buffer is
  * the only allocation, made once before the loop.
  */
+#define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
 #include <stdlib.h>
+#include <time.h>
 
 #include "mpc_controller.h"
 
 static mpc_workspace_t workspace;
+
+/* The time budget's clock: CLOCK_MONOTONIC in nanoseconds. */
+static uint64_t monotonic_ns(void *user) {
+    (void)user;
+    struct timespec now;
+    clock_gettime(CLOCK_MONOTONIC, &now);
+    return (uint64_t)now.tv_sec * 1000000000u + (uint64_t)now.tv_nsec;
+}
 
 static int read_doubles(FILE *f, double *out, int n) {
     for (int i = 0; i < n; i++) {
@@ -137,6 +149,14 @@ int main(int argc, char **argv) {
     printf("error bad_params %d\n", mpc_set_params(&workspace, &bad));
     mpc_report_t report;
     printf("error no_report %d\n", mpc_last_report(&workspace, &report));
+    printf("error budget_null %d\n", mpc_set_time_budget(NULL, 1000, monotonic_ns, NULL));
+    /* A real-time loop bounds each solve; 1 s never binds here, so the
+     * trajectory is the unbudgeted one that the test compares with. */
+    status = mpc_set_time_budget(&workspace, 1000000000u, monotonic_ns, NULL);
+    if (status != MPC_OK) {
+        fprintf(stderr, "mpc_set_time_budget failed: %d\n", status);
+        return 1;
+    }
 
     mpc_input_t input = {{q[0], q[1], q[2]},
                          {reference[0], reference[1], reference[2]},
