@@ -157,7 +157,7 @@ proptest! {
             time_budget_ns: budget_ticks.map(|ticks| ticks * 1_000),
             ..SolverSettings::default()
         };
-        let mut clock = Ticking { now: 0, tick: 1_000 };
+        let mut clock = Ticking::per_microsecond();
         TABLE.with(|table| WORKSPACE.with(|ws| {
             let problem = problem(&robot, table, params);
             let result = solve_with(

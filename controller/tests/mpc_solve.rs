@@ -491,10 +491,7 @@ fn time_budget_stops_before_the_next_iteration_would_exceed_it() {
         time_budget_ns: Some(2_500),
         ..settings
     };
-    let mut clock = Ticking {
-        now: 0,
-        tick: 1_000,
-    };
+    let mut clock = Ticking::per_microsecond();
     let (u, report) = solve_ticking(&problem, &input, &budget, &mut ws, &mut clock);
     assert_eq!(report.status, SolveStatus::TimeBudget);
     assert_eq!(report.sqp_iterations, 2);
@@ -558,10 +555,7 @@ fn a_budget_spent_in_the_first_qp_at_rest_keeps_the_robot_there_and_the_next_sol
         time_budget_ns: Some(10_000),
         ..settings
     };
-    let mut clock = Ticking {
-        now: 0,
-        tick: 1_000,
-    };
+    let mut clock = Ticking::per_microsecond();
     let (u, report) = solve_ticking(&problem, &input, &budget, &mut ws, &mut clock);
     assert_eq!(report.status, SolveStatus::BudgetFallback);
     assert_eq!(u, [0.0; 3]);
@@ -635,10 +629,7 @@ fn a_budget_that_runs_out_in_a_later_qp_answers_with_the_iterate_so_far() {
         time_budget_ns: Some(5_000),
         ..settings
     };
-    let mut clock = Ticking {
-        now: 0,
-        tick: 1_000,
-    };
+    let mut clock = Ticking::per_microsecond();
     let (u, report) = solve_ticking(&problem, &input, &budget, &mut ws, &mut clock);
     assert_eq!(report.status, SolveStatus::TimeBudget);
     assert_eq!(report.sqp_iterations, 2);
@@ -662,10 +653,7 @@ fn moving_a_budget_fallback_follows_the_last_plan_one_sample_and_never_twice_in_
         time_budget_ns: Some(1),
         ..SolverSettings::default()
     };
-    let mut clock = Ticking {
-        now: 0,
-        tick: 1_000,
-    };
+    let mut clock = Ticking::per_microsecond();
     let mut statuses = Vec::new();
     for sample in 0..4 {
         let plan = ws.last_solution().to_vec();

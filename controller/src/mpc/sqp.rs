@@ -771,13 +771,13 @@ pub(super) fn solve<const N: usize>(
         report.sqp_iterations = iteration + 1;
         report.qp_iterations = report.qp_iterations.saturating_add(qp_report.iterations);
         observer.qp_solved(iteration, qp, &qp_report);
-        if stopped && qp_report.status == QpStatus::IterationLimit && iteration > 0 {
-            // A step was taken: the iterate is the answer, as when the SQP
-            // stops before an iteration.
-            report.status = SolveStatus::TimeBudget;
-            break;
-        }
         if stopped && qp_report.status == QpStatus::IterationLimit {
+            if iteration > 0 {
+                // A step was taken: the iterate is the answer, as when the
+                // SQP stops before an iteration.
+                report.status = SolveStatus::TimeBudget;
+                break;
+            }
             report.status = SolveStatus::BudgetFallback;
             if at_rest {
                 // Zero history: the zero plan is hard-feasible.

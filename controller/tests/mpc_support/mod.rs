@@ -18,6 +18,16 @@ pub struct Ticking {
     pub tick: u64,
 }
 
+impl Ticking {
+    /// From zero, one microsecond per reading.
+    pub fn per_microsecond() -> Self {
+        Ticking {
+            now: 0,
+            tick: 1_000,
+        }
+    }
+}
+
 impl Clock for Ticking {
     fn now_ns(&mut self) -> u64 {
         self.now += self.tick;
