@@ -38,10 +38,17 @@ pub struct ClarabelQp {
     /// (`AlmostSolved`) counts as optimal; if not, it is reported as
     /// `IterationLimit`. Cross-checks turn this off.
     pub accept_reduced_accuracy: bool,
+    /// The fraction of the step to the cone's boundary that an iteration
+    /// takes (clarabel's `max_step_fraction`, default 0.99). Closer to 1
+    /// ends nearer exact complementarity: the cross-check of the SQP's QPs
+    /// uses 0.999, with which 98 % instead of 97 % of its clarabel solutions
+    /// pass the KKT check at 1e-8.
+    pub max_step_fraction: f64,
 }
 
 impl Default for ClarabelQp {
-    /// Tolerance 1e-12, 500 iterations, reduced accuracy accepted. Tight on purpose: L1 penalties
+    /// Tolerance 1e-12, 500 iterations, reduced accuracy accepted, clarabel's
+    /// step fraction. The tolerance is tight on purpose: L1 penalties
     /// with ρ‖a‖ ~ 1e6 give objectives of 1e7 at x of order 1, where a
     /// relative gap of 1e-10 still leaves errors of 1e-4 in x.
     fn default() -> Self {
@@ -49,6 +56,7 @@ impl Default for ClarabelQp {
             tolerance: 1e-12,
             max_iterations: 500,
             accept_reduced_accuracy: true,
+            max_step_fraction: 0.99,
         }
     }
 }
@@ -190,6 +198,7 @@ impl<const N: usize> QpBackend<N> for ClarabelQp {
             tol_gap_abs: self.tolerance,
             tol_gap_rel: self.tolerance,
             tol_feas: self.tolerance,
+            max_step_fraction: self.max_step_fraction,
             ..DefaultSettings::default()
         };
         let cones: [SupportedConeT<f64>; 1] = [NonnegativeConeT(form.b.len())];
@@ -240,4 +249,109 @@ impl<const N: usize> QpBackend<N> for ClarabelQp {
             active_constraints: active,
         }
     }
+}
+
+/// Checks the KKT conditions of the solution and multipliers stored in `qp`
+/// (by any backend), relative to `tolerance`:
+/// stationarity `H x + f + Σ λ_i a_i + λ_b = 0`, hard feasibility,
+/// multiplier signs against the active side, complementarity, and for soft
+/// rows `|λ| ≤ ρ` with `|λ| = ρ` wherever the row is violated.
+pub fn check_kkt<const N: usize>(qp: &QpWorkspace<N>, tolerance: f64) -> Result<(), String> {
+    let (n, m) = (qp.variables(), qp.rows());
+    let x = qp.solution();
+    let h = qp.hessian();
+    let rows_lambda = qp.row_multipliers();
+    let bounds_lambda = qp.bound_multipliers();
+    let mut residual: Vec<f64> = (0..n)
+        .map(|i| {
+            (0..n).map(|j| h[i * n + j] * x[j]).sum::<f64>() + qp.linear()[i] + bounds_lambda[i]
+        })
+        .collect();
+    let lambda_scale = 1.0 + max_abs(rows_lambda.iter().chain(bounds_lambda).copied());
+    let data_scale = 1.0
+        + max_abs(qp.linear().iter().copied())
+        + max_abs(h.iter().copied()) * max_abs(x.iter().copied());
+    let check_constraint =
+        |what: String, value: f64, lower: f64, upper: f64, lambda: f64, weight: f64, norm: f64| {
+            let feasibility = tolerance * norm.max(1e-300);
+            let (above, below) = (value - upper, lower - value);
+            if weight == 0.0 && (above > feasibility || below > feasibility) {
+                return Err(format!(
+                    "{what}: hard constraint violated, value {value} limits [{lower}, {upper}]"
+                ));
+            }
+            let multiplier_tolerance = tolerance * lambda_scale;
+            if lambda > multiplier_tolerance && (!upper.is_finite() || above < -feasibility) {
+                return Err(format!(
+                    "{what}: λ = {lambda} > 0 but upper side {upper} not active (value {value})"
+                ));
+            }
+            if lambda < -multiplier_tolerance && (!lower.is_finite() || below < -feasibility) {
+                return Err(format!(
+                    "{what}: λ = {lambda} < 0 but lower side {lower} not active (value {value})"
+                ));
+            }
+            if weight > 0.0 {
+                if lambda.abs() > weight * (1.0 + tolerance) {
+                    return Err(format!("{what}: |λ| = {} above ρ = {weight}", lambda.abs()));
+                }
+                if above > feasibility && lambda < weight * (1.0 - tolerance) - multiplier_tolerance
+                {
+                    return Err(format!(
+                        "{what}: violated above by {above} but λ = {lambda} < ρ = {weight}"
+                    ));
+                }
+                if below > feasibility
+                    && lambda > -weight * (1.0 - tolerance) + multiplier_tolerance
+                {
+                    return Err(format!(
+                        "{what}: violated below by {below} but λ = {lambda} > −ρ = {weight}"
+                    ));
+                }
+            }
+            Ok(())
+        };
+    let (lb, ub) = qp.bounds();
+    for k in 0..n {
+        check_constraint(
+            format!("bound {k}"),
+            x[k],
+            lb[k],
+            ub[k],
+            bounds_lambda[k],
+            0.0,
+            1.0,
+        )?;
+    }
+    for (i, &lambda) in rows_lambda.iter().enumerate().take(m) {
+        let (a, lower, upper, softness) = qp.row(i);
+        let weight = match softness {
+            Softness::Hard => 0.0,
+            Softness::Soft { l1_weight } => l1_weight,
+        };
+        let value: f64 = a.iter().zip(x).map(|(a, x)| a * x).sum();
+        let norm = a.iter().map(|v| v * v).sum::<f64>().sqrt();
+        check_constraint(
+            format!("row {i}"),
+            value,
+            lower,
+            upper,
+            lambda,
+            weight,
+            norm,
+        )?;
+        for (r, aj) in residual.iter_mut().zip(a) {
+            *r += lambda * aj;
+        }
+    }
+    let stationarity = max_abs(residual.iter().copied());
+    if stationarity > tolerance * (data_scale + lambda_scale * 10.0) {
+        return Err(format!("stationarity residual {stationarity}"));
+    }
+    Ok(())
+}
+
+/// The largest magnitude in `values` (0 for none).
+pub fn max_abs(values: impl IntoIterator<Item = f64>) -> f64 {
+    values.into_iter().fold(0.0, |acc, v| acc.max(v.abs()))
 }

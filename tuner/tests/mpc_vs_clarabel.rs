@@ -6,12 +6,12 @@
 use controller::kinematics::{LinkFrames, sphere_centre};
 use controller::mpc::{
     MpcInput, MpcParams, MpcProblem, MpcWorkspace, NoClock, NoObserver, SolveStatus,
-    SolverSettings, solve_with,
+    SolverSettings, SqpObserver, solve_with,
 };
-use controller::qp::BuiltinQp;
+use controller::qp::{BuiltinQp, QpBackend, QpReport, QpSettings, QpStatus, QpWorkspace};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tuner::reference::ClarabelQp;
+use tuner::reference::{ClarabelQp, check_kkt, max_abs};
 
 const N: usize = 40;
 
@@ -232,6 +232,172 @@ fn builtin_and_clarabel_backends_reach_the_same_cost() {
         near_obstacles > cases.len() / 10,
         "only {near_obstacles} instances near obstacles"
     );
+}
+
+/// A QP workspace on the heap, built on a thread with a stack large enough
+/// for `Box::new` of about 1 MB in unoptimised builds.
+fn qp_workspace() -> Box<QpWorkspace<N>> {
+    std::thread::Builder::new()
+        .stack_size(64 << 20)
+        .spawn(|| Box::new(QpWorkspace::new()))
+        .and_then(|thread| thread.join().map_err(|_| std::io::Error::other("panicked")))
+        .expect("a QP workspace")
+}
+
+/// Solves every QP the SQP hands its backend again with clarabel (strict:
+/// reduced accuracy is a failure) and records how far apart the two are.
+/// The KKT tolerance (relative, see [`check_kkt`]) that every built-in QP
+/// solution meets.
+const KKT_TOLERANCE: f64 = 1e-10;
+/// The KKT tolerance a clarabel solution must meet to serve as the
+/// reference (an interior point stops short of exact complementarity).
+const REFERENCE_KKT_TOLERANCE: f64 = 1e-8;
+
+/// How one QP of the SQP compared with clarabel's solution of it.
+#[derive(Clone, Copy, Debug)]
+struct Comparison {
+    instance: usize,
+    iteration: u32,
+    /// `|Δ objective| / max(|objective|, 1)`.
+    objective: f64,
+    /// `‖Δx‖∞`.
+    primal: f64,
+    /// Whether clarabel solved it (tolerance 1e-12, not to reduced
+    /// accuracy) to a solution that passes the KKT check. If not, the
+    /// built-in objective was checked to be no worse than clarabel's at
+    /// the tightest tolerance it reached.
+    reference_accurate: bool,
+}
+
+/// Solves every QP the SQP hands its backend again with clarabel and
+/// compares the two.
+struct ClarabelShadow {
+    reference: Box<QpWorkspace<N>>,
+    compared: Vec<Comparison>,
+    instance: usize,
+}
+
+impl SqpObserver<N> for ClarabelShadow {
+    fn qp_solved(&mut self, iteration: u32, qp: &QpWorkspace<N>, report: &QpReport) {
+        let at = (self.instance, iteration);
+        assert_eq!(report.status, QpStatus::Optimal, "{at:?}: built-in QP");
+        if let Err(message) = check_kkt(qp, KKT_TOLERANCE) {
+            panic!("{at:?}: the built-in solution fails KKT: {message}");
+        }
+        self.reference
+            .copy_problem_from(qp)
+            .unwrap_or_else(|e| panic!("{at:?}: copy {e:?}"));
+        let mut strict = ClarabelQp {
+            accept_reduced_accuracy: false,
+            max_step_fraction: 0.999,
+            ..ClarabelQp::default()
+        };
+        let solved = strict
+            .solve(&mut self.reference, &QpSettings::default())
+            .status
+            == QpStatus::Optimal;
+        let reference_accurate =
+            solved && check_kkt(&self.reference, REFERENCE_KKT_TOLERANCE).is_ok();
+        if !solved {
+            // Reduced accuracy: clarabel's objective is an upper bound only.
+            let relaxed = ClarabelQp::default().solve(&mut self.reference, &QpSettings::default());
+            assert_eq!(
+                relaxed.status,
+                QpStatus::Optimal,
+                "{at:?}: clarabel {relaxed:?}"
+            );
+        }
+        let (a, b) = (qp.objective(), self.reference.objective());
+        let objective = (a - b).abs() / a.abs().max(b.abs()).max(1.0);
+        if !reference_accurate {
+            assert!(
+                a <= b + 1e-6 * a.abs().max(b.abs()).max(1.0),
+                "{at:?}: objective {a} above clarabel's {b}"
+            );
+        }
+        let primal = max_abs(
+            qp.solution()
+                .iter()
+                .zip(self.reference.solution())
+                .map(|(x, y)| x - y),
+        );
+        self.compared.push(Comparison {
+            instance: self.instance,
+            iteration,
+            objective,
+            primal,
+            reference_accurate,
+        });
+    }
+}
+
+/// Every QP subproblem of the SQP, on each of 500 random instances over
+/// the tuner's box (default settings, cold starts), matches clarabel's
+/// solution of the same QP: the objective within 1e-6 relative (to
+/// `max(|objective|, 1)`: the last QPs of a solve have steps and objectives
+/// of 1e-14) and the solution within 1e-5, wherever clarabel's solution is
+/// accurate (solved at tolerance 1e-12 and passing the KKT check at 1e-8;
+/// every built-in solution must pass it at 1e-10). Where it is not (a QP with L1
+/// penalties of ρ = 1e4 that clarabel solves only to reduced accuracy), the
+/// built-in objective must be no worse than clarabel's, and such QPs must
+/// stay under 5 % (1.9 % when written).
+#[test]
+fn every_qp_of_the_sqp_matches_clarabel() {
+    let spec = fixtures::default_robot();
+    let esdf = fixtures::default_esdf();
+    let mut workspace = workspace();
+    let mut shadow = ClarabelShadow {
+        reference: qp_workspace(),
+        compared: Vec::new(),
+        instance: 0,
+    };
+    let settings = SolverSettings::default();
+    let cases = instances(2024, 500, random_params);
+    for (i, (params, input)) in cases.iter().enumerate() {
+        let problem = MpcProblem {
+            robot: &spec.model,
+            esdf,
+            layers: None,
+            params: *params,
+        };
+        workspace.reset();
+        shadow.instance = i;
+        solve_with(
+            &problem,
+            input,
+            &settings,
+            &mut *workspace,
+            &mut BuiltinQp,
+            &mut NoClock,
+            &mut shadow,
+        )
+        .unwrap_or_else(|e| panic!("instance {i}: {e:?}"));
+    }
+    let compared = &shadow.compared;
+    let accurate: Vec<&Comparison> = compared.iter().filter(|c| c.reference_accurate).collect();
+    let worst =
+        |value: fn(&Comparison) -> f64| accurate.iter().map(|c| value(c)).fold(0.0, f64::max);
+    eprintln!(
+        "{} QPs of {} instances, {} with an accurate clarabel solution: worst relative \
+         objective difference {:.1e}, worst ‖Δx‖∞ {:.1e}",
+        compared.len(),
+        cases.len(),
+        accurate.len(),
+        worst(|c| c.objective),
+        worst(|c| c.primal)
+    );
+    assert!(compared.len() >= cases.len(), "{} QPs", compared.len());
+    let inaccurate = compared.len() - accurate.len();
+    assert!(
+        inaccurate * 20 <= compared.len(),
+        "clarabel inaccurate on {inaccurate} of {} QPs",
+        compared.len()
+    );
+    for c in accurate {
+        let at = format!("instance {}, SQP iteration {}", c.instance, c.iteration);
+        assert!(c.objective <= 1e-6, "{at}: objective {:.2e}", c.objective);
+        assert!(c.primal <= 1e-5, "{at}: ‖Δx‖∞ = {:.2e}", c.primal);
+    }
 }
 
 /// The controller node's layers of the table at the sphere heights give the

@@ -5,8 +5,8 @@
 use controller::qp::{BuiltinQp, QpBackend, QpSettings, QpStatus, QpWorkspace, Softness};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tuner::reference::ClarabelQp;
 use tuner::reference::problems::{MpcShape, mpc_shaped_qp, random_qp};
+use tuner::reference::{ClarabelQp, check_kkt, max_abs};
 
 /// Capacity used throughout: n ≤ 120, m ≤ 480, as in the controller.
 const N: usize = 40;
@@ -31,109 +31,6 @@ fn cold() -> QpSettings {
         warm_start: false,
         ..QpSettings::default()
     }
-}
-
-fn max_abs(values: impl IntoIterator<Item = f64>) -> f64 {
-    values.into_iter().fold(0.0, |acc, v| acc.max(v.abs()))
-}
-
-/// Checks the KKT conditions of the stored solution and multipliers:
-/// stationarity `H x + f + Σ λ_i a_i + λ_b = 0`, hard feasibility,
-/// multiplier signs against the active side, complementarity, and for soft
-/// rows `|λ| ≤ ρ` with `|λ| = ρ` wherever the row is violated.
-fn check_kkt(qp: &Workspace, tolerance: f64) -> Result<(), String> {
-    let (n, m) = (qp.variables(), qp.rows());
-    let x = qp.solution();
-    let h = qp.hessian();
-    let rows_lambda = qp.row_multipliers();
-    let bounds_lambda = qp.bound_multipliers();
-    let mut residual: Vec<f64> = (0..n)
-        .map(|i| {
-            (0..n).map(|j| h[i * n + j] * x[j]).sum::<f64>() + qp.linear()[i] + bounds_lambda[i]
-        })
-        .collect();
-    let lambda_scale = 1.0 + max_abs(rows_lambda.iter().chain(bounds_lambda).copied());
-    let data_scale = 1.0
-        + max_abs(qp.linear().iter().copied())
-        + max_abs(h.iter().copied()) * max_abs(x.iter().copied());
-    let check_constraint =
-        |what: String, value: f64, lower: f64, upper: f64, lambda: f64, weight: f64, norm: f64| {
-            let feasibility = tolerance * norm.max(1e-300);
-            let (above, below) = (value - upper, lower - value);
-            if weight == 0.0 && (above > feasibility || below > feasibility) {
-                return Err(format!(
-                    "{what}: hard constraint violated, value {value} limits [{lower}, {upper}]"
-                ));
-            }
-            let multiplier_tolerance = tolerance * lambda_scale;
-            if lambda > multiplier_tolerance && (!upper.is_finite() || above < -feasibility) {
-                return Err(format!(
-                    "{what}: λ = {lambda} > 0 but upper side {upper} not active (value {value})"
-                ));
-            }
-            if lambda < -multiplier_tolerance && (!lower.is_finite() || below < -feasibility) {
-                return Err(format!(
-                    "{what}: λ = {lambda} < 0 but lower side {lower} not active (value {value})"
-                ));
-            }
-            if weight > 0.0 {
-                if lambda.abs() > weight * (1.0 + tolerance) {
-                    return Err(format!("{what}: |λ| = {} above ρ = {weight}", lambda.abs()));
-                }
-                if above > feasibility && lambda < weight * (1.0 - tolerance) - multiplier_tolerance
-                {
-                    return Err(format!(
-                        "{what}: violated above by {above} but λ = {lambda} < ρ = {weight}"
-                    ));
-                }
-                if below > feasibility
-                    && lambda > -weight * (1.0 - tolerance) + multiplier_tolerance
-                {
-                    return Err(format!(
-                        "{what}: violated below by {below} but λ = {lambda} > −ρ = {weight}"
-                    ));
-                }
-            }
-            Ok(())
-        };
-    let (lb, ub) = qp.bounds();
-    for k in 0..n {
-        check_constraint(
-            format!("bound {k}"),
-            x[k],
-            lb[k],
-            ub[k],
-            bounds_lambda[k],
-            0.0,
-            1.0,
-        )?;
-    }
-    for (i, &lambda) in rows_lambda.iter().enumerate().take(m) {
-        let (a, lower, upper, softness) = qp.row(i);
-        let weight = match softness {
-            Softness::Hard => 0.0,
-            Softness::Soft { l1_weight } => l1_weight,
-        };
-        let value: f64 = a.iter().zip(x).map(|(a, x)| a * x).sum();
-        let norm = a.iter().map(|v| v * v).sum::<f64>().sqrt();
-        check_constraint(
-            format!("row {i}"),
-            value,
-            lower,
-            upper,
-            lambda,
-            weight,
-            norm,
-        )?;
-        for (r, aj) in residual.iter_mut().zip(a) {
-            *r += lambda * aj;
-        }
-    }
-    let stationarity = max_abs(residual.iter().copied());
-    if stationarity > tolerance * (data_scale + lambda_scale * 10.0) {
-        return Err(format!("stationarity residual {stationarity}"));
-    }
-    Ok(())
 }
 
 /// Sum of the magnitudes of the objective's terms at the stored x:
