@@ -24,12 +24,65 @@ fn joint_velocity(q: [f64; 3], v: [f64; 3]) -> [f64; 3] {
     (jac.try_inverse().unwrap() * Vector3::from(v)).into()
 }
 
+/// Whether the plan that tracks `reference` exactly from `q`, `u_k =
+/// J_e(q_k)⁻¹·ẋ_d` (held from N_c on), keeps within 90 % of every limit
+/// (velocity, acceleration and jerk against a history at `u_0`, the
+/// end-effector rows, positions) and 1.5 m from every obstacle over the
+/// prediction horizon: then nothing but the tracking term acts.
+fn exact_plan_is_free(
+    robot: &controller::robot::RobotModel,
+    problem: &controller::mpc::MpcProblem,
+    params: MpcParams,
+    q: [f64; 3],
+    reference: [f64; 3],
+) -> bool {
+    let limits = &robot.limits;
+    let ts = robot.sample_time;
+    let jac0 = ee_pose_jacobian(robot, &q).1;
+    let mut state = q;
+    let first = joint_velocity(q, reference);
+    let (mut before, mut previous) = (first, first);
+    for k in 0..params.prediction_horizon {
+        if clearance(robot, &problem.esdf, &state) <= 1.5 {
+            return false;
+        }
+        let u = if k < params.control_horizon {
+            joint_velocity(state, reference)
+        } else {
+            previous
+        };
+        let ee = jac0 * Vector3::from(u);
+        for i in 0..3 {
+            let acceleration = u[i] - previous[i];
+            let jerk = acceleration - (previous[i] - before[i]);
+            if u[i].abs() > 0.9 * limits.velocity_max[i]
+                || acceleration.abs() > 0.9 * limits.acceleration_max[i] * ts
+                || jerk.abs() > 0.9 * limits.jerk_max[i] * ts * ts
+                || ee[i].abs() > 0.9 * robot.ee_velocity_max[i]
+            {
+                return false;
+            }
+            state[i] += ts * u[i];
+            if state[i] < limits.position_min[i] + 1e-3 || state[i] > limits.position_max[i] - 1e-3
+            {
+                return false;
+            }
+        }
+        (before, previous) = (previous, u);
+    }
+    true
+}
+
 /// The formulation tracks exactly where nothing else binds. How closely a
 /// solve shows it depends on where its KKT test stops it: the velocity
 /// error is about the residual over the tracking curvature (`2·αQ·|J_e|²`,
-/// order 1), so with the default tolerance 1e-5 it is within 1e-5 (one of
-/// these instances stops after one Newton step at 1.7e-6), and a solve
-/// asked for 1e-7 shows it within 1e-6.
+/// order 1), so with the default tolerance 1e-5 it is within 2e-5 (largest
+/// when written: 1.5e-5, at a residual of 8.7e-6), and a solve asked for
+/// 1e-7 shows it within 1e-6 (largest: 1.0e-7). Three chosen states and 60 random ones
+/// per ξ, already moving at the joint velocity that matches the reference,
+/// where the exactly tracking plan stays within every limit and at least
+/// 1.5 m from every obstacle (the barrier's slope there is below 1e-9 at
+/// c2 = 20) over the horizon.
 #[test]
 fn tracks_the_reference_exactly_far_from_obstacles() {
     let robot = robot();
@@ -39,13 +92,28 @@ fn tracks_the_reference_exactly_far_from_obstacles() {
         tolerance: 1e-7,
         ..SolverSettings::default()
     };
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let limits = &robot.limits;
     for params in [MpcParams::baseline(), MpcParams::paper_tuned()] {
         let problem = problem(&robot, &table, params);
-        for (q, reference) in [
+        let mut cases = vec![
             ([1.0, 0.3, -0.5], [0.05, -0.03, 0.1]),
             ([2.0, -0.8, 1.2], [-0.04, 0.03, -0.05]),
             ([0.5, 1.2, -0.8], [0.02, 0.06, 0.05]),
-        ] {
+        ];
+        while cases.len() < 63 {
+            let q: [f64; 3] = core::array::from_fn(|i| {
+                rng.random_range(limits.position_min[i]..limits.position_max[i])
+            });
+            let reference: [f64; 3] = core::array::from_fn(|i| {
+                0.5 * rng.random_range(-1.0..1.0) * robot.ee_velocity_max[i]
+            });
+            let free = exact_plan_is_free(&robot, &problem, params, q, reference);
+            if free {
+                cases.push((q, reference));
+            }
+        }
+        for (q, reference) in cases {
             assert!(clearance(&robot, &problem.esdf, &q) > 1.5, "{q:?}");
             // Already moving at the matching joint velocity, so that the
             // acceleration limit does not bind.
@@ -62,7 +130,7 @@ fn tracks_the_reference_exactly_far_from_obstacles() {
                 previous_command: steady,
                 command_before_previous: steady,
             };
-            for (settings, within) in [(SolverSettings::default(), 1e-5), (tight, 1e-6)] {
+            for (settings, within) in [(SolverSettings::default(), 2e-5), (tight, 1e-6)] {
                 ws.forget_warm_start();
                 let (u, report) = solve(&problem, &input, &settings, &mut *ws).unwrap();
                 assert_eq!(report.status, SolveStatus::Converged, "{report:?}");
