@@ -60,7 +60,8 @@ pub const MPC_HORIZON_CAPACITY: usize = 40;
 pub const MPC_MAX_SPHERES: usize = MAX_SPHERES;
 
 /// Size in bytes of the opaque workspace the caller provides: 1.25 MiB
-/// reserved, of which the current solver uses about 1.06 MiB. A fixed
+/// reserved, of which the current solver uses 1179912 bytes (1.13 MiB,
+/// checked by the test `the_documented_workspace_use_is_its_size`). A fixed
 /// reservation keeps the ABI (and C code compiled against an older header)
 /// stable while the solver's storage changes; a compile-time assertion
 /// below fails the build if it ever outgrows the reservation.
@@ -814,6 +815,20 @@ mod tests {
     /// The header next to this crate, read at compile time so that a stale
     /// header fails this test.
     const HEADER: &str = include_str!("../include/mpc_controller.h");
+
+    #[test]
+    fn the_documented_workspace_use_is_its_size() {
+        let used = std::format!("{} bytes", size_of::<CWorkspace>());
+        let docs = include_str!("capi.rs");
+        assert!(
+            docs.contains(&std::format!("uses {used}")),
+            "update MPC_WORKSPACE_SIZE's docs: {used}"
+        );
+        assert!(
+            HEADER.contains(&std::format!("({used} are used")),
+            "update the header: {used}"
+        );
+    }
 
     /// The integer a `#define NAME value` or an enum entry `NAME = value`
     /// gives `name` in the header.

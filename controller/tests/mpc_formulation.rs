@@ -127,4 +127,8 @@ fn workspace_size_is_documented() {
         docs.contains(&format!("its own storage takes {own} bytes")),
         "update the module docs: MpcWorkspace<40> has {own} bytes besides the QP ({total} in all)"
     );
+    assert!(
+        docs.contains(&format!("the whole workspace is {total} bytes")),
+        "update the module docs: MpcWorkspace<40> has {total} bytes in all"
+    );
 }

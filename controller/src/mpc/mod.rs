@@ -195,14 +195,13 @@
 //! [`MpcWorkspace<N>`] holds all storage, allocated once by the caller (on
 //! the heap with [`MpcWorkspace::init_in_place`], or in a static). Nearly
 //! all of it is the [`QpWorkspace<N>`] with its dense `3N × 3N` matrices and
-//! `12N × 3N` rows (about 1.1 MB for `N = 40`, see [`crate::qp`]); for
-//! `N = 40` its own storage takes 85480 bytes on top (stage Jacobians and
-//! link frames,
-//! tracking and barrier curvature blocks, the per-sphere terms the
-//! curvature pass reads (35840 bytes),
-//! cached sphere distances, iterates, multipliers and the warm start),
-//! checked with
-//! `size_of` by the test `workspace_size_is_documented`. Size it with the
+//! `12N × 3N` rows (1093296 bytes for `N = 40`, see [`crate::qp`]). For
+//! `N = 40` the whole workspace is 1178776 bytes (1.12 MiB):
+//! its own storage takes 85480 bytes on top of the QP (stage Jacobians and
+//! link frames, tracking and barrier curvature blocks, the per-sphere terms
+//! the curvature pass reads (35840 bytes), cached sphere distances,
+//! iterates, multipliers and the warm start), checked with `size_of` by the
+//! test `workspace_size_is_documented`. Size it with the
 //! largest horizon used.
 
 mod formulation;
