@@ -1,4 +1,5 @@
-//! The NLP through the public diagnostics: cost gradient against finite
+//! The NLP through the public diagnostics: the cost against eq. 1 computed
+//! term by term, the cost gradient against finite
 //! differences and the convexified Hessian's definiteness, over random
 //! points near and far from the walls.
 
@@ -7,8 +8,10 @@
 
 mod mpc_support;
 
+use controller::kinematics::{LinkFrames, ee_pose_jacobian, sphere_centre};
 use controller::mpc::{MpcInput, MpcParams, SolverSettings, evaluate, linearize};
 use mpc_support::*;
+use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -92,6 +95,97 @@ fn gradient_matches_finite_differences_and_hessian_is_positive_definite() {
         checked += 1;
     }
     assert!(barrier_seen);
+}
+
+/// Eq. 1 computed term by term from the public kinematics and ESDF: the
+/// state `q_{k+1} = q_k + Ts·u_k` with `u_k` held at `u_{N_c−1}` from N_c on,
+/// the tracking sum over `k < N_c`, the barrier `c1 / (1 + exp(c2·(sd_m(q_k)
+/// − r_m)))` over `k = 1..N_p` and every sphere, blended by α. The solver's
+/// evaluation must give the same cost, near the walls (where the barrier
+/// counts) and away from them.
+#[test]
+fn the_cost_is_equation_1_term_by_term() {
+    let robot = robot();
+    let table = room_table();
+    let settings = SolverSettings::default();
+    let mut ws = workspace();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let (mut checked, mut with_barrier) = (0, 0);
+    while checked < 200 {
+        let np = rng.random_range(1..=N);
+        let params = MpcParams {
+            prediction_horizon: np,
+            control_horizon: rng.random_range(1..=np),
+            tracking_weights: [0.0; 3].map(|_: f64| rng.random_range(0.1..10.0)),
+            barrier_scale: rng.random_range(1.0..20.0),
+            barrier_steepness: rng.random_range(5.0..50.0),
+            blending: rng.random_range(0.05..0.95),
+        };
+        let problem = problem(&robot, &table, params);
+        let input = MpcInput {
+            q: [
+                rng.random_range(2.5..5.9),
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.5..2.5),
+            ],
+            reference_velocity: [
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.5..0.5),
+            ],
+            previous_command: [0.0; 3],
+            command_before_previous: [0.0; 3],
+        };
+        let nc = params.control_horizon;
+        let u: Vec<[f64; 3]> = (0..nc)
+            .map(|_| [0.0; 3].map(|_: f64| rng.random_range(-0.3..0.3)))
+            .collect();
+        // Starting positions that collide are errors; skip them.
+        let Ok(values) = evaluate(&problem, &input, &settings, &u, &mut *ws) else {
+            continue;
+        };
+        let (alpha, c1, c2) = (
+            params.blending,
+            params.barrier_scale,
+            params.barrier_steepness,
+        );
+        let mut q = Vector3::from(input.q);
+        let (mut tracking, mut barrier) = (0.0, 0.0);
+        for k in 0..=np {
+            let state: [f64; 3] = q.into();
+            if k >= 1 {
+                let frames = LinkFrames::new(&robot, &state);
+                for sphere in &robot.spheres {
+                    let sd = problem.esdf.distance(&sphere_centre(&frames, sphere));
+                    barrier += c1 / (1.0 + (c2 * (sd - sphere.radius)).exp());
+                }
+            }
+            if k == np {
+                break;
+            }
+            let uk = Vector3::from(u[k.min(nc - 1)]);
+            if k < nc {
+                let error = ee_pose_jacobian(&robot, &state).1 * uk
+                    - Vector3::from(input.reference_velocity);
+                for i in 0..3 {
+                    tracking += params.tracking_weights[i] * error[i] * error[i];
+                }
+            }
+            q += robot.sample_time * uk;
+        }
+        let expected = alpha * tracking + (1.0 - alpha) * barrier;
+        assert!(
+            (values.cost - expected).abs() <= 1e-12 * expected.abs().max(1.0),
+            "case {checked}: cost {} against eq. 1's {expected} ({params:?})",
+            values.cost
+        );
+        with_barrier += usize::from((1.0 - alpha) * barrier > 1e-2 * expected);
+        checked += 1;
+    }
+    assert!(
+        with_barrier > 20,
+        "only {with_barrier} cases where the barrier counts"
+    );
 }
 
 #[test]
