@@ -7,11 +7,11 @@
 //!
 //! Then the same instances are solved by the clarabel-based SQP (`solve_with`
 //! and `tuner::reference::ClarabelQp`, same formulation and settings) and
-//! the ratios of the medians and p99s are printed. Clarabel takes
-//! milliseconds per solve, so it runs on every 20th sample by default;
-//! each such instance gets the warm start of the real loop by an untimed
-//! built-in solve of the sample before it, and the ratios compare the two
-//! solvers on exactly that subset.
+//! the ratios of the medians and p99s are printed. Clarabel runs on every
+//! sample by default (milliseconds each: about two minutes per ξ); each
+//! instance gets the warm start of the real loop by an untimed built-in
+//! solve of the sample before it, and the ratios compare the two solvers on
+//! exactly those samples.
 //!
 //! The machine may be shared, so the closed loop runs `WORST_CASE_PASSES`
 //! times (default 3); the solver is deterministic, so each pass meets the
@@ -21,7 +21,8 @@
 //!
 //! Run with `cargo bench -p benches --bench worst_case` (a few minutes).
 //! `WORST_CASE_MOVEMENTS` (default 40), `WORST_CASE_PASSES` (default 3) and
-//! `WORST_CASE_CLARABEL_STRIDE` (default 20, 0 turns clarabel off) override
+//! `WORST_CASE_CLARABEL_STRIDE` (default 1: every sample; k: every k-th;
+//! 0 turns clarabel off) override
 //! the defaults; `WORST_CASE_ONLY=baseline` (or `tuned`) runs one ξ;
 //! After each ξ's unbudgeted passes, one more pass runs every solve under a
 //! 150 µs time budget (`SolverSettings::time_budget_ns`), the real-time
@@ -154,10 +155,19 @@ fn custom_params(list: &str) -> MpcParams {
     params
 }
 
+/// Which samples the clarabel-based SQP solves, in words.
+fn clarabel_subset(stride: usize) -> String {
+    match stride {
+        0 => "no sample".into(),
+        1 => "every sample".into(),
+        k => format!("every {k}th sample"),
+    }
+}
+
 fn main() {
     // `cargo bench` passes `--bench`; this harness takes no arguments.
     let movements_count = common::env_usize("WORST_CASE_MOVEMENTS", 40);
-    let stride = common::env_usize("WORST_CASE_CLARABEL_STRIDE", 20);
+    let stride = common::env_usize("WORST_CASE_CLARABEL_STRIDE", 1);
     let mut passes = common::env_usize("WORST_CASE_PASSES", 3).max(1);
     let mut stride = stride;
     let mut settings = SolverSettings::default();
@@ -199,8 +209,9 @@ fn main() {
     let movements = common::movements(movements_count);
     let samples_total: usize = movements.iter().map(|m| m.sample_count(0.05)).sum();
     println!(
-        "{} movements, {samples_total} samples per ξ, {passes} passes; clarabel on every {stride}th sample (0 = off)",
-        movements.len()
+        "{} movements, {samples_total} samples per ξ, {passes} passes; clarabel on {}",
+        movements.len(),
+        clarabel_subset(stride)
     );
     let robot = fixtures::default_robot().model;
     let esdf = fixtures::default_esdf();
@@ -564,7 +575,8 @@ fn compare_with_clarabel(
         builtin_ns.push(m.first_pass_ns);
     }
     println!(
-        "clarabel-based SQP (ClarabelQp::default(), tolerance 1e-10), every {stride}th sample:"
+        "clarabel-based SQP (ClarabelQp::default(), tolerance 1e-12), {}:",
+        clarabel_subset(stride)
     );
     let builtin = summarize(&builtin_ns);
     let clarabel = summarize(&clarabel_ns);
