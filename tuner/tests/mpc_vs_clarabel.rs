@@ -1,7 +1,8 @@
 //! The SQP with the built-in dual active-set QP solver and the same SQP with
 //! clarabel as QP backend reach the same cost from the same start, on random
 //! instances of the default robot and room over the tuner's parameter box;
-//! and at the baseline ξ the default iteration cap suffices.
+//! each QP the SQP solves matches clarabel's solution of it; and at the
+//! baseline ξ the default iteration cap suffices.
 
 use controller::kinematics::{LinkFrames, sphere_centre};
 use controller::mpc::{
@@ -244,8 +245,6 @@ fn qp_workspace() -> Box<QpWorkspace<N>> {
         .expect("a QP workspace")
 }
 
-/// Solves every QP the SQP hands its backend again with clarabel (strict:
-/// reduced accuracy is a failure) and records how far apart the two are.
 /// The KKT tolerance (relative, see [`check_kkt`]) that every built-in QP
 /// solution meets.
 const KKT_TOLERANCE: f64 = 1e-10;
@@ -264,8 +263,7 @@ struct Comparison {
     primal: f64,
     /// Whether clarabel solved it (tolerance 1e-12, not to reduced
     /// accuracy) to a solution that passes the KKT check. If not, the
-    /// built-in objective was checked to be no worse than clarabel's at
-    /// the tightest tolerance it reached.
+    /// built-in objective was checked to be no worse than clarabel's.
     reference_accurate: bool,
 }
 
@@ -337,10 +335,11 @@ impl SqpObserver<N> for ClarabelShadow {
 /// `max(|objective|, 1)`: the last QPs of a solve have steps and objectives
 /// of 1e-14) and the solution within 1e-5, wherever clarabel's solution is
 /// accurate (solved at tolerance 1e-12 and passing the KKT check at 1e-8;
-/// every built-in solution must pass it at 1e-10). Where it is not (a QP with L1
-/// penalties of ρ = 1e4 that clarabel solves only to reduced accuracy), the
-/// built-in objective must be no worse than clarabel's, and such QPs must
-/// stay under 5 % (1.9 % when written).
+/// every built-in solution must pass it at 1e-10). Where it is not (QPs
+/// with L1 penalties of ρ = 1e4 that clarabel solves only to reduced
+/// accuracy, or short of complementarity), the built-in objective must be
+/// no worse than clarabel's, and such QPs must stay under 5 % (1.9 % when
+/// written).
 #[test]
 fn every_qp_of_the_sqp_matches_clarabel() {
     let spec = fixtures::default_robot();
