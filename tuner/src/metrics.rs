@@ -4,6 +4,7 @@
 //! `docs/METRICS.md`; the doc comment of each field repeats the short form.
 //! Samples are indexed `g = 0..N-1` here (the paper counts from 1).
 
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// The samples of one movement that the metrics read, as parallel slices.
@@ -22,13 +23,83 @@ pub struct TrajectoryView<'a> {
     pub solve_time: &'a [f64],
 }
 
-/// Thresholds the metrics need, with the paper's or documented defaults.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// Which definition of the metrics a run uses. Every threshold of a profile
+/// is a named field of [`MetricSettings`], stored with the run; the choices
+/// and the data behind them are in `docs/METRICS.md`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum MetricProfile {
+    /// Curvature of the path itself where the end effector moves at a speed
+    /// that matters, `d_safe` a margin beyond the sphere radius, and an
+    /// acceleration deadband above the solver's noise.
+    #[default]
+    Default,
+    /// The paper's definitions: heading-rate curvature `|ω/v|` from 1 mm/s,
+    /// `d_safe = r_cs`, and a 1 % deadband.
+    Paper,
+}
+
+impl MetricProfile {
+    /// The profile's name as the command line spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            MetricProfile::Default => "default",
+            MetricProfile::Paper => "paper",
+        }
+    }
+}
+
+impl std::str::FromStr for MetricProfile {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "default" => Ok(MetricProfile::Default),
+            "paper" => Ok(MetricProfile::Paper),
+            other => Err(format!(
+                "metric profile {other:?} is unknown; valid profiles: default, paper"
+            )),
+        }
+    }
+}
+
+/// What `κ` in `f_cc` is the curvature of.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CurvatureDefinition {
+    /// The paper's `κ = |ω/v|`: the end effector's heading rate over its
+    /// speed. On this robot the heading is the user's own command (θ̇ of
+    /// the joystick), so `κ` mostly measures the request, not the path.
+    Heading,
+    /// The turning rate of the path's direction of travel per unit length:
+    /// the angle between consecutive steps over their mean length.
+    Path,
+}
+
+/// `d_safe − r_cs` of the default profile (m): time with a sphere centre
+/// within 5 cm of its radius of an obstacle counts as near.
+pub const DEFAULT_SAFE_MARGIN: f64 = 0.05;
+
+/// The default profile's curvature floor as a share of the joystick's
+/// largest linear speed (10 % of 0.2 m/s = 20 mm/s for the C-arm).
+pub const DEFAULT_CURVATURE_SPEED_SHARE: f64 = 0.1;
+
+/// The default profile's acceleration deadband as a share of each joint's
+/// acceleration limit.
+pub const DEFAULT_DEADBAND_SHARE: f64 = 1e-3;
+
+/// Thresholds the metrics need, each a named setting stored with the run.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MetricSettings {
-    /// `d_safe` of `t_ob` (m). The paper uses the sphere radius `r_cs`.
+    /// The profile these settings were made from.
+    pub profile: MetricProfile,
+    /// `d_safe` of `t_ob` (m), a sphere-centre distance. The paper uses the
+    /// sphere radius `r_cs`.
     pub safe_distance: f64,
-    /// Below this end-effector speed (m/s) the curvature `|ω/v|` is
-    /// undefined and the sample is left out of `f_cc`.
+    /// What `κ` is the curvature of.
+    pub curvature: CurvatureDefinition,
+    /// Below this end-effector speed (m/s) the curvature is undefined and
+    /// the sample is left out of `f_cc`.
     pub curvature_min_speed: f64,
     /// Per-joint deadband on the acceleration for `f_vs`: accelerations with
     /// a smaller magnitude count as sign 0, so numerical noise around a
@@ -37,15 +108,51 @@ pub struct MetricSettings {
 }
 
 impl MetricSettings {
-    /// The defaults used by the tuner: `d_safe = r_cs`, curvature ignored
-    /// below 1 mm/s, acceleration deadband 1 % of each joint's limit.
-    pub fn for_robot(robot: &controller::RobotModel) -> Self {
-        let radius = robot.spheres.iter().map(|s| s.radius).fold(0.0, f64::max);
-        MetricSettings {
-            safe_distance: radius,
-            curvature_min_speed: 1e-3,
-            acceleration_deadband: robot.limits.acceleration_max.map(|a| 0.01 * a),
+    /// The settings of `profile` for a robot (see [`MetricProfile`]).
+    pub fn for_robot(robot: &fixtures::RobotSpec, profile: MetricProfile) -> Self {
+        let radius = robot
+            .model
+            .spheres
+            .iter()
+            .map(|s| s.radius)
+            .fold(0.0, f64::max);
+        let acceleration = robot.model.limits.acceleration_max;
+        match profile {
+            MetricProfile::Default => MetricSettings {
+                profile,
+                safe_distance: radius + DEFAULT_SAFE_MARGIN,
+                curvature: CurvatureDefinition::Path,
+                curvature_min_speed: DEFAULT_CURVATURE_SPEED_SHARE
+                    * robot.joystick.linear_speed_max,
+                acceleration_deadband: acceleration.map(|a| DEFAULT_DEADBAND_SHARE * a),
+            },
+            MetricProfile::Paper => MetricSettings {
+                profile,
+                safe_distance: radius,
+                curvature: CurvatureDefinition::Heading,
+                curvature_min_speed: 1e-3,
+                acceleration_deadband: acceleration.map(|a| 0.01 * a),
+            },
         }
+    }
+
+    /// Refuses a setting that is not finite or negative, naming it.
+    pub fn validate(&self) -> Result<(), String> {
+        let named = [
+            ("safe_distance", self.safe_distance),
+            ("curvature_min_speed", self.curvature_min_speed),
+            ("acceleration_deadband[0]", self.acceleration_deadband[0]),
+            ("acceleration_deadband[1]", self.acceleration_deadband[1]),
+            ("acceleration_deadband[2]", self.acceleration_deadband[2]),
+        ];
+        for (name, v) in named {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!(
+                    "metric setting {name} = {v} must be finite and not negative"
+                ));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -173,6 +280,29 @@ pub fn curvature(p0: &[f64; 3], p1: &[f64; 3], dt: f64, min_speed: f64) -> Optio
     (speed >= min_speed).then(|| (wrap_angle(p1[2] - p0[2]) / dt).abs() / speed)
 }
 
+/// Curvature of the path through `p0`, `p1`, `p2` at `p1`: the turn
+/// between the two steps' directions of travel over their mean length, or
+/// `None` where either step is slower than `min_speed`.
+pub fn path_curvature(
+    p0: &[f64; 3],
+    p1: &[f64; 3],
+    p2: &[f64; 3],
+    dt0: f64,
+    dt1: f64,
+    min_speed: f64,
+) -> Option<f64> {
+    let (a, b) = (
+        [p1[0] - p0[0], p1[1] - p0[1]],
+        [p2[0] - p1[0], p2[1] - p1[1]],
+    );
+    let (la, lb) = (a[0].hypot(a[1]), b[0].hypot(b[1]));
+    if la / dt0 < min_speed || lb / dt1 < min_speed || la == 0.0 || lb == 0.0 {
+        return None;
+    }
+    let turn = (a[0] * b[1] - a[1] * b[0]).atan2(a[0] * b[0] + a[1] * b[1]);
+    Some(turn.abs() / (0.5 * (la + lb)))
+}
+
 /// Computes the six metrics of one movement.
 pub fn compute(
     view: &TrajectoryView<'_>,
@@ -217,13 +347,25 @@ pub fn compute(
     };
     let path_smoothness = per_length(second_differences);
 
-    let kappa = |g: usize| {
-        curvature(
+    let kappa = |g: usize| match settings.curvature {
+        CurvatureDefinition::Heading => curvature(
             &view.ee_pose[g],
             &view.ee_pose[g + 1],
             view.time[g + 1] - view.time[g],
             settings.curvature_min_speed,
-        )
+        ),
+        CurvatureDefinition::Path => (g + 2 < n)
+            .then(|| {
+                path_curvature(
+                    &view.ee_pose[g],
+                    &view.ee_pose[g + 1],
+                    &view.ee_pose[g + 2],
+                    view.time[g + 1] - view.time[g],
+                    view.time[g + 2] - view.time[g + 1],
+                    settings.curvature_min_speed,
+                )
+            })
+            .flatten(),
     };
     let curvature_total: f64 = (0..n - 2)
         .filter_map(|g| Some((kappa(g + 1)? - kappa(g)?).abs()))
@@ -261,7 +403,9 @@ mod tests {
     use super::*;
 
     const SETTINGS: MetricSettings = MetricSettings {
+        profile: MetricProfile::Paper,
         safe_distance: 0.4,
+        curvature: CurvatureDefinition::Heading,
         curvature_min_speed: 1e-3,
         acceleration_deadband: [1e-6; 3],
     };
@@ -336,6 +480,67 @@ mod tests {
         let second = 2.0 * chord * (dtheta / 2.0).sin();
         let expected = 298.0 * second * second / (299.0 * chord);
         assert!((m.path_smoothness - expected).abs() < 1e-12 * expected.max(1.0));
+    }
+
+    #[test]
+    fn path_curvature_is_one_over_the_radius_and_ignores_the_heading() {
+        let (radius, rate, dt) = (0.5, 0.2, 0.05);
+        // Heading spinning at 1 rad/s whatever the path does.
+        let pose = |t: f64| {
+            let a = rate * t;
+            [radius * a.cos(), radius * a.sin(), t]
+        };
+        let traj = Owned::new(200, dt, pose);
+        let path = MetricSettings {
+            curvature: CurvatureDefinition::Path,
+            curvature_min_speed: 0.02,
+            ..SETTINGS
+        };
+        let k = path_curvature(&pose(1.0), &pose(1.05), &pose(1.1), dt, dt, 0.02).unwrap();
+        assert!((k - 1.0 / radius).abs() < 1e-3, "{k}");
+        // A circle has constant curvature: no change, although |ω/v| with the
+        // spinning heading would also be constant, a wobbling one is not.
+        let m = compute(&traj.view(), &path).unwrap();
+        assert!(m.curvature_change < 1e-6, "{}", m.curvature_change);
+        // Steps slower than the floor have no curvature.
+        assert_eq!(
+            path_curvature(&pose(1.0), &pose(1.05), &pose(1.1), dt, dt, 0.5),
+            None
+        );
+        let straight = Owned::new(50, dt, |t| [0.1 * t, 0.0, (5.0 * t).sin()]);
+        let m = compute(&straight.view(), &path).unwrap();
+        assert_eq!(m.curvature_change, 0.0);
+        let heading = compute(&straight.view(), &SETTINGS).unwrap();
+        assert!(
+            heading.curvature_change > 1.0,
+            "{}",
+            heading.curvature_change
+        );
+    }
+
+    #[test]
+    fn profiles_follow_the_robot() {
+        let robot = fixtures::default_robot();
+        let d = MetricSettings::for_robot(&robot, MetricProfile::Default);
+        let p = MetricSettings::for_robot(&robot, MetricProfile::Paper);
+        assert!((d.safe_distance - 0.45).abs() < 1e-12);
+        assert!((p.safe_distance - 0.4).abs() < 1e-12);
+        assert!((d.curvature_min_speed - 0.02).abs() < 1e-12);
+        assert_eq!(p.curvature, CurvatureDefinition::Heading);
+        assert!((p.acceleration_deadband[0] - 0.005).abs() < 1e-12);
+        assert!((d.acceleration_deadband[0] - 0.0005).abs() < 1e-12);
+        d.validate().unwrap();
+        let bad = MetricSettings {
+            safe_distance: f64::NAN,
+            ..d
+        };
+        assert!(bad.validate().unwrap_err().contains("safe_distance"));
+        assert_eq!("paper".parse::<MetricProfile>(), Ok(MetricProfile::Paper));
+        assert!(
+            "x".parse::<MetricProfile>()
+                .unwrap_err()
+                .contains("default, paper")
+        );
     }
 
     #[test]

@@ -3,17 +3,24 @@
 //! out in `docs/METRICS.md`, section "Objective".
 //!
 //! `J = (1/n_mov) Σ_j Σ_h w_h · c_h(F_hj)`, where `c_h` turns metric `h`
-//! into a dimensionless cost with a scale taken from the baseline ξ's own
-//! rollout ([`Scales::from_baseline`]), so `J(baseline) ≈ 1` and a lower J
-//! reads as a ratio to the baseline. The paper's leading factor `n_mov` is
-//! a typo for `1/n_mov`: a sum over movements scaled by their number is a
-//! mean, and its reported J values (0.42, 0.36) are of that size.
+//! into a dimensionless cost with a scale taken from the initial ξ's own
+//! rollout ([`Scales::from_baseline`]): by default each movement's own
+//! ([`Normalization::PerMovement`]), so that no movement counts for more
+//! than any other, or the set's mean as in the paper
+//! ([`Normalization::Set`]). `J(initial) ≈ 1` and a lower J reads as a
+//! ratio to it. The paper's leading factor `n_mov` is a typo for
+//! `1/n_mov`: a sum over movements scaled by their number is a mean, and
+//! its reported J values (0.42, 0.36) are of that size.
+//!
+//! Every choice a run scores with is one [`Scoring`], stored with the run.
+
+use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 use shm_bridge::messages::CommandStatus;
-use shm_bridge::{MovementLog, MovementOutcome};
+use shm_bridge::{MovementLog, MovementOutcome, SampleRecord};
 
-use crate::metrics::{MetricSettings, Metrics, TrajectoryView, compute};
+use crate::metrics::{MetricProfile, MetricSettings, Metrics, TrajectoryView, compute};
 
 /// Table I's weights, in the order d_ob, t_ob, f_ps, f_cc, f_vs, t_C.
 pub const WEIGHTS: [f64; 6] = [0.15, 0.30, 0.15, 0.25, 0.10, 0.05];
@@ -23,8 +30,136 @@ pub const METRIC_NAMES: [&str; 6] = ["d_ob", "t_ob", "f_ps", "f_cc", "f_vs", "t_
 
 /// Smallest scale of each metric, in its unit (m, %, m, rad/m², 1/sample,
 /// s): a baseline that scores 0 on a metric (no time near obstacles, say)
-/// would otherwise make its cost infinite.
-pub const SCALE_FLOORS: [f64; 6] = [0.05, 1.0, 1e-7, 0.1, 0.01, 5e-4];
+/// would otherwise make its cost infinite. The `t_C` floor (1 µs) is far
+/// below any solve, so that computation time counts with its weight.
+pub const SCALE_FLOORS: [f64; 6] = [0.05, 1.0, 1e-7, 0.1, 0.01, 1e-6];
+
+/// With per-movement scales, a movement's scale is also at least this share
+/// of the median over the initial ξ's movements: a movement on which the
+/// initial ξ happened to score almost 0 would otherwise turn a typical value
+/// into a huge ratio.
+pub const RELATIVE_SCALE_FLOOR: f64 = 0.25;
+
+/// Default [`Scoring::clearance_margin`] (m): a ξ whose spheres come within
+/// 1 cm of an obstacle on a training movement is infeasible. Chosen from the
+/// gap between training and held-out minimum clearance (`docs/METRICS.md`);
+/// it must stay below the 2 cm the C-arm's lower spheres keep under the
+/// tabletop while the C straddles the table.
+pub const DEFAULT_CLEARANCE_MARGIN: f64 = 0.01;
+
+/// How each metric is normalized into a dimensionless cost.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Normalization {
+    /// Each movement's metric over the initial ξ's value on the same
+    /// movement, and J the geometric mean of the movements' `J_j`: a
+    /// movement with a hundred times the typical f_cc counts as much as any
+    /// other, and halving one movement's `J_j` while doubling another's
+    /// leaves J unchanged (an arithmetic mean of ratios would call any
+    /// spread of ratios around 1 a loss).
+    #[default]
+    PerMovement,
+    /// The set's mean over the initial ξ's movements (the harmonic mean for
+    /// `d_ob`), one scale per metric.
+    Set,
+}
+
+/// Where `t_C` comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ComputationTime {
+    /// The measured CPU time of each solve (the controller's real cost).
+    #[default]
+    Measured,
+    /// [`counted_solve_time`]: the solver's counted work in microseconds of
+    /// this machine, the same on every run, so that runs are reproducible.
+    Counted,
+}
+
+/// Coefficients of [`counted_solve_time`] (µs): per solve, per SQP
+/// iteration and prediction step, per QP iteration and control step. A
+/// least-squares fit (non-negative) of the mean CPU time per movement on 60
+/// movements over six ξ from `Np = 5, Nc = 1` to `Np = Nc = 40` on the
+/// 2-core reference machine; the median error of a movement's mean is 6 %.
+pub const WORK_MODEL_US: [f64; 3] = [2.09, 0.461, 0.515];
+
+/// A deterministic stand-in for one solve's time (s), from what the solver
+/// counted: `a + b·(SQP iterations)·Np + c·(QP iterations)·Nc` with
+/// [`WORK_MODEL_US`]. A sample without a command has none (0).
+pub fn counted_solve_time(sample: &SampleRecord, np: u32, nc: u32) -> f64 {
+    if sample.status == u32::MAX {
+        return 0.0;
+    }
+    let [a, b, c] = WORK_MODEL_US;
+    1e-6 * (a
+        + b * f64::from(sample.sqp_iterations) * f64::from(np)
+        + c * f64::from(sample.qp_iterations) * f64::from(nc))
+}
+
+/// Everything that turns a rollout into metrics, J and constraints: stored
+/// with every tuning run and validation, so that a resumed run or a report
+/// scores the same way.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scoring {
+    /// The metrics' definitions and thresholds.
+    pub metrics: MetricSettings,
+    /// How metrics become costs.
+    pub normalization: Normalization,
+    /// A training movement whose spheres come closer than this (m, sphere
+    /// surface to obstacle) makes ξ infeasible; a movement that starts
+    /// closer must not come closer than its start.
+    pub clearance_margin: f64,
+    /// Where `t_C` comes from.
+    pub computation_time: ComputationTime,
+    /// The largest collision sphere radius `r_cs` (m), which scales the
+    /// clearance constraint.
+    pub sphere_radius: f64,
+}
+
+impl Scoring {
+    /// The tuner's defaults with the metrics of `profile`: per-movement
+    /// normalization and [`DEFAULT_CLEARANCE_MARGIN`] for the default
+    /// profile, the paper's set normalization and `sd ≥ r_cs` for `paper`.
+    pub fn for_robot(robot: &fixtures::RobotSpec, profile: MetricProfile) -> Scoring {
+        let metrics = MetricSettings::for_robot(robot, profile);
+        let sphere_radius = robot
+            .model
+            .spheres
+            .iter()
+            .map(|s| s.radius)
+            .fold(0.0, f64::max);
+        let (normalization, clearance_margin) = match profile {
+            MetricProfile::Default => (Normalization::PerMovement, DEFAULT_CLEARANCE_MARGIN),
+            MetricProfile::Paper => (Normalization::Set, 0.0),
+        };
+        Scoring {
+            metrics,
+            normalization,
+            clearance_margin,
+            computation_time: ComputationTime::Measured,
+            sphere_radius,
+        }
+    }
+
+    /// Refuses settings that are not finite or negative, naming them.
+    pub fn validate(&self) -> Result<(), String> {
+        self.metrics.validate()?;
+        if !(self.clearance_margin.is_finite() && self.clearance_margin >= 0.0) {
+            return Err(format!(
+                "clearance margin {} m must be finite and not negative",
+                self.clearance_margin
+            ));
+        }
+        if !(self.sphere_radius.is_finite() && self.sphere_radius > 0.0) {
+            return Err(format!(
+                "sphere radius {} m must be positive",
+                self.sphere_radius
+            ));
+        }
+        Ok(())
+    }
+}
 
 /// `d_ob` below this (m) counts as this in the clearance cost, so that a
 /// touching or penetrating trajectory has a large but finite cost.
@@ -64,6 +199,8 @@ pub struct MovementSummary {
     /// Smallest exact clearance (sphere surface to obstacle, m) over the
     /// samples and the final state.
     pub min_clearance: f64,
+    /// Exact clearance at the start configuration (m), which no ξ chooses.
+    pub start_clearance: f64,
     /// Samples with a failed solve.
     pub failed_solves: usize,
     /// Samples that failed: failed solves, penetrating samples, and the
@@ -77,11 +214,8 @@ pub struct MovementSummary {
 
 /// Summarizes one log. `expected_samples` is the movement's sample count
 /// (a log cut short by a controller fault has fewer).
-pub fn summarize(
-    log: &MovementLog,
-    expected_samples: usize,
-    settings: &MetricSettings,
-) -> MovementSummary {
+pub fn summarize(log: &MovementLog, expected_samples: usize, scoring: &Scoring) -> MovementSummary {
+    let settings = &scoring.metrics;
     let samples = &log.samples;
     // Only samples that got a command enter the metrics: a missing command
     // has no solve time and no applied velocity of its own.
@@ -89,10 +223,22 @@ pub fn summarize(
     let ee_pose: Vec<[f64; 3]> = samples.iter().map(|s| s.ee_pose).collect();
     let joint_velocity: Vec<[f64; 3]> = samples.iter().map(|s| s.applied_velocity).collect();
     let centre_distance: Vec<f64> = samples.iter().map(|s| s.min_centre_distance).collect();
-    let solve_time: Vec<f64> = samples
-        .iter()
-        .map(|s| s.solve_cpu_time_ns as f64 * 1e-9)
-        .collect();
+    let horizons = log
+        .config
+        .map(|c| (c.prediction_horizon, c.control_horizon));
+    let solve_time: Vec<f64> = match (scoring.computation_time, horizons) {
+        (ComputationTime::Counted, Some((np, nc))) => samples
+            .iter()
+            .map(|s| counted_solve_time(s, np, nc))
+            .collect(),
+        // Without the configuration the work cannot be counted: NaN makes
+        // the metrics say so rather than score a made-up time.
+        (ComputationTime::Counted, None) => vec![f64::NAN; samples.len()],
+        (ComputationTime::Measured, _) => samples
+            .iter()
+            .map(|s| s.solve_cpu_time_ns as f64 * 1e-9)
+            .collect(),
+    };
     let view = TrajectoryView {
         time: &time,
         ee_pose: &ee_pose,
@@ -134,6 +280,9 @@ pub fn summarize(
         metrics_error,
         outcome,
         min_clearance: log.min_clearance,
+        start_clearance: samples
+            .first()
+            .map_or(log.min_clearance, |s| s.min_clearance),
         failed_solves,
         failed_samples,
         expected_samples,
@@ -153,11 +302,18 @@ pub fn metric_values(m: &Metrics) -> [f64; 6] {
     ]
 }
 
-/// The normalization scale of each metric, in its unit.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// The normalization scales of the metrics, in their units.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Scales {
-    /// Per metric, in [`WEIGHTS`] order.
+    /// How the costs are normalized.
+    pub normalization: Normalization,
+    /// Set-level scale per metric, in [`WEIGHTS`] order: the scale of every
+    /// movement with [`Normalization::Set`], and of a movement the initial
+    /// ξ did not play with [`Normalization::PerMovement`].
     pub values: [f64; 6],
+    /// With [`Normalization::PerMovement`]: each movement's scales, by id.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub per_movement: BTreeMap<u32, [f64; 6]>,
 }
 
 /// Why scales cannot be formed.
@@ -178,19 +334,36 @@ pub enum ObjectiveError {
     Empty,
 }
 
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    if n == 0 {
+        0.0
+    } else if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        0.5 * (values[n / 2 - 1] + values[n / 2])
+    }
+}
+
 impl Scales {
-    /// Scales from the baseline's rollout: the harmonic mean of `d_ob` (so
-    /// that the mean of `s/d_ob` over the baseline's movements is exactly 1)
-    /// and the arithmetic mean of the others, each at least its
-    /// [`SCALE_FLOORS`] entry.
-    pub fn from_baseline(summaries: &[MovementSummary]) -> Result<Scales, ObjectiveError> {
+    /// Scales from the initial ξ's rollout. The set-level ones: the harmonic
+    /// mean of `d_ob` (so that the mean of `s/d_ob` over the initial ξ's
+    /// movements is exactly 1) and the arithmetic mean of the others, each at
+    /// least its [`SCALE_FLOORS`] entry. Per movement: the movement's own
+    /// value, at least the floor and [`RELATIVE_SCALE_FLOOR`] times the
+    /// median over the movements.
+    pub fn from_baseline(
+        summaries: &[MovementSummary],
+        normalization: Normalization,
+    ) -> Result<Scales, ObjectiveError> {
         if summaries.is_empty() {
             return Err(ObjectiveError::Empty);
         }
         let mut rows = Vec::with_capacity(summaries.len());
         for s in summaries {
             match &s.metrics {
-                Some(m) => rows.push(metric_values(m)),
+                Some(m) => rows.push((s.movement_id, metric_values(m))),
                 None => {
                     return Err(ObjectiveError::BaselineWithoutMetrics {
                         movement_id: s.movement_id,
@@ -203,29 +376,76 @@ impl Scales {
         let mut values = [0.0; 6];
         let inverse_mean = rows
             .iter()
-            .map(|r| 1.0 / r[0].max(CLEARANCE_FLOOR))
+            .map(|(_, r)| 1.0 / r[0].max(CLEARANCE_FLOOR))
             .sum::<f64>()
             / n;
         values[0] = 1.0 / inverse_mean;
         for (h, value) in values.iter_mut().enumerate().skip(1) {
-            *value = rows.iter().map(|r| r[h]).sum::<f64>() / n;
+            *value = rows.iter().map(|(_, r)| r[h]).sum::<f64>() / n;
         }
         for (value, floor) in values.iter_mut().zip(SCALE_FLOORS) {
             *value = value.max(floor);
         }
-        Ok(Scales { values })
+        let per_movement = match normalization {
+            Normalization::Set => BTreeMap::new(),
+            Normalization::PerMovement => {
+                let mut floors = SCALE_FLOORS;
+                // d_ob's cost is s/d: its floor is the clearance floor only.
+                for (h, floor) in floors.iter_mut().enumerate().skip(1) {
+                    let mut column: Vec<f64> = rows.iter().map(|(_, r)| r[h]).collect();
+                    *floor = floor.max(RELATIVE_SCALE_FLOOR * median(&mut column));
+                }
+                rows.iter()
+                    .map(|(id, r)| {
+                        let mut own = [0.0; 6];
+                        for h in 0..6 {
+                            own[h] = r[h].max(floors[h]);
+                        }
+                        (*id, own)
+                    })
+                    .collect()
+            }
+        };
+        Ok(Scales {
+            normalization,
+            values,
+            per_movement,
+        })
+    }
+
+    /// The scales that apply to one movement.
+    pub fn for_movement(&self, movement_id: u32) -> &[f64; 6] {
+        match self.normalization {
+            Normalization::Set => &self.values,
+            Normalization::PerMovement => {
+                self.per_movement.get(&movement_id).unwrap_or(&self.values)
+            }
+        }
     }
 
     /// The dimensionless costs of one movement's metrics, unweighted.
-    pub fn costs(&self, m: &Metrics) -> [f64; 6] {
+    pub fn costs(&self, movement_id: u32, m: &Metrics) -> [f64; 6] {
+        let scale = self.for_movement(movement_id);
         let v = metric_values(m);
         let mut costs = [0.0; 6];
         // More clearance is better: the cost is the inverse ratio.
-        costs[0] = self.values[0] / v[0].max(CLEARANCE_FLOOR);
+        costs[0] = scale[0] / v[0].max(CLEARANCE_FLOOR);
         for h in 1..6 {
-            costs[h] = v[h] / self.values[h];
+            costs[h] = v[h] / scale[h];
         }
         costs
+    }
+
+    /// `J_j = Σ_h w_h c_h` of one movement, when it has finite metrics.
+    pub fn movement_objective(&self, summary: &MovementSummary) -> Option<f64> {
+        let m = summary.metrics.as_ref()?;
+        let j: f64 = self
+            .costs(summary.movement_id, m)
+            .iter()
+            .zip(WEIGHTS)
+            .map(|(c, w)| c * w)
+            .sum();
+        j.is_finite().then_some(j)
     }
 }
 
@@ -261,11 +481,16 @@ impl Assessment {
 ///
 /// Constraints (each `<= 0` when satisfied, continuous so the optimizer's
 /// feasibility model can interpolate):
-/// - `clearance_deficit = (r_cs − min_j d_ob_j) / r_cs`, with `d_ob` the
-///   smallest sphere-centre distance (the paper's `sd(x) ≥ r_cs`);
+/// - `clearance_deficit = max_j (min(margin, start_j) − clearance_j) / r_cs`,
+///   with `clearance_j` the smallest exact sphere-surface clearance of
+///   movement j and `start_j` its clearance at the start: every sphere stays
+///   `margin` away from the obstacles, or, for a movement that starts closer,
+///   no closer than it started. With margin 0 this is the paper's
+///   `sd(x) ≥ r_cs`;
 /// - `failed_share = Σ failed samples / Σ expected samples`, zero exactly
 ///   when every movement succeeds (`n_succ = n_mov`).
-pub fn assess(summaries: &[MovementSummary], scales: &Scales, sphere_radius: f64) -> Assessment {
+pub fn assess(summaries: &[MovementSummary], scales: &Scales, scoring: &Scoring) -> Assessment {
+    let sphere_radius = scoring.sphere_radius;
     let n = summaries.len();
     let all: Option<Vec<&Metrics>> = summaries.iter().map(|s| s.metrics.as_ref()).collect();
     let with_metrics: Vec<&Metrics> = summaries
@@ -286,8 +511,16 @@ pub fn assess(summaries: &[MovementSummary], scales: &Scales, sphere_radius: f64
     });
     let weighted_costs = all.filter(|a| !a.is_empty()).map(|all| {
         let mut total = [0.0; 6];
-        for m in &all {
-            for (t, c) in total.iter_mut().zip(scales.costs(m)) {
+        let mut log_sum = 0.0;
+        for (s, m) in summaries.iter().zip(&all) {
+            let costs = scales.costs(s.movement_id, m);
+            log_sum += costs
+                .iter()
+                .zip(WEIGHTS)
+                .map(|(c, w)| c * w)
+                .sum::<f64>()
+                .ln();
+            for (t, c) in total.iter_mut().zip(costs) {
                 *t += c;
             }
         }
@@ -295,6 +528,17 @@ pub fn assess(summaries: &[MovementSummary], scales: &Scales, sphere_radius: f64
         let mut weighted = [0.0; 6];
         for h in 0..6 {
             weighted[h] = WEIGHTS[h] * total[h] / k;
+        }
+        if scales.normalization == Normalization::PerMovement {
+            // J is the geometric mean of the J_j: the weighted costs are the
+            // arithmetic means' shares of it, so that they still sum to J.
+            let mean: f64 = weighted.iter().sum();
+            let geometric = (log_sum / k).exp();
+            if mean > 0.0 {
+                for w in &mut weighted {
+                    *w *= geometric / mean;
+                }
+            }
         }
         weighted
     });
@@ -311,8 +555,16 @@ pub fn assess(summaries: &[MovementSummary], scales: &Scales, sphere_radius: f64
                 .min(s.min_clearance + sphere_radius)
         })
         .fold(f64::INFINITY, f64::min);
-    let clearance_deficit = if min_obstacle_proximity.is_finite() && sphere_radius > 0.0 {
-        (sphere_radius - min_obstacle_proximity) / sphere_radius
+    let margin = scoring.clearance_margin;
+    let clearance_deficit = summaries
+        .iter()
+        .map(|s| {
+            let required = margin.min(s.start_clearance.max(0.0));
+            (required - s.min_clearance) / sphere_radius
+        })
+        .fold(f64::NEG_INFINITY, f64::max);
+    let clearance_deficit = if clearance_deficit.is_finite() && sphere_radius > 0.0 {
+        clearance_deficit
     } else {
         1.0
     };
@@ -349,6 +601,17 @@ mod tests {
         }
     }
 
+    fn scoring(normalization: Normalization, margin: f64) -> Scoring {
+        let mut s = Scoring::for_robot(&fixtures::default_robot(), MetricProfile::Paper);
+        s.normalization = normalization;
+        s.clearance_margin = margin;
+        s
+    }
+
+    fn paper() -> Scoring {
+        scoring(Normalization::Set, 0.0)
+    }
+
     fn summary(id: u32, m: Metrics) -> MovementSummary {
         MovementSummary {
             movement_id: id,
@@ -356,6 +619,7 @@ mod tests {
             metrics_error: None,
             outcome: "completed".into(),
             min_clearance: m.obstacle_proximity - 0.4,
+            start_clearance: m.obstacle_proximity - 0.4,
             failed_solves: 0,
             failed_samples: 0,
             expected_samples: 400,
@@ -374,11 +638,11 @@ mod tests {
             summary(0, metrics(0.6, 2.0, 1e-5, 30.0, 0.3, 0.004)),
             summary(1, metrics(0.9, 4.0, 3e-5, 50.0, 0.2, 0.006)),
         ];
-        let scales = Scales::from_baseline(&set).unwrap();
+        let scales = Scales::from_baseline(&set, Normalization::Set).unwrap();
         // Harmonic mean of 0.6 and 0.9.
         assert!((scales.values[0] - 0.72).abs() < 1e-12);
         assert!((scales.values[3] - 40.0).abs() < 1e-12);
-        let a = assess(&set, &scales, 0.4);
+        let a = assess(&set, &scales, &paper());
         assert!((a.objective.unwrap() - 1.0).abs() < 1e-12, "{a:?}");
         assert!(a.is_feasible());
         assert_eq!(a.succeeded, 2);
@@ -389,8 +653,12 @@ mod tests {
     #[test]
     fn more_clearance_and_less_curvature_score_better() {
         let base = vec![summary(0, metrics(0.6, 2.0, 1e-5, 30.0, 0.3, 0.004))];
-        let scales = Scales::from_baseline(&base).unwrap();
-        let j = |m| assess(&[summary(0, m)], &scales, 0.4).objective.unwrap();
+        let scales = Scales::from_baseline(&base, Normalization::Set).unwrap();
+        let j = |m| {
+            assess(&[summary(0, m)], &scales, &paper())
+                .objective
+                .unwrap()
+        };
         let reference = j(metrics(0.6, 2.0, 1e-5, 30.0, 0.3, 0.004));
         assert!(j(metrics(1.2, 2.0, 1e-5, 30.0, 0.3, 0.004)) < reference);
         // Halving f_cc removes half of its weight 0.25.
@@ -401,9 +669,9 @@ mod tests {
     #[test]
     fn zero_baseline_metrics_use_the_floors() {
         let base = vec![summary(0, metrics(0.6, 0.0, 1e-5, 30.0, 0.3, 0.004))];
-        let scales = Scales::from_baseline(&base).unwrap();
+        let scales = Scales::from_baseline(&base, Normalization::Set).unwrap();
         assert_eq!(scales.values[1], SCALE_FLOORS[1]);
-        let a = assess(&base, &scales, 0.4);
+        let a = assess(&base, &scales, &paper());
         // The t_ob term is 0, so J is one minus its weight.
         assert!((a.objective.unwrap() - (1.0 - WEIGHTS[1])).abs() < 1e-12);
     }
@@ -411,11 +679,11 @@ mod tests {
     #[test]
     fn failures_make_the_constraints_positive() {
         let base = vec![summary(0, metrics(0.6, 0.0, 1e-5, 30.0, 0.3, 0.004))];
-        let scales = Scales::from_baseline(&base).unwrap();
+        let scales = Scales::from_baseline(&base, Normalization::Set).unwrap();
         let mut bad = summary(1, metrics(0.3, 10.0, 1e-5, 30.0, 0.3, 0.004));
         bad.failed_samples = 40;
         bad.success = false;
-        let a = assess(&[base[0].clone(), bad], &scales, 0.4);
+        let a = assess(&[base[0].clone(), bad], &scales, &paper());
         assert!(!a.is_feasible());
         assert!(a.constraints[0] > 0.0);
         assert!((a.constraints[1] - 40.0 / 800.0).abs() < 1e-12);
@@ -425,15 +693,106 @@ mod tests {
     #[test]
     fn a_movement_without_metrics_removes_the_objective() {
         let base = vec![summary(0, metrics(0.6, 0.0, 1e-5, 30.0, 0.3, 0.004))];
-        let scales = Scales::from_baseline(&base).unwrap();
+        let scales = Scales::from_baseline(&base, Normalization::Set).unwrap();
         let mut cut = summary(1, metrics(0.6, 0.0, 1e-5, 30.0, 0.3, 0.004));
         cut.metrics = None;
         cut.metrics_error = Some("too short".into());
         cut.min_clearance = 0.1;
-        let a = assess(&[base[0].clone(), cut.clone()], &scales, 0.4);
+        let a = assess(&[base[0].clone(), cut.clone()], &scales, &paper());
         assert_eq!(a.objective, None);
         assert!(!a.is_feasible());
-        assert!(Scales::from_baseline(&[cut]).is_err());
+        assert!(Scales::from_baseline(&[cut], Normalization::Set).is_err());
+    }
+
+    #[test]
+    fn per_movement_scales_keep_one_movement_from_carrying_the_set() {
+        // Movement 1's curvature change is three times movement 0's.
+        let base = vec![
+            summary(0, metrics(0.6, 0.0, 1e-5, 100.0, 0.3, 4e-5)),
+            summary(1, metrics(0.6, 0.0, 1e-5, 300.0, 0.3, 4e-5)),
+        ];
+        let set = Scales::from_baseline(&base, Normalization::Set).unwrap();
+        let own = Scales::from_baseline(&base, Normalization::PerMovement).unwrap();
+        let paper = paper();
+        let per = scoring(Normalization::PerMovement, 0.0);
+        assert!((assess(&base, &own, &per).objective.unwrap() - 0.7).abs() < 1e-12);
+        // Halving f_cc on the big movement only.
+        let mut tuned = base.clone();
+        tuned[1] = summary(1, metrics(0.6, 0.0, 1e-5, 150.0, 0.3, 4e-5));
+        let gain = |scales: &Scales, scoring: &Scoring| {
+            assess(&base, scales, scoring).objective.unwrap()
+                - assess(&tuned, scales, scoring).objective.unwrap()
+        };
+        // Set scales: three quarters of half the f_cc weight; per movement:
+        // half of one movement's share, in a geometric mean.
+        assert!((gain(&set, &paper) - 0.25 * 150.0 / 2.0 / 200.0).abs() < 1e-12);
+        // Per movement, J is the geometric mean of the J_j (0.7 and 0.575).
+        assert!((gain(&own, &per) - (0.7 - (0.7f64 * 0.575).sqrt())).abs() < 1e-12);
+        // A movement the initial ξ did not play falls back to the set scales.
+        assert_eq!(own.for_movement(7), &own.values);
+        // The relative floor: a quarter of the median (151.5) of f_cc.
+        let small = vec![
+            summary(0, metrics(0.6, 0.0, 1e-5, 0.0, 0.3, 4e-5)),
+            summary(1, metrics(0.6, 0.0, 1e-5, 300.0, 0.3, 4e-5)),
+            summary(2, metrics(0.6, 0.0, 1e-5, 3.0, 0.3, 4e-5)),
+        ];
+        let own = Scales::from_baseline(&small, Normalization::PerMovement).unwrap();
+        assert_eq!(own.per_movement[&0][3], 0.75);
+        assert_eq!(own.per_movement[&1][3], 300.0);
+    }
+
+    #[test]
+    fn the_clearance_margin_is_a_constraint_relative_to_the_start() {
+        let base = vec![summary(0, metrics(0.6, 0.0, 1e-5, 30.0, 0.3, 4e-5))];
+        let scales = Scales::from_baseline(&base, Normalization::PerMovement).unwrap();
+        let mut close = summary(0, metrics(0.405, 0.0, 1e-5, 30.0, 0.3, 4e-5));
+        close.start_clearance = 0.3;
+        // 5 mm from an obstacle: fine for the paper, not with a 1 cm margin.
+        assert!(assess(&[close.clone()], &scales, &paper()).is_feasible());
+        let a = assess(
+            &[close.clone()],
+            &scales,
+            &scoring(Normalization::PerMovement, 0.01),
+        );
+        assert!(!a.is_feasible());
+        assert!((a.constraints[0] - 0.005 / 0.4).abs() < 1e-12);
+        // A movement that starts 4 mm away may stay there, not come closer.
+        close.start_clearance = 0.004;
+        close.min_clearance = 0.004;
+        let margin = scoring(Normalization::PerMovement, 0.01);
+        assert!(assess(&[close.clone()], &scales, &margin).is_feasible());
+        close.min_clearance = 0.003;
+        assert!(!assess(&[close], &scales, &margin).is_feasible());
+    }
+
+    #[test]
+    fn counted_time_is_deterministic_and_grows_with_the_work() {
+        let mut sample = SampleRecord {
+            time_s: 0.0,
+            q: [0.0; 3],
+            q_dot: [0.0; 3],
+            reference_velocity: [0.0; 3],
+            ee_pose: [0.0; 3],
+            min_clearance: 1.0,
+            min_centre_distance: 1.4,
+            closest_sphere: 0,
+            command: [0.0; 3],
+            applied_velocity: [0.0; 3],
+            solve_time_ns: 123,
+            solve_cpu_time_ns: 456,
+            status: 0,
+            sqp_iterations: 3,
+            qp_iterations: 20,
+            max_constraint_violation: 0.0,
+            round_trip_ns: 0,
+            deadline_missed: false,
+            command_rejected: false,
+        };
+        let t = counted_solve_time(&sample, 25, 13);
+        assert!((t - 1e-6 * (2.09 + 0.461 * 75.0 + 0.515 * 260.0)).abs() < 1e-15);
+        assert!(counted_solve_time(&sample, 5, 1) < t);
+        sample.status = u32::MAX;
+        assert_eq!(counted_solve_time(&sample, 25, 13), 0.0);
     }
 
     #[test]

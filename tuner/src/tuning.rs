@@ -30,15 +30,18 @@ use serde::{Deserialize, Serialize};
 use shm_bridge::{ControllerConfig, MovementSpec};
 
 use crate::bo::{self, Candidate, Evaluation, Optimizer, Record, Settings, Space};
-use crate::metrics::{MetricSettings, Metrics};
-use crate::objective::{Assessment, CONSTRAINT_COUNT, MovementSummary, Scales, assess, summarize};
+use crate::metrics::Metrics;
+use crate::objective::{
+    Assessment, CONSTRAINT_COUNT, ComputationTime, MovementSummary, Scales, Scoring, assess,
+    summarize,
+};
 use crate::rollout::{Rollout, RolloutError, RolloutOptions, write_logs};
 
 /// Names of ξ's components, in order.
 pub const PARAM_NAMES: [&str; 7] = ["Np", "Nc", "Qx", "Qy", "Qtheta", "c1", "c2"];
 
 /// Version of the history file layout.
-pub const HISTORY_VERSION: u32 = 1;
+pub const HISTORY_VERSION: u32 = 2;
 
 /// Default number of BO iterations after the initial ξ.
 pub const DEFAULT_BUDGET: usize = 50;
@@ -270,7 +273,29 @@ pub struct HistoryHeader {
     pub movement_count: usize,
     /// Parallel node pairs.
     pub workers: usize,
+    /// How rollouts are scored (metrics, normalization, margin, t_C).
+    pub scoring: Scoring,
+    /// Whether the run is reproducible line for line: t_C and the
+    /// acquisition's cost are counted work, and no wall time is written.
+    pub deterministic: bool,
+    /// How the final ξ is chosen from the history.
+    pub selection: SelectionSettings,
 }
+
+/// How the final ξ is chosen: the best `candidates` feasible evaluations of
+/// the training set and the initial ξ are played again on the selection set
+/// (`selection.toml`, movements the optimizer never saw); the result is the
+/// one with the lowest J there among those feasible there.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SelectionSettings {
+    /// Training-best candidates re-evaluated (0: the training set's best is
+    /// the result, as in the paper's Algorithm 1).
+    pub candidates: usize,
+}
+
+/// Default [`SelectionSettings::candidates`].
+pub const DEFAULT_SELECTION_CANDIDATES: usize = 5;
 
 /// One evaluation line of `history.jsonl`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -290,10 +315,11 @@ pub struct EvaluationLine {
     pub scales: Scales,
     /// Per-movement summaries.
     pub movements: Vec<MovementSummary>,
-    /// Wall time of the rollout (s).
-    pub rollout_s: f64,
-    /// Wall time of the proposal that chose ξ (s).
-    pub proposal_s: f64,
+    /// Wall time of the rollout (s); `None` in a deterministic run.
+    pub rollout_s: Option<f64>,
+    /// Wall time of the proposal that chose ξ (s); `None` in a
+    /// deterministic run.
+    pub proposal_s: Option<f64>,
 }
 
 /// What [`read_history`] found.
@@ -435,6 +461,15 @@ pub struct TuneConfig {
     pub rollout: RolloutOptions,
     /// Optimizer settings (the number of black-box constraints is set here).
     pub settings: Settings,
+    /// How rollouts are scored.
+    pub scoring: Scoring,
+    /// Reproducible line for line (counted t_C and cost, no wall times).
+    pub deterministic: bool,
+    /// The selection set: movements the optimizer never sees, on which the
+    /// final ξ is chosen (ignored on resume: `selection.toml` is used).
+    pub selection_movements: Vec<MovementSpec>,
+    /// How the final ξ is chosen.
+    pub selection: SelectionSettings,
 }
 
 /// The content of `result.json`.
@@ -470,6 +505,41 @@ pub struct TuneResult {
     pub rollout_s: f64,
     /// Summed proposal (BO) time over this invocation's evaluations (s).
     pub proposal_s: f64,
+    /// The training set's best feasible evaluation (the paper's result),
+    /// when the selection chose another or kept the initial ξ.
+    pub training_best_index: Option<usize>,
+    /// The selection stage, when the run has one.
+    pub selection: Option<SelectionOutcome>,
+}
+
+/// One candidate of the selection stage.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SelectionCandidate {
+    /// Its evaluation index in the history (0: the initial ξ).
+    pub index: usize,
+    /// ξ.
+    pub xi: [f64; 7],
+    /// J on the training set.
+    pub training_objective: Option<f64>,
+    /// J and constraints on the selection set (scales: the initial ξ's on
+    /// the selection set).
+    pub assessment: Assessment,
+    /// Selection movements on which this candidate's J_j is below the
+    /// initial ξ's.
+    pub movements_better: usize,
+}
+
+/// What the selection stage found (`selection.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SelectionOutcome {
+    /// Movements in the selection set.
+    pub movements: usize,
+    /// Every candidate, the initial ξ first.
+    pub candidates: Vec<SelectionCandidate>,
+    /// The chosen evaluation index.
+    pub chosen_index: usize,
+    /// Why it was chosen, in words.
+    pub reason: String,
 }
 
 /// Progress reports of a run.
@@ -496,14 +566,16 @@ pub fn history_path(out: &Path) -> PathBuf {
     out.join("history.jsonl")
 }
 
-/// Plays `movements` with `config` and assesses the rollout; `scales`
-/// `None` means this is the initial ξ, whose rollout sets them.
+/// Plays `movements` with `config` and assesses the rollout with
+/// `scoring`; `scales` `None` means this is the initial ξ, whose rollout
+/// sets them.
 pub fn evaluate_config(
     rollout: &mut Rollout,
     config: &ControllerConfig,
     movements: &Arc<Vec<MovementSpec>>,
     robot: &fixtures::RobotSpec,
     scales: Option<Scales>,
+    scoring: &Scoring,
 ) -> Result<
     (
         Vec<shm_bridge::MovementLog>,
@@ -513,20 +585,49 @@ pub fn evaluate_config(
     ),
     TuneError,
 > {
-    let settings = MetricSettings::for_robot(&robot.model);
     let logs = rollout.run(config, movements)?;
+    let (summaries, scales, assessment) = score_logs(&logs, movements, robot, scales, scoring)?;
+    Ok((logs, summaries, scales, assessment))
+}
+
+/// Scores played logs (see [`evaluate_config`]).
+pub fn score_logs(
+    logs: &[shm_bridge::MovementLog],
+    movements: &[MovementSpec],
+    robot: &fixtures::RobotSpec,
+    scales: Option<Scales>,
+    scoring: &Scoring,
+) -> Result<(Vec<MovementSummary>, Scales, Assessment), TuneError> {
     let ts = robot.model.sample_time;
     let summaries: Vec<MovementSummary> = logs
         .iter()
         .zip(movements.iter())
-        .map(|(log, m)| summarize(log, m.sample_count(ts), &settings))
+        .map(|(log, m)| summarize(log, m.sample_count(ts), scoring))
         .collect();
     let scales = match scales {
         Some(s) => s,
-        None => Scales::from_baseline(&summaries)?,
+        None => Scales::from_baseline(&summaries, scoring.normalization)?,
     };
-    let assessment = assess(&summaries, &scales, settings.safe_distance);
-    Ok((logs, summaries, scales, assessment))
+    let assessment = assess(&summaries, &scales, scoring);
+    Ok((summaries, scales, assessment))
+}
+
+/// Per-sample overhead of a rollout beyond the solve (s): the plant's
+/// step and the shared-memory round trip, for the counted cost.
+pub const COUNTED_SAMPLE_OVERHEAD_S: f64 = 20e-6;
+
+/// The counted cost of a rollout (s): every sample's counted solve time
+/// plus [`COUNTED_SAMPLE_OVERHEAD_S`]. A deterministic stand-in for its
+/// wall time, which the acquisition's cost model needs only up to a factor.
+pub fn counted_cost(summaries: &[MovementSummary]) -> f64 {
+    summaries
+        .iter()
+        .map(|s| {
+            let samples = s.expected_samples as f64;
+            s.metrics.map_or(0.0, |m| m.computation_time * samples)
+                + samples * COUNTED_SAMPLE_OVERHEAD_S
+        })
+        .sum()
 }
 
 /// The default [`Settings::cost_exponent`] of a tuning run: expected
@@ -535,12 +636,13 @@ pub fn evaluate_config(
 pub const DEFAULT_COST_EXPONENT: f64 = 1.0;
 
 /// The optimizer's view of an assessment; its cost is the rollout's wall
-/// time (s), which the acquisition weighs by [`Settings::cost_exponent`].
-fn to_evaluation(a: &Assessment, rollout_s: f64) -> Evaluation {
+/// time (s), or its counted cost in a deterministic run, which the
+/// acquisition weighs by [`Settings::cost_exponent`].
+fn to_evaluation(a: &Assessment, cost_s: f64) -> Evaluation {
     Evaluation {
         objective: a.objective,
         constraints: a.constraints.to_vec(),
-        cost: Some(rollout_s),
+        cost: Some(cost_s),
     }
 }
 
@@ -567,7 +669,21 @@ pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResul
         config.bounds.space()?;
         settings.validate()?;
         validate_xi(&config.initial_xi)?;
+        config
+            .scoring
+            .validate()
+            .map_err(|reason| TuneError::Setting {
+                name: "scoring",
+                reason,
+            })?;
+        if config.deterministic && config.scoring.computation_time != ComputationTime::Counted {
+            return Err(TuneError::Setting {
+                name: "deterministic",
+                reason: "a deterministic run needs counted computation time".into(),
+            });
+        }
     }
+    let selection_file = config.out.join("selection.toml");
     let (header, mut lines, note, movements) = if config.resume {
         let recovered = read_history(&history_file)?;
         let movements =
@@ -605,6 +721,9 @@ pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResul
         }
         std::fs::create_dir_all(&config.out).map_err(|e| file_error(&config.out, e))?;
         crate::movements::save(&movements_file, &config.movements, None)?;
+        if !config.selection_movements.is_empty() {
+            crate::movements::save(&selection_file, &config.selection_movements, None)?;
+        }
         let space = config.bounds.space()?;
         let header = HistoryHeader {
             kind: "header".into(),
@@ -618,6 +737,9 @@ pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResul
             room: config.room_path.clone(),
             movement_count: config.movements.len(),
             workers: config.rollout.workers,
+            scoring: config.scoring,
+            deterministic: config.deterministic,
+            selection: config.selection,
         };
         let mut file = File::create(&history_file).map_err(|e| file_error(&history_file, e))?;
         append_line(&mut file, &history_file, &header)?;
@@ -671,11 +793,23 @@ pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResul
                 config_from_xi(&xi)
             };
             let rollout_start = Instant::now();
-            let scales = lines.first().map(|l: &EvaluationLine| l.scales);
-            let (logs, summaries, scales, assessment) =
-                evaluate_config(&mut rollout, &controller, &movements, &config.robot, scales)?;
+            let scales = lines.first().map(|l: &EvaluationLine| l.scales.clone());
+            let (logs, summaries, scales, assessment) = evaluate_config(
+                &mut rollout,
+                &controller,
+                &movements,
+                &config.robot,
+                scales,
+                &header.scoring,
+            )?;
             let rollout_time = rollout_start.elapsed().as_secs_f64();
-            let evaluation = to_evaluation(&assessment, rollout_time);
+            let cost = if header.deterministic {
+                counted_cost(&summaries)
+            } else {
+                rollout_time
+            };
+            let evaluation = to_evaluation(&assessment, cost);
+            let wall = |t: f64| (!header.deterministic).then_some(t);
             let record = candidate.map(|candidate| Record {
                 candidate,
                 evaluation: evaluation.clone(),
@@ -692,8 +826,8 @@ pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResul
                 assessment,
                 scales,
                 movements: summaries,
-                rollout_s: rollout_time,
-                proposal_s: proposal_time,
+                rollout_s: wall(rollout_time),
+                proposal_s: wall(proposal_time),
             };
             append_line(&mut file, &history_file, &line)?;
             rollout_s += rollout_time;
@@ -714,7 +848,21 @@ pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResul
         }
     }
     progress.finish();
-    let result = summarize_run(
+    let selection = if header.selection.candidates > 0 && selection_file.is_file() {
+        let room = fixtures_room(config)?;
+        let selection_set = crate::movements::load(&selection_file, &config.robot, &room)?;
+        Some(select(
+            &config.rollout,
+            &lines,
+            &selection_set,
+            &config.robot,
+            &header,
+            &config.out,
+        )?)
+    } else {
+        None
+    };
+    let mut result = summarize_run(
         &lines,
         started.elapsed().as_secs_f64(),
         rollout_s,
@@ -724,10 +872,150 @@ pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResul
         path: history_file.clone(),
         detail: "no evaluation recorded".into(),
     })?;
+    if let Some(outcome) = selection {
+        apply_selection(&mut result, &lines, outcome);
+    }
     let result_path = config.out.join("result.json");
     let text = serde_json::to_string_pretty(&result).map_err(|e| file_error(&result_path, e))?;
     std::fs::write(&result_path, text + "\n").map_err(|e| file_error(&result_path, e))?;
     Ok(result)
+}
+
+/// The selection stage (see [`SelectionSettings`]): the initial ξ and the
+/// best feasible training candidates on the selection set, written to
+/// `selection.json`. A finished stage is read back, not played again.
+fn select(
+    options: &RolloutOptions,
+    lines: &[EvaluationLine],
+    selection_set: &[MovementSpec],
+    robot: &fixtures::RobotSpec,
+    header: &HistoryHeader,
+    out: &Path,
+) -> Result<SelectionOutcome, TuneError> {
+    let path = out.join("selection.json");
+    if let Ok(text) = std::fs::read_to_string(&path)
+        && let Ok(outcome) = serde_json::from_str::<SelectionOutcome>(&text)
+    {
+        return Ok(outcome);
+    }
+    let mut feasible: Vec<&EvaluationLine> = lines
+        .iter()
+        .skip(1)
+        .filter(|l| l.assessment.is_feasible())
+        .collect();
+    feasible.sort_by(|a, b| {
+        let (a, b) = (a.assessment.objective, b.assessment.objective);
+        a.partial_cmp(&b).unwrap_or(std::cmp::Ordering::Equal)
+    });
+    let mut chosen_lines: Vec<&EvaluationLine> = lines.first().into_iter().collect();
+    for line in feasible {
+        if chosen_lines.len() > header.selection.candidates {
+            break;
+        }
+        // The same ξ twice (a duplicate proposal) is played once.
+        if !chosen_lines.iter().any(|l| l.xi == line.xi) {
+            chosen_lines.push(line);
+        }
+    }
+    let movements = Arc::new(selection_set.to_vec());
+    let mut rollout = Rollout::spawn(options)?;
+    let mut candidates: Vec<SelectionCandidate> = Vec::new();
+    let mut initial_scales: Option<Scales> = None;
+    let mut initial_j: Vec<Option<f64>> = Vec::new();
+    for line in chosen_lines {
+        let controller = validate_xi(&line.xi)?;
+        let (_, summaries, scales, assessment) = evaluate_config(
+            &mut rollout,
+            &controller,
+            &movements,
+            robot,
+            initial_scales.clone(),
+            &header.scoring,
+        )?;
+        let per_movement: Vec<Option<f64>> = summaries
+            .iter()
+            .map(|s| scales.movement_objective(s))
+            .collect();
+        if initial_scales.is_none() {
+            initial_scales = Some(scales);
+            initial_j = per_movement.clone();
+        }
+        let movements_better = per_movement
+            .iter()
+            .zip(&initial_j)
+            .filter(|(t, b)| matches!((t, b), (Some(t), Some(b)) if t < b))
+            .count();
+        candidates.push(SelectionCandidate {
+            index: line.index,
+            xi: line.xi,
+            training_objective: line.assessment.objective,
+            assessment,
+            movements_better,
+        });
+    }
+    drop(rollout);
+    let initial = &candidates[0];
+    let best = candidates
+        .iter()
+        .skip(1)
+        .filter(|c| c.assessment.is_feasible())
+        .min_by(|a, b| {
+            let (a, b) = (a.assessment.objective, b.assessment.objective);
+            a.partial_cmp(&b).unwrap_or(std::cmp::Ordering::Equal)
+        });
+    let (chosen_index, reason) = match best {
+        Some(c)
+            if initial
+                .assessment
+                .objective
+                .is_none_or(|j0| c.assessment.objective.is_some_and(|j| j < j0)) =>
+        {
+            (
+                c.index,
+                format!(
+                    "the lowest J on the {} selection movements among the {} candidates feasible there",
+                    selection_set.len(),
+                    candidates
+                        .iter()
+                        .skip(1)
+                        .filter(|c| c.assessment.is_feasible())
+                        .count()
+                ),
+            )
+        }
+        Some(_) => (
+            0,
+            "no candidate beat the initial ξ on the selection movements: the initial ξ is kept"
+                .to_owned(),
+        ),
+        None => (
+            0,
+            "no candidate was feasible on the selection movements: the initial ξ is kept"
+                .to_owned(),
+        ),
+    };
+    let outcome = SelectionOutcome {
+        movements: selection_set.len(),
+        candidates,
+        chosen_index,
+        reason,
+    };
+    let text = serde_json::to_string_pretty(&outcome).map_err(|e| file_error(&path, e))?;
+    std::fs::write(&path, text + "\n").map_err(|e| file_error(&path, e))?;
+    Ok(outcome)
+}
+
+/// Makes the selection's choice the run's result.
+fn apply_selection(result: &mut TuneResult, lines: &[EvaluationLine], outcome: SelectionOutcome) {
+    result.training_best_index = result.best_index;
+    if let Some(line) = lines.get(outcome.chosen_index) {
+        result.best_xi = Some(line.xi);
+        result.best_index = Some(line.index);
+        result.best_objective = line.assessment.objective;
+        result.best_metrics = line.assessment.mean_metrics;
+        result.best_weighted_costs = line.assessment.weighted_costs;
+    }
+    result.selection = Some(outcome);
 }
 
 fn fixtures_room(config: &TuneConfig) -> Result<fixtures::RoomSpec, TuneError> {
@@ -768,11 +1056,13 @@ pub fn summarize_run(
         initial_feasible: initial.assessment.is_feasible(),
         evaluations: lines.len(),
         feasible_evaluations: lines.iter().filter(|l| l.assessment.is_feasible()).count(),
-        scales: initial.scales,
+        scales: initial.scales.clone(),
         parameter_names: PARAM_NAMES.map(str::to_owned),
         wall_s,
         rollout_s,
         proposal_s,
+        training_best_index: best.map(|l| l.index),
+        selection: None,
     })
 }
 

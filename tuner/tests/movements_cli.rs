@@ -61,6 +61,95 @@ fn generate_writes_the_set_tune_plays_by_default() {
 }
 
 #[test]
+fn generate_writes_human_like_sets_and_offsets_ids() {
+    let dir = tempfile::tempdir().unwrap();
+    let human = dir.path().join("human.toml");
+    let output = tuner(&[
+        "movements",
+        "generate",
+        "--style",
+        "human",
+        "--count",
+        "3",
+        "--seed",
+        "3",
+        "--first-id",
+        "40",
+        "--out",
+        human.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let settings = tuner::human_input::HumanInputSettings {
+        count: 3,
+        seed: 3,
+        first_id: 40,
+        ..Default::default()
+    };
+    let expected = tuner::human_input::generate_human(
+        &fixtures::default_robot(),
+        &fixtures::default_room(),
+        &settings,
+    )
+    .unwrap();
+    let (set, origin) = tuner::movements::load_with_origin(
+        &human,
+        &fixtures::default_robot(),
+        &fixtures::default_room(),
+    )
+    .unwrap();
+    assert_eq!(set, expected);
+    assert_eq!(origin, tuner::movements::SetOrigin::human(&settings));
+    assert_eq!(set.iter().map(|m| m.id).collect::<Vec<_>>(), [40, 41, 42]);
+
+    // The paper style, renumbered: the same movements under new ids.
+    let paper = dir.path().join("paper.toml");
+    let output = tuner(&[
+        "movements",
+        "generate",
+        "--count",
+        "2",
+        "--first-id",
+        "5",
+        "--out",
+        paper.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let mut expected = tuner::movements::generate(
+        &fixtures::default_robot(),
+        &fixtures::default_room(),
+        &tuner::movements::GeneratorSettings {
+            count: 2,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    tuner::movements::renumber(&mut expected, 5);
+    assert_eq!(load(&paper), expected);
+
+    for (args, needle) in [
+        (vec!["--style", "robot"], "robot"),
+        (vec!["--style", "human", "--count", "0"], "count"),
+        (
+            vec!["--first-id", "4294967295", "--count", "2"],
+            "--first-id",
+        ),
+    ] {
+        let never = dir.path().join("never.toml");
+        let mut all = vec!["movements", "generate"];
+        all.extend(&args);
+        all.extend(["--out", never.to_str().unwrap()]);
+        let output = tuner(&all);
+        assert!(!output.status.success(), "{args:?} succeeded");
+        assert!(
+            stderr(&output).contains(needle),
+            "{args:?}: {}",
+            stderr(&output)
+        );
+        assert!(!never.exists());
+    }
+}
+
+#[test]
 fn joystick_traces_become_one_movement_each() {
     let dir = tempfile::tempdir().unwrap();
     let first = dir.path().join("first.csv");

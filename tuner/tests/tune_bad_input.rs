@@ -7,9 +7,11 @@ use std::os::unix::fs::PermissionsExt;
 
 use tune_support::{failure, history_lines, node_dir, tuner};
 
-const SMALL: [&str; 5] = [
+const SMALL: [&str; 7] = [
     "--movement-count",
     "1",
+    "--human-count",
+    "0",
     "--movement-duration",
     "2",
     "--no-pin",

@@ -21,6 +21,7 @@ fn tune_command(out: &Path, budget: usize) -> Command {
         .arg(node_dir())
         .args(["--budget", &budget.to_string()])
         .args(["--movement-count", "2", "--movement-duration", "3"])
+        .args(["--human-count", "1", "--selection-count", "1"])
         .args([
             "--movement-seed",
             "5",

@@ -7,8 +7,8 @@ use std::sync::Arc;
 
 use shm_bridge::ControllerConfig;
 use tune_support::{node_dir, short_movements};
-use tuner::metrics::MetricSettings;
-use tuner::objective::{Scales, assess, summarize};
+use tuner::metrics::MetricProfile;
+use tuner::objective::{Scales, Scoring, assess, summarize};
 use tuner::rollout::{Rollout, RolloutOptions};
 
 fn options(workers: usize, extra: &[&str]) -> RolloutOptions {
@@ -85,7 +85,7 @@ fn a_dying_controller_fails_its_movement_and_is_restarted() {
     let logs = rollout
         .run(&ControllerConfig::baseline(), &movements)
         .unwrap();
-    let settings = MetricSettings::for_robot(&robot.model);
+    let settings = Scoring::for_robot(&robot, MetricProfile::Default);
     let summaries: Vec<_> = logs
         .iter()
         .zip(movements.iter())
@@ -106,10 +106,10 @@ fn a_dying_controller_fails_its_movement_and_is_restarted() {
         .map(|(log, m)| summarize(log, m.sample_count(robot.model.sample_time), &settings))
         .collect();
     assert!(healthy.iter().all(|s| s.success));
-    let scales = Scales::from_baseline(&healthy).unwrap();
-    let failed = assess(&summaries, &scales, settings.safe_distance);
+    let scales = Scales::from_baseline(&healthy, settings.normalization).unwrap();
+    let failed = assess(&summaries, &scales, &settings);
     assert!(!failed.is_feasible());
     assert!(failed.constraints[1] > 0.2, "{:?}", failed.constraints);
     assert_eq!(failed.succeeded, 0);
-    assert!(assess(&healthy, &scales, settings.safe_distance).is_feasible());
+    assert!(assess(&healthy, &scales, &settings).is_feasible());
 }

@@ -7,10 +7,12 @@ use std::path::Path;
 
 use tune_support::{history_lines, node_dir, short_movements};
 use tuner::bo::Settings;
-use tuner::objective::CONSTRAINT_COUNT;
+use tuner::metrics::MetricProfile;
+use tuner::objective::{CONSTRAINT_COUNT, Scoring};
 use tuner::rollout::{CSV_COLUMNS, RolloutOptions};
 use tuner::tuning::{
-    EvaluationLine, HistoryHeader, SearchBounds, Silent, TuneConfig, TuneResult, read_history,
+    EvaluationLine, HistoryHeader, SearchBounds, SelectionSettings, Silent, TuneConfig, TuneResult,
+    read_history,
 };
 
 /// The shortest horizons, almost no linear tracking against a heavy heading
@@ -40,6 +42,10 @@ fn tiny_config(out: &Path, budget: usize) -> TuneConfig {
             candidates: 300,
             ..Settings::default()
         },
+        scoring: Scoring::for_robot(&fixtures::default_robot(), MetricProfile::Default),
+        deterministic: false,
+        selection_movements: Vec::new(),
+        selection: SelectionSettings { candidates: 0 },
     }
 }
 

@@ -121,11 +121,17 @@ fn a_run_without_a_feasible_xi_has_nothing_to_validate() {
         initial_feasible: false,
         evaluations: 3,
         feasible_evaluations: 0,
-        scales: tuner::objective::Scales { values: [1.0; 6] },
+        scales: tuner::objective::Scales {
+            normalization: tuner::objective::Normalization::Set,
+            values: [1.0; 6],
+            per_movement: Default::default(),
+        },
         parameter_names: tuner::tuning::PARAM_NAMES.map(str::to_owned),
         wall_s: 1.0,
         rollout_s: 1.0,
         proposal_s: 0.0,
+        training_best_index: None,
+        selection: None,
     };
     std::fs::write(
         run.join("result.json"),

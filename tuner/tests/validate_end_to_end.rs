@@ -68,6 +68,13 @@ fn fixture() -> &'static Fixture {
                 candidates: 200,
                 ..Settings::default()
             },
+            scoring: tuner::objective::Scoring::for_robot(
+                &fixtures::default_robot(),
+                tuner::metrics::MetricProfile::Default,
+            ),
+            deterministic: false,
+            selection_movements: short_movements(2, 3.0, 77),
+            selection: tuner::tuning::SelectionSettings { candidates: 2 },
         };
         tuner::tuning::run(&config, &mut Silent).unwrap();
         let results = root.join("validation");
@@ -146,13 +153,40 @@ fn the_report_holds_both_sets_on_the_same_held_out_movements() {
         serde_json::from_str(&std::fs::read_to_string(f.run.join("result.json")).unwrap()).unwrap();
     assert_eq!(r.base.params.xi, [25.0, 13.0, 1.0, 1.0, 1.0, 5.0, 20.0]);
     assert_eq!(Some(r.tuned.params.xi), result.best_xi);
-    // J is normalized with the tuning run's scales, and says so.
-    assert_eq!(r.scales, result.scales);
+    // J is normalized per movement by the base on the held-out movements
+    // themselves (the run's scales belong to its training movements), and
+    // says so; the run's scoring is the report's.
+    let ids: Vec<u32> = r.movement_set.movements.iter().map(|m| m.id).collect();
+    assert_eq!(
+        r.scales.per_movement.keys().copied().collect::<Vec<_>>(),
+        ids
+    );
+    assert_ne!(r.scales, result.scales);
     assert!(
-        r.scales_source.contains("result.json"),
+        r.scales_source.contains("per-movement"),
         "{}",
         r.scales_source
     );
+    let run = tuner::tuning::read_history(&f.run.join("history.jsonl")).unwrap();
+    assert_eq!(r.scoring, run.header.scoring);
+    // The paper's Table III from the same logs, beside the default one.
+    let paper = r.paper_comparison.as_ref().expect("a paper-profile table");
+    assert_eq!(paper.len(), r.comparison.len());
+    assert_eq!(
+        r.paper_scoring.map(|s| s.metrics.profile),
+        Some(tuner::metrics::MetricProfile::Paper)
+    );
+    // The clearance profile: time within each threshold grows with it.
+    for set in [&r.base, &r.tuned] {
+        let shares: Vec<f64> = set
+            .safety
+            .clearance_profile
+            .iter()
+            .map(|c| c.percent_of_time)
+            .collect();
+        assert_eq!(shares.len(), 5);
+        assert!(shares.windows(2).all(|w| w[0] <= w[1]), "{shares:?}");
+    }
     // Held out: generated with the validation seed, not the training set.
     let set = &r.movement_set;
     assert_eq!(set.movements.len(), HELD_OUT);
@@ -186,11 +220,18 @@ fn the_report_holds_both_sets_on_the_same_held_out_movements() {
             row.name
         );
     }
-    // The J row's means are the sets' J, and the improvement is theirs.
-    let j_row = r.comparison.last().unwrap();
+    // With per-movement scales a set's J is the geometric mean of its
+    // movements' J_j, and the improvement is theirs.
     let (bj, tj) = (r.objective.base.unwrap(), r.objective.tuned.unwrap());
-    assert!((j_row.base.unwrap().mean - bj).abs() < 1e-12);
-    assert!((j_row.tuned.unwrap().mean - tj).abs() < 1e-12);
+    for (set, j) in [(&r.base, bj), (&r.tuned, tj)] {
+        let logs: Vec<f64> = set
+            .movements
+            .iter()
+            .map(|m| m.objective.unwrap().ln())
+            .collect();
+        let geometric = (logs.iter().sum::<f64>() / logs.len() as f64).exp();
+        assert!((geometric - j).abs() < 1e-12, "{geometric} vs {j}");
+    }
     let improvement = r.objective.improvement_percent.unwrap();
     assert!((improvement - 100.0 * (bj - tj) / bj).abs() < 1e-9);
 
@@ -404,8 +445,9 @@ fn the_html_is_self_contained() {
         let element = &text[text.find("<svg").unwrap()..];
         assert!(html.contains(element.trim_end()), "{file} is not inlined");
     }
-    // Tables II, III, J, safety, per movement, hashes.
-    assert_eq!(html.matches("<table>").count(), 6);
+    // Tables II, III (default and paper definitions), J, safety, per
+    // movement, hashes.
+    assert_eq!(html.matches("<table>").count(), 7);
 }
 
 #[test]
@@ -553,7 +595,11 @@ fn params_and_a_movement_file_validate_with_the_base_sets_scales() {
         r.tuned.params.xi,
         [21.0, 5.0, 3.047, 0.62117, 5.9981, 7.3219, 20.138]
     );
-    assert!(r.scales_source.contains("base set"), "{}", r.scales_source);
+    assert!(
+        r.scales_source.contains("base rollout"),
+        "{}",
+        r.scales_source
+    );
     assert_eq!(r.movement_set.movements, movements);
     assert_eq!(
         (r.movement_set.generator, r.movement_set.held_out),
@@ -597,7 +643,14 @@ fn the_reports_commands_reproduce_every_metric_but_the_timing() {
     success(&output);
     let again = report(&f.root.join("validation-rerun"));
     assert_eq!(again.movement_set.sha256, r.movement_set.sha256);
-    assert_eq!(again.scales, r.scales);
+    // The scales repeat but for t_C's, which is measured.
+    let untimed = |s: &tuner::objective::Scales| -> Vec<[f64; 5]> {
+        std::iter::once(&s.values)
+            .chain(s.per_movement.values())
+            .map(|v| core::array::from_fn(|h| v[h]))
+            .collect()
+    };
+    assert_eq!(untimed(&again.scales), untimed(&r.scales));
     for (first, second) in [(&r.base, &again.base), (&r.tuned, &again.tuned)] {
         assert_eq!(first.params, second.params);
         for (a, b) in first.movements.iter().zip(&second.movements) {

@@ -9,7 +9,9 @@ use clap::Args;
 use serde::Serialize;
 use tuner::metrics::Metrics;
 use tuner::movements::{GeneratorSettings, MovementError};
-use tuner::objective::{Assessment, CONSTRAINT_NAMES, METRIC_NAMES, MovementSummary, Scales};
+use tuner::objective::{
+    Assessment, CONSTRAINT_NAMES, METRIC_NAMES, MovementSummary, Normalization, Scales, Scoring,
+};
 use tuner::rollout::{Rollout, RolloutOptions, write_logs};
 use tuner::tuning::{
     PARAM_NAMES, TuneError, evaluate_config, param_index, validate_xi, xi_from_config,
@@ -19,12 +21,17 @@ use tuner::tuning::{
 #[derive(Debug, Args)]
 pub struct SetupArgs {
     /// Movement set file (TOML, see `tuner/src/movements.rs`); default: a
-    /// generated set (40 movements of 20 s, seed 1).
+    /// generated set (40 paper-style and 40 human-like movements of 20 s,
+    /// seed 1).
     #[arg(long, value_name = "FILE")]
     pub movements: Option<PathBuf>,
-    /// Movements in the generated set.
+    /// Paper-style movements (piecewise-constant input) in the generated set.
     #[arg(long, value_name = "N", default_value_t = 40)]
     pub movement_count: usize,
+    /// Human-like movements (docs/USER_INPUT.md) in the generated set, ids
+    /// from 1000.
+    #[arg(long, value_name = "N", default_value_t = 40)]
+    pub human_count: usize,
     /// Duration of each generated movement (s).
     #[arg(long, value_name = "S", default_value_t = 20.0)]
     pub movement_duration: f64,
@@ -75,6 +82,42 @@ pub struct Setup {
     pub rollout: RolloutOptions,
 }
 
+/// Id of the first human-like movement in a mixed set.
+pub const FIRST_HUMAN_ID: u32 = 1000;
+
+/// `paper` paper-style movements (ids from 0) followed by `human` human-like
+/// ones (ids from [`FIRST_HUMAN_ID`]), both from `seed`.
+pub fn mixed_set(
+    robot: &fixtures::RobotSpec,
+    room: &fixtures::RoomSpec,
+    paper: usize,
+    human: usize,
+    duration_s: f64,
+    seed: u64,
+) -> Result<Vec<shm_bridge::MovementSpec>, TuneError> {
+    let mut set = Vec::new();
+    if paper > 0 {
+        let settings = GeneratorSettings {
+            count: paper,
+            duration_s,
+            seed,
+            ..GeneratorSettings::default()
+        };
+        set.extend(tuner::movements::generate(robot, room, &settings)?);
+    }
+    if human > 0 {
+        let settings = tuner::human_input::HumanInputSettings {
+            count: human,
+            duration_s,
+            seed,
+            first_id: FIRST_HUMAN_ID,
+            ..Default::default()
+        };
+        set.extend(tuner::human_input::generate_human(robot, room, &settings)?);
+    }
+    Ok(set)
+}
+
 /// Loads the fixtures and the movement set; builds the room's ESDF into
 /// `esdf_dir` when a room file is given.
 pub fn load_setup(args: &SetupArgs, esdf_dir: &Path) -> Result<Setup, TuneError> {
@@ -92,15 +135,14 @@ pub fn load_setup(args: &SetupArgs, esdf_dir: &Path) -> Result<Setup, TuneError>
     };
     let movements = match &args.movements {
         Some(path) => tuner::movements::load(path, &robot, &room)?,
-        None => {
-            let settings = GeneratorSettings {
-                count: args.movement_count,
-                duration_s: args.movement_duration,
-                seed: args.movement_seed,
-                ..GeneratorSettings::default()
-            };
-            tuner::movements::generate(&robot, &room, &settings)?
-        }
+        None => mixed_set(
+            &robot,
+            &room,
+            args.movement_count,
+            args.human_count,
+            args.movement_duration,
+            args.movement_seed,
+        )?,
     };
     if movements.is_empty() {
         return Err(TuneError::Movements(MovementError::Invalid {
@@ -183,9 +225,56 @@ pub struct EvaluateArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// How the rollout is scored.
+    #[command(flatten)]
+    pub scoring: ScoringArgs,
     /// Fixtures, movements and nodes.
     #[command(flatten)]
     pub setup: SetupArgs,
+}
+
+/// How rollouts are scored: shared by `tune`, `evaluate` and `validate`.
+#[derive(Clone, Debug, Args)]
+pub struct ScoringArgs {
+    /// Metric definitions: `default` (docs/METRICS.md) or `paper` (the
+    /// paper's exact definitions, set normalization, no clearance margin).
+    #[arg(long, value_name = "PROFILE", default_value = "default")]
+    pub metrics: tuner::metrics::MetricProfile,
+    /// Clearance margin (m, sphere surface to obstacle) below which a
+    /// training movement makes ξ infeasible (default 0.01; paper: 0).
+    #[arg(long, value_name = "M", allow_hyphen_values = true)]
+    pub clearance_margin: Option<f64>,
+    /// Normalization of the costs: `per-movement` (default) or `set`
+    /// (paper).
+    #[arg(long, value_name = "KIND")]
+    pub normalization: Option<String>,
+}
+
+impl ScoringArgs {
+    /// The scoring these options ask for, checked.
+    pub fn scoring(&self, robot: &fixtures::RobotSpec) -> Result<Scoring, TuneError> {
+        let mut scoring = Scoring::for_robot(robot, self.metrics);
+        if let Some(m) = self.clearance_margin {
+            scoring.clearance_margin = m;
+        }
+        if let Some(n) = &self.normalization {
+            scoring.normalization = match n.as_str() {
+                "per-movement" => Normalization::PerMovement,
+                "set" => Normalization::Set,
+                other => {
+                    return Err(TuneError::Setting {
+                        name: "--normalization",
+                        reason: format!("{other:?} is unknown; valid: per-movement, set"),
+                    });
+                }
+            };
+        }
+        scoring.validate().map_err(|reason| TuneError::Setting {
+            name: "--clearance-margin",
+            reason,
+        })?;
+        Ok(scoring)
+    }
 }
 
 /// Parses ξ from the list and the named overrides.
@@ -270,13 +359,21 @@ pub fn run(args: EvaluateArgs, out: &mut dyn Write) -> Result<(), TuneError> {
     let xi = parse_xi(&args)?;
     let config = validate_xi(&xi)?;
     let scales = args.scales_from.as_deref().map(scales_from).transpose()?;
+    let self_scaled = scales.is_none();
     let esdf_dir = std::env::temp_dir().join(format!("tuner-evaluate-{}", std::process::id()));
     let setup = load_setup(&args.setup, &esdf_dir)?;
+    let scoring = args.scoring.scoring(&setup.robot)?;
     let movements = Arc::new(setup.movements);
     let started = std::time::Instant::now();
     let mut rollout = Rollout::spawn(&setup.rollout)?;
-    let (logs, summaries, scales_used, assessment) =
-        evaluate_config(&mut rollout, &config, &movements, &setup.robot, scales)?;
+    let (logs, summaries, scales_used, assessment) = evaluate_config(
+        &mut rollout,
+        &config,
+        &movements,
+        &setup.robot,
+        scales,
+        &scoring,
+    )?;
     let rollout_s = started.elapsed().as_secs_f64();
     drop(rollout);
     let _ = std::fs::remove_dir_all(&esdf_dir);
@@ -287,7 +384,7 @@ pub fn run(args: EvaluateArgs, out: &mut dyn Write) -> Result<(), TuneError> {
         xi,
         parameter_names: PARAM_NAMES,
         assessment,
-        self_scaled: scales.is_none(),
+        self_scaled,
         scales: scales_used,
         movements: summaries,
         rollout_s,

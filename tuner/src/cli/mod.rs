@@ -6,6 +6,7 @@ mod esdf;
 mod evaluate;
 mod movements;
 mod report;
+mod study;
 mod tune;
 mod validate;
 
@@ -42,6 +43,8 @@ pub enum Command {
     Validate(validate::ValidateArgs),
     /// Render a validation results folder's report again, without rerunning.
     Report(report::ReportArgs),
+    /// k seeds of tune + validate on held-out paper-style and human-like sets: does tuning help?
+    Study(study::StudyArgs),
 }
 
 /// A failed subcommand: the message names the file and what is wrong.
@@ -96,6 +99,7 @@ pub fn execute(cli: Cli, out: &mut dyn std::io::Write) -> Result<(), CliError> {
         Some(Command::Movements(command)) => Ok(movements::run(command, out)?),
         Some(Command::Validate(args)) => Ok(validate::run(args, out)?),
         Some(Command::Report(args)) => Ok(report::run(args, out)?),
+        Some(Command::Study(args)) => study::run(args, out),
     }
 }
 

@@ -1,24 +1,27 @@
-//! `tuner movements`: write a generated movement set to a file, or turn
-//! recorded joystick traces into one, so that `tune`, `evaluate` and
-//! `validate` can play it with `--movements FILE`.
+//! `tuner movements`: write a generated movement set to a file (the paper's
+//! piecewise-constant inputs or human-like joystick strokes,
+//! `docs/USER_INPUT.md`), or turn recorded joystick traces into one, so that
+//! `tune`, `evaluate` and `validate` can play it with `--movements FILE`.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use clap::{Args, Subcommand};
+use clap::{Args, Subcommand, ValueEnum};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use shm_bridge::MovementSpec;
 use shm_bridge::plant::{Actuator, Plant};
+use tuner::human_input::{HumanInputSettings, generate_human};
 use tuner::movements::{
-    GeneratorSettings, MovementError, generate, import_joystick_csv, random_start, save,
-    validate_set,
+    GeneratorSettings, MovementError, SetOrigin, generate, import_joystick_csv, random_start,
+    renumber, save, save_with, validate_set,
 };
 
 /// The `movements` subcommands.
 #[derive(Debug, Subcommand)]
 pub enum MovementsCommand {
-    /// Write a generated set (the one `tune` plays by default) to a file you can edit.
+    /// Write a generated set to a file you can edit: the paper's piecewise-constant
+    /// inputs (the set `tune` plays by default) or human-like joystick strokes.
     Generate(GenerateArgs),
     /// Turn recorded joystick traces (CSV with columns t, vx, vy, omega) into a movement set.
     Import(ImportArgs),
@@ -35,9 +38,22 @@ pub struct FixtureArgs {
     pub room: Option<PathBuf>,
 }
 
+/// Which input model `tuner movements generate` uses (`docs/USER_INPUT.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Style {
+    /// The paper's section III-B: two constant reference velocities per movement.
+    Paper,
+    /// A human on the joystick: strokes with smooth onsets, drift and
+    /// re-aims, overshooting releases, pauses and tremor, a new value every sample.
+    Human,
+}
+
 /// Arguments of `tuner movements generate`.
 #[derive(Debug, Args)]
 pub struct GenerateArgs {
+    /// Input model: the paper's piecewise-constant velocities or human-like strokes.
+    #[arg(long, value_enum, default_value_t = Style::Paper)]
+    pub style: Style,
     /// Number of movements.
     #[arg(long, value_name = "N", default_value_t = 40)]
     pub count: usize,
@@ -47,6 +63,12 @@ pub struct GenerateArgs {
     /// Seed of the generator.
     #[arg(long, value_name = "SEED", default_value_t = 1)]
     pub seed: u64,
+    /// Id of the first movement, the others following, so that the set can be
+    /// appended to another with unique ids. A human-like set records it in its
+    /// `[human_generator]` table; the paper-style `[generator]` table has no such
+    /// field (its set is generated, then renumbered).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub first_id: u32,
     /// Output file (TOML; refused if it exists).
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
@@ -148,14 +170,47 @@ pub fn run(command: MovementsCommand, out: &mut dyn Write) -> Result<(), Movemen
         MovementsCommand::Generate(args) => {
             refuse_existing(&args.out)?;
             let (robot, room) = load_fixtures(&args.fixtures)?;
-            let settings = GeneratorSettings {
-                count: args.count,
-                duration_s: args.duration,
-                seed: args.seed,
-                ..GeneratorSettings::default()
+            let movements = match args.style {
+                Style::Paper => {
+                    let settings = GeneratorSettings {
+                        count: args.count,
+                        duration_s: args.duration,
+                        seed: args.seed,
+                        ..GeneratorSettings::default()
+                    };
+                    let fits = u32::try_from(args.count.saturating_sub(1))
+                        .ok()
+                        .and_then(|n| args.first_id.checked_add(n))
+                        .is_some();
+                    if !fits {
+                        return Err(MovementError::Invalid {
+                            path: "--first-id".into(),
+                            problem: format!(
+                                "{} with --count {}: the last id would pass {}",
+                                args.first_id,
+                                args.count,
+                                u32::MAX
+                            ),
+                        });
+                    }
+                    let mut movements = generate(&robot, &room, &settings)?;
+                    renumber(&mut movements, args.first_id);
+                    save(&args.out, &movements, Some(&settings))?;
+                    movements
+                }
+                Style::Human => {
+                    let settings = HumanInputSettings {
+                        count: args.count,
+                        duration_s: args.duration,
+                        seed: args.seed,
+                        first_id: args.first_id,
+                        ..HumanInputSettings::default()
+                    };
+                    let movements = generate_human(&robot, &room, &settings)?;
+                    save_with(&args.out, &movements, &SetOrigin::human(&settings))?;
+                    movements
+                }
             };
-            let movements = generate(&robot, &room, &settings)?;
-            save(&args.out, &movements, Some(&settings))?;
             summary(out, &args.out, &movements);
         }
         MovementsCommand::Import(args) => {

@@ -12,7 +12,7 @@ use tuner::tuning::{
     TuneResult, history_path, xi_from_config,
 };
 
-use super::evaluate::{SetupArgs, load_setup};
+use super::evaluate::{ScoringArgs, SetupArgs, load_setup, mixed_set};
 
 /// Arguments of `tuner tune`.
 #[derive(Debug, Args)]
@@ -50,10 +50,31 @@ pub struct TuneArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Reproducible line for line: t_C and the acquisition's cost come from
+    /// the solver's counted work instead of measured time, and the history
+    /// holds no wall time, so the same seed and inputs give the same
+    /// history file.
+    #[arg(long)]
+    pub deterministic: bool,
+    /// Selection movements per style (paper-style and human-like, seed
+    /// --movement-seed + 100): the best training candidates are played
+    /// again on them and the final ξ is the best there (0: the training
+    /// set's best, as in the paper).
+    #[arg(long, value_name = "N", default_value_t = 20)]
+    pub selection_count: usize,
+    /// Training-best candidates played on the selection set.
+    #[arg(long, value_name = "K", default_value_t = tuner::tuning::DEFAULT_SELECTION_CANDIDATES)]
+    pub selection_candidates: usize,
+    /// How rollouts are scored.
+    #[command(flatten)]
+    pub scoring: ScoringArgs,
     /// Fixtures, movements and nodes.
     #[command(flatten)]
     pub setup: SetupArgs,
 }
+
+/// Offset of the selection set's seed from the training set's.
+pub const SELECTION_SEED_OFFSET: u64 = 100;
 
 /// `results/tune-YYYYmmddTHHMMSSZ` (UTC, from the system clock).
 fn default_out() -> PathBuf {
@@ -215,6 +236,29 @@ pub fn run(args: TuneArgs, out: &mut dyn Write) -> Result<(), TuneError> {
         cost_exponent: args.cost_exponent,
         ..Settings::default()
     };
+    let mut scoring = args.scoring.scoring(&setup.robot)?;
+    if args.deterministic {
+        scoring.computation_time = tuner::objective::ComputationTime::Counted;
+    }
+    let room = match &setup_args.room {
+        Some(path) => fixtures::load_room(path).map_err(|e| TuneError::File {
+            path: path.clone(),
+            detail: e.to_string(),
+        })?,
+        None => fixtures::default_room(),
+    };
+    let selection_movements = if args.resume || args.selection_candidates == 0 {
+        Vec::new()
+    } else {
+        mixed_set(
+            &setup.robot,
+            &room,
+            args.selection_count,
+            args.selection_count,
+            setup_args.movement_duration,
+            setup_args.movement_seed + SELECTION_SEED_OFFSET,
+        )?
+    };
     let config = TuneConfig {
         out: out_dir.clone(),
         resume: args.resume,
@@ -228,6 +272,12 @@ pub fn run(args: TuneArgs, out: &mut dyn Write) -> Result<(), TuneError> {
         initial_xi,
         rollout: setup.rollout,
         settings,
+        scoring,
+        deterministic: args.deterministic,
+        selection_movements,
+        selection: tuner::tuning::SelectionSettings {
+            candidates: args.selection_candidates,
+        },
     };
     let bar = (!args.quiet).then(|| {
         let bar = ProgressBar::with_draw_target(Some(1), ProgressDrawTarget::stderr());
@@ -268,8 +318,42 @@ fn report(out: &mut dyn Write, dir: &std::path::Path, r: &TuneResult) -> std::io
             .map_or("-".into(), |j| format!("{j:.4}"))
     )?;
     match (&r.best_xi, r.best_objective) {
-        (Some(xi), Some(j)) => writeln!(out, "best:    {}  J = {j:.4}", fmt(xi))?,
+        (Some(xi), Some(j)) => writeln!(
+            out,
+            "{}: {}  J = {j:.4} (training, evaluation {})",
+            if r.selection.is_some() {
+                "chosen"
+            } else {
+                "best"
+            },
+            fmt(xi),
+            r.best_index.map_or("-".into(), |i| i.to_string())
+        )?,
         _ => writeln!(out, "no feasible ξ was found")?,
+    }
+    if let Some(sel) = &r.selection {
+        writeln!(
+            out,
+            "selection on {} held-back movements: {}",
+            sel.movements, sel.reason
+        )?;
+        for c in &sel.candidates {
+            writeln!(
+                out,
+                "  evaluation {:>3}: training J {}, selection J {}{}",
+                c.index,
+                c.training_objective
+                    .map_or("-".into(), |j| format!("{j:.4}")),
+                c.assessment
+                    .objective
+                    .map_or("-".into(), |j| format!("{j:.4}")),
+                if c.assessment.is_feasible() {
+                    ""
+                } else {
+                    " (infeasible there)"
+                }
+            )?;
+        }
     }
     writeln!(out, "result: {}", dir.join("result.json").display())
 }

@@ -13,7 +13,7 @@ use tuner::validation::{
     ValidationReport, load_tuning_run, parse_xi,
 };
 
-use super::evaluate::{NodeArgs, SetupArgs, load_setup};
+use super::evaluate::{NodeArgs, ScoringArgs, SetupArgs, load_setup};
 
 /// Arguments of `tuner validate`.
 #[derive(Debug, Args)]
@@ -40,6 +40,15 @@ pub struct ValidateArgs {
     /// Movements in the generated set.
     #[arg(long, value_name = "N", default_value_t = DEFAULT_MOVEMENT_COUNT)]
     pub movement_count: usize,
+    /// Style of the generated set: `paper` (piecewise-constant input, the
+    /// paper's section III-B) or `human` (the human-like input model,
+    /// docs/USER_INPUT.md).
+    #[arg(long, value_name = "STYLE", default_value = "paper")]
+    pub style: String,
+    /// How the rollouts are scored when there is no tuning run (a run's own
+    /// scoring is used with --from).
+    #[command(flatten)]
+    pub scoring: ScoringArgs,
     /// Duration of each generated movement (s).
     #[arg(long, value_name = "S", default_value_t = 20.0)]
     pub movement_duration: f64,
@@ -123,9 +132,19 @@ pub fn run(args: ValidateArgs, out: &mut dyn Write) -> Result<(), ValidationErro
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("results/validate-{}", super::tune::utc_stamp())));
+    let human = match args.style.as_str() {
+        "paper" => false,
+        "human" => true,
+        other => {
+            return Err(ValidationError::Input(format!(
+                "--style {other:?} is unknown; valid styles: paper, human"
+            )));
+        }
+    };
     let setup_args = SetupArgs {
         movements: args.movements.clone(),
-        movement_count: args.movement_count,
+        movement_count: if human { 0 } else { args.movement_count },
+        human_count: if human { args.movement_count } else { 0 },
         movement_duration: args.movement_duration,
         movement_seed: args.movement_seed,
         robot: robot_path.clone(),
@@ -181,7 +200,11 @@ pub fn run(args: ValidateArgs, out: &mut dyn Write) -> Result<(), ValidationErro
             );
         }
     }
-    let generator = args.movements.is_none().then(|| GeneratorSettings {
+    let scoring = match &tuning_run {
+        Some(run) => run.history.header.scoring,
+        None => args.scoring.scoring(&setup.robot)?,
+    };
+    let generator = (args.movements.is_none() && !human).then(|| GeneratorSettings {
         count: args.movement_count,
         duration_s: args.movement_duration,
         seed: args.movement_seed,
@@ -190,8 +213,11 @@ pub fn run(args: ValidateArgs, out: &mut dyn Write) -> Result<(), ValidationErro
     let movements_source = match &args.movements {
         Some(p) => format!("file {}", p.display()),
         None => format!(
-            "generated ({} movements of {} s, seed {})",
-            args.movement_count, args.movement_duration, args.movement_seed
+            "generated ({} {} movements of {} s, seed {})",
+            args.movement_count,
+            if human { "human-like" } else { "paper-style" },
+            args.movement_duration,
+            args.movement_seed
         ),
     };
     let sample_time = setup.robot.model.sample_time;
@@ -221,6 +247,7 @@ pub fn run(args: ValidateArgs, out: &mut dyn Write) -> Result<(), ValidationErro
         deadline_s,
         command_line: command_line(),
         created_utc: super::tune::utc_stamp(),
+        scoring,
     };
     eprintln!(
         "validate: {} movements, base then tuned, into {}",

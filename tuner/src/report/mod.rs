@@ -11,7 +11,6 @@
 
 pub mod figures;
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use crate::validation::repro::sha256_hex;
@@ -21,6 +20,10 @@ use crate::validation::{
     movement_set_sha256,
 };
 use figures::PathTrace;
+
+pub(crate) mod blocks;
+pub use blocks::html_escape;
+use blocks::{Block, Figure, to_html, to_markdown};
 
 /// The figure files, relative to the results folder.
 pub const PATHS_FIGURE: &str = "figures/paths.svg";
@@ -317,28 +320,6 @@ pub fn render(folder: &Path) -> Result<Rendered, ValidationError> {
     })
 }
 
-/// A figure of the document.
-#[derive(Clone, Debug)]
-struct Figure {
-    file: String,
-    caption: String,
-    svg: String,
-}
-
-/// The report as blocks, rendered to Markdown and to HTML alike.
-#[derive(Clone, Debug)]
-enum Block {
-    Heading(u8, String),
-    Paragraph(String),
-    List(Vec<String>),
-    Table {
-        header: Vec<String>,
-        rows: Vec<Vec<String>>,
-    },
-    Figure(Figure),
-    Code(Vec<String>),
-}
-
 /// A number for a table: four significant digits, scientific when very
 /// small or large.
 pub fn num(v: f64) -> String {
@@ -428,6 +409,73 @@ fn verdict(row: &MetricComparison) -> String {
             }
         }
     }
+}
+
+/// Table III from its rows.
+fn metric_table(comparison: &[MetricComparison]) -> Block {
+    let header = [
+        "metric",
+        "unit",
+        "w",
+        "better",
+        "base mean (95 % CI)",
+        "tuned mean (95 % CI)",
+        "change",
+        "Welch",
+        "paired",
+        "tuned better?",
+    ]
+    .map(str::to_owned)
+    .to_vec();
+    let rows = comparison
+        .iter()
+        .map(|c| {
+            let (factor, unit) = display_unit(c);
+            vec![
+                c.name.clone(),
+                unit,
+                c.weight.map_or("-".into(), |w| format!("{w:.2}")),
+                if c.higher_is_better {
+                    "higher"
+                } else {
+                    "lower"
+                }
+                .into(),
+                mean_ci(&c.base, factor),
+                mean_ci(&c.tuned, factor),
+                c.change_percent
+                    .map_or("-".into(), |p| format!("{p:+.1} %")),
+                test_cell(&c.welch, &c.welch_note),
+                format!("{} (n = {})", test_cell(&c.paired, &c.paired_note), c.pairs),
+                verdict(c),
+            ]
+        })
+        .collect();
+    Block::Table { header, rows }
+}
+
+/// A scoring's thresholds in words.
+fn scoring_words(s: &crate::objective::Scoring) -> String {
+    let m = &s.metrics;
+    format!(
+        "d_safe = {} m (sphere centre), κ of the {} from {} m/s, acceleration deadband {} m/s² on the first joint, {} normalization, clearance margin {} m, t_C {}",
+        num(m.safe_distance),
+        match m.curvature {
+            crate::metrics::CurvatureDefinition::Path => "path",
+            crate::metrics::CurvatureDefinition::Heading => "heading (|ω/v|)",
+        },
+        num(m.curvature_min_speed),
+        num(m.acceleration_deadband[0]),
+        match s.normalization {
+            crate::objective::Normalization::PerMovement => "per-movement",
+            crate::objective::Normalization::Set => "set",
+        },
+        num(s.clearance_margin),
+        match s.computation_time {
+            crate::objective::ComputationTime::Measured => "measured",
+            crate::objective::ComputationTime::Counted => "counted",
+        }
+    )
 }
 
 /// A parameter value with at most five significant digits, as the paper's
@@ -561,50 +609,33 @@ fn document(r: &ValidationReport, figures: Vec<Figure>) -> Vec<Block> {
         2,
         format!("Table III: metrics over {n} movements"),
     ));
-    doc.push(Block::Paragraph(
-        "Mean and 95 % confidence interval (± half-width, Student t) per set. Change: (tuned − base)/base. The tests are one-tailed towards \"tuned is better\" (lower values, higher for d_ob); the paired test uses the movements both sets have metrics for. J is the per-movement objective J_j (Eq. 7 with the report's scales); J of a set is its mean."
-            .to_owned(),
-    ));
-    let header = [
-        "metric",
-        "unit",
-        "w",
-        "better",
-        "base mean (95 % CI)",
-        "tuned mean (95 % CI)",
-        "change",
-        "Welch",
-        "paired",
-        "tuned better?",
-    ]
-    .map(str::to_owned)
-    .to_vec();
-    let rows = r
-        .comparison
-        .iter()
-        .map(|c| {
-            let (factor, unit) = display_unit(c);
-            vec![
-                c.name.clone(),
-                unit,
-                c.weight.map_or("-".into(), |w| format!("{w:.2}")),
-                if c.higher_is_better {
-                    "higher"
-                } else {
-                    "lower"
-                }
-                .into(),
-                mean_ci(&c.base, factor),
-                mean_ci(&c.tuned, factor),
-                c.change_percent
-                    .map_or("-".into(), |p| format!("{p:+.1} %")),
-                test_cell(&c.welch, &c.welch_note),
-                format!("{} (n = {})", test_cell(&c.paired, &c.paired_note), c.pairs),
-                verdict(c),
-            ]
-        })
-        .collect();
-    doc.push(Block::Table { header, rows });
+    doc.push(Block::Paragraph(format!(
+        "Mean and 95 % confidence interval (± half-width, Student t) per set. Change: (tuned − base)/base. The tests are one-tailed towards \"tuned is better\" (lower values, higher for d_ob); the paired test uses the movements both sets have metrics for. J is the per-movement objective J_j (Eq. 7 with the report's scales); J of a set is {}. Metric definitions: {} profile (docs/METRICS.md): {}.",
+        match r.scales.normalization {
+            crate::objective::Normalization::PerMovement => "the geometric mean of its J_j",
+            crate::objective::Normalization::Set => "the mean of its J_j",
+        },
+        r.scoring.metrics.profile.name(),
+        scoring_words(&r.scoring)
+    )));
+    doc.push(metric_table(&r.comparison));
+    if let (Some(paper), Some(po), Some(paper_scoring)) =
+        (&r.paper_comparison, &r.paper_objective, &r.paper_scoring)
+    {
+        doc.push(Block::Heading(
+            2,
+            "Table III with the paper's definitions".into(),
+        ));
+        doc.push(Block::Paragraph(format!(
+            "The same rollouts scored as the paper defines its metrics and objective ({}). J: base {} → tuned {}{}.",
+            scoring_words(paper_scoring),
+            opt(po.base),
+            opt(po.tuned),
+            po.improvement_percent
+                .map_or(String::new(), |i| format!(", {i:+.1} % improvement"))
+        )));
+        doc.push(metric_table(paper));
+    }
 
     // Objective.
     doc.push(Block::Heading(2, "Objective J".into()));
@@ -690,6 +721,17 @@ fn document(r: &ValidationReport, figures: Vec<Figure>) -> Vec<Block> {
         row("smallest sphere-surface clearance", &|s| {
             format!("{} m", num(s.safety.min_clearance))
         }),
+        row(
+            "time within 0 / 1 / 2 / 5 / 10 cm of an obstacle (movements)",
+            &|s| {
+                s.safety
+                    .clearance_profile
+                    .iter()
+                    .map(|c| format!("{:.2} % ({})", c.percent_of_time, c.movements))
+                    .collect::<Vec<_>>()
+                    .join(" / ")
+            },
+        ),
         row("solve time mean / median / p99 / max", &|s| {
             format!(
                 "{} / {} / {} / {}",
@@ -834,149 +876,6 @@ fn document(r: &ValidationReport, figures: Vec<Figure>) -> Vec<Block> {
     doc.push(Block::Code(p.commands.clone()));
     doc.push(Block::List(p.notes.clone()));
     doc
-}
-
-fn md_cell(s: &str) -> String {
-    s.replace('|', "\\|").replace('\n', " ")
-}
-
-fn to_markdown(doc: &[Block]) -> String {
-    let mut out = String::new();
-    for block in doc {
-        match block {
-            Block::Heading(level, text) => {
-                let _ = writeln!(out, "{} {text}\n", "#".repeat(usize::from(*level)));
-            }
-            Block::Paragraph(text) => {
-                let _ = writeln!(out, "{text}\n");
-            }
-            Block::List(items) => {
-                for item in items {
-                    let _ = writeln!(out, "- {item}");
-                }
-                out.push('\n');
-            }
-            Block::Table { header, rows } => {
-                let line = |cells: &[String]| {
-                    format!(
-                        "| {} |",
-                        cells
-                            .iter()
-                            .map(|c| md_cell(c))
-                            .collect::<Vec<_>>()
-                            .join(" | ")
-                    )
-                };
-                let _ = writeln!(out, "{}", line(header));
-                let _ = writeln!(out, "|{}", "---|".repeat(header.len()));
-                for row in rows {
-                    let _ = writeln!(out, "{}", line(row));
-                }
-                out.push('\n');
-            }
-            Block::Figure(f) => {
-                let _ = writeln!(out, "![{}]({})\n\n*{}*\n", f.file, f.file, f.caption);
-            }
-            Block::Code(lines) => {
-                let _ = writeln!(out, "```sh\n{}\n```\n", lines.join("\n"));
-            }
-        }
-    }
-    out
-}
-
-/// Escapes text for HTML element content and attribute values.
-pub fn html_escape(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    for c in s.chars() {
-        match c {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&#39;"),
-            c => out.push(c),
-        }
-    }
-    out
-}
-
-/// An SVG document without its XML prolog, for inlining into HTML.
-fn inline_svg(svg: &str) -> &str {
-    match svg.find("<svg") {
-        Some(i) => &svg[i..],
-        None => svg,
-    }
-}
-
-const STYLE: &str = "body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}\
-table{border-collapse:collapse;margin:1em 0;font-size:0.9em}\
-th,td{border:1px solid #bbb;padding:3px 7px;text-align:left;vertical-align:top}\
-th{background:#eee}tr:nth-child(even) td{background:#fafafa}\
-figure{margin:1.5em 0}figure svg{max-width:100%;height:auto}figcaption{font-style:italic;font-size:0.9em}\
-pre{background:#f4f4f4;padding:0.8em;overflow-x:auto}";
-
-fn to_html(doc: &[Block], title: &str) -> String {
-    let mut out = String::new();
-    let _ = write!(
-        out,
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n",
-        html_escape(title)
-    );
-    for block in doc {
-        match block {
-            Block::Heading(level, text) => {
-                let _ = writeln!(out, "<h{level}>{}</h{level}>", html_escape(text));
-            }
-            Block::Paragraph(text) => {
-                let _ = writeln!(out, "<p>{}</p>", html_escape(text));
-            }
-            Block::List(items) => {
-                out.push_str("<ul>\n");
-                for item in items {
-                    let _ = writeln!(out, "<li>{}</li>", html_escape(item));
-                }
-                out.push_str("</ul>\n");
-            }
-            Block::Table { header, rows } => {
-                out.push_str("<table>\n<tr>");
-                for h in header {
-                    let _ = write!(out, "<th>{}</th>", html_escape(h));
-                }
-                out.push_str("</tr>\n");
-                for row in rows {
-                    out.push_str("<tr>");
-                    for c in row {
-                        let _ = write!(out, "<td>{}</td>", html_escape(c));
-                    }
-                    out.push_str("</tr>\n");
-                }
-                out.push_str("</table>\n");
-            }
-            Block::Figure(f) => {
-                let _ = writeln!(
-                    out,
-                    "<figure id=\"{}\">\n{}\n<figcaption>{}</figcaption>\n</figure>",
-                    html_escape(
-                        f.file
-                            .trim_start_matches("figures/")
-                            .trim_end_matches(".svg")
-                    ),
-                    inline_svg(&f.svg),
-                    html_escape(&f.caption)
-                );
-            }
-            Block::Code(lines) => {
-                let _ = writeln!(
-                    out,
-                    "<pre><code>{}</code></pre>",
-                    html_escape(&lines.join("\n"))
-                );
-            }
-        }
-    }
-    out.push_str("</body>\n</html>\n");
-    out
 }
 
 #[cfg(test)]

@@ -32,18 +32,21 @@ use serde::{Deserialize, Serialize};
 use shm_bridge::messages::CommandStatus;
 use shm_bridge::{MovementLog, MovementSpec};
 
-use crate::metrics::MetricSettings;
+use crate::metrics::MetricProfile;
 use crate::movements::GeneratorSettings;
-use crate::objective::{Assessment, METRIC_NAMES, MovementSummary, Scales, WEIGHTS, metric_values};
+use crate::objective::{
+    Assessment, METRIC_NAMES, MovementSummary, Scales, Scoring, WEIGHTS, metric_values,
+};
 use crate::rollout::{Rollout, RolloutOptions, write_logs};
 use crate::tuning::{
-    PARAM_NAMES, TuneError, TuneResult, evaluate_config, param_index, read_history, validate_xi,
+    PARAM_NAMES, TuneError, TuneResult, evaluate_config, param_index, read_history, score_logs,
+    validate_xi,
 };
 use repro::{FileHash, Reproducibility, Seed, sha256_hex};
 use stats::{SampleSummary, StatsError, TestResult};
 
 /// Version of the `report.json` layout.
-pub const REPORT_VERSION: u32 = 1;
+pub const REPORT_VERSION: u32 = 2;
 
 /// Movements in the default held-out set (the paper's 50).
 pub const DEFAULT_MOVEMENT_COUNT: usize = 50;
@@ -277,6 +280,23 @@ pub struct ValidationConfig {
     pub command_line: Vec<String>,
     /// UTC time of the run, `YYYYmmddTHHMMSSZ`.
     pub created_utc: String,
+    /// How the rollouts are scored: the tuning run's, else the defaults.
+    pub scoring: Scoring,
+}
+
+/// Clearance thresholds (m, sphere surface to obstacle) of the clearance
+/// profile: how long each set spends within a few margins of an obstacle.
+pub const CLEARANCE_THRESHOLDS: [f64; 5] = [0.0, 0.01, 0.02, 0.05, 0.10];
+
+/// Time within one clearance threshold.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClearanceShare {
+    /// The threshold (m).
+    pub threshold: f64,
+    /// Share of all samples with the clearance at or below it (%).
+    pub percent_of_time: f64,
+    /// Movements with at least one such sample.
+    pub movements: usize,
 }
 
 /// Counts a control engineer checks before any metric.
@@ -315,6 +335,8 @@ pub struct SafetyCounts {
     pub min_clearance: f64,
     /// Samples per controller status code, by name.
     pub status_counts: BTreeMap<String, usize>,
+    /// Time within each of [`CLEARANCE_THRESHOLDS`].
+    pub clearance_profile: Vec<ClearanceShare>,
 }
 
 /// Solve and round-trip times over every sample with a command.
@@ -545,6 +567,16 @@ pub struct ValidationReport {
     pub comparison: Vec<MetricComparison>,
     /// J of both sets.
     pub objective: ObjectiveComparison,
+    /// How the rollouts were scored.
+    pub scoring: Scoring,
+    /// Table III with the paper's definitions (`--metrics paper`: its
+    /// metrics, set normalization, no margin), from the same rollouts; absent
+    /// when the report already uses them.
+    pub paper_comparison: Option<Vec<MetricComparison>>,
+    /// J of both sets with the paper's definitions.
+    pub paper_objective: Option<ObjectiveComparison>,
+    /// The paper's scoring those two use.
+    pub paper_scoring: Option<Scoring>,
     /// The movement set.
     pub movement_set: MovementSetInfo,
     /// The room.
@@ -559,14 +591,7 @@ pub struct ValidationReport {
 
 /// The per-movement objective with the given scales.
 pub fn movement_objective(summary: &MovementSummary, scales: &Scales) -> Option<f64> {
-    let m = summary.metrics.as_ref()?;
-    let j: f64 = scales
-        .costs(m)
-        .iter()
-        .zip(WEIGHTS)
-        .map(|(c, w)| c * w)
-        .sum();
-    j.is_finite().then_some(j)
+    scales.movement_objective(summary)
 }
 
 fn status_name(code: u32) -> String {
@@ -682,6 +707,23 @@ fn set_result(
             .map(|l| l.min_clearance)
             .fold(f64::INFINITY, f64::min),
         status_counts,
+        clearance_profile: CLEARANCE_THRESHOLDS
+            .iter()
+            .map(|&threshold| {
+                let near = |l: &MovementLog| {
+                    l.samples
+                        .iter()
+                        .filter(|s| s.min_clearance <= threshold)
+                        .count()
+                };
+                let total: usize = logs.iter().map(near).sum();
+                ClearanceShare {
+                    threshold,
+                    percent_of_time: percent(total),
+                    movements: logs.iter().filter(|l| near(l) > 0).count(),
+                }
+            })
+            .collect(),
     };
     let timing = TimingStats {
         samples: solves.len(),
@@ -988,14 +1030,16 @@ pub fn run(config: &ValidationConfig) -> Result<ValidationReport, ValidationErro
 
     let movements = Arc::new(config.movements.clone());
     let mut rollout = Rollout::spawn(&config.rollout).map_err(TuneError::from)?;
-    let run_scales = config.tuning_run.as_ref().map(|r| r.result.scales);
+    // Each movement's cost is normalized by the base ξ on the same movement
+    // (or the set by the base's mean): J(base) ≈ 1 on any movement set.
     let started = Instant::now();
     let (base_logs, base_summaries, scales, base_assessment) = evaluate_config(
         &mut rollout,
         &base_config,
         &movements,
         &config.robot,
-        run_scales,
+        None,
+        &config.scoring,
     )?;
     let base_s = started.elapsed().as_secs_f64();
     let started = Instant::now();
@@ -1004,14 +1048,56 @@ pub fn run(config: &ValidationConfig) -> Result<ValidationReport, ValidationErro
         &tuned_config,
         &movements,
         &config.robot,
-        Some(scales),
+        Some(scales.clone()),
+        &config.scoring,
     )?;
     let tuned_s = started.elapsed().as_secs_f64();
     drop(rollout);
     write_logs(&config.out.join("rollouts/base"), &base_logs).map_err(TuneError::from)?;
     write_logs(&config.out.join("rollouts/tuned"), &tuned_logs).map_err(TuneError::from)?;
 
-    let sphere_radius = MetricSettings::for_robot(&config.robot.model).safe_distance;
+    let sphere_radius = config.scoring.sphere_radius;
+    // The paper's Table III from the same logs, unless that is the report's own.
+    let paper_scoring = Scoring {
+        computation_time: config.scoring.computation_time,
+        ..Scoring::for_robot(&config.robot, MetricProfile::Paper)
+    };
+    let paper = if paper_scoring == config.scoring {
+        None
+    } else {
+        let (b, paper_scales, b_assessment) =
+            score_logs(&base_logs, &movements, &config.robot, None, &paper_scoring)?;
+        let (t, _, t_assessment) = score_logs(
+            &tuned_logs,
+            &movements,
+            &config.robot,
+            Some(paper_scales.clone()),
+            &paper_scoring,
+        )?;
+        let played = |label, params, logs: &[MovementLog], summaries, assessment| {
+            set_result(
+                PlayedSet {
+                    label,
+                    params,
+                    logs: logs.to_vec(),
+                    summaries,
+                    assessment,
+                    rollout_s: 0.0,
+                },
+                &paper_scales,
+                &config.movements,
+                sphere_radius,
+                config.deadline_s,
+            )
+        };
+        let pb = played("base", &config.base, &base_logs, b, b_assessment);
+        let pt = played("tuned", &config.tuned, &tuned_logs, t, t_assessment);
+        Some((
+            comparison_table(&pb, &pt),
+            objective_comparison(&pb, &pt),
+            paper_scoring,
+        ))
+    };
     let summarize_set = |played| {
         set_result(
             played,
@@ -1037,22 +1123,16 @@ pub fn run(config: &ValidationConfig) -> Result<ValidationReport, ValidationErro
         assessment: tuned_assessment,
         rollout_s: tuned_s,
     });
-    let report = build_report(config, base, tuned, scales, &movements_bytes)?;
+    let report = build_report(config, base, tuned, scales, paper, &movements_bytes)?;
     write_json(&report_path, &report)?;
     crate::report::render(&config.out)?;
     Ok(report)
 }
 
-fn build_report(
-    config: &ValidationConfig,
-    base: SetResult,
-    tuned: SetResult,
-    scales: Scales,
-    movements_bytes: &[u8],
-) -> Result<ValidationReport, ValidationError> {
-    let comparison = comparison_table(&base, &tuned);
+/// J of both sets and their weighted costs.
+pub fn objective_comparison(base: &SetResult, tuned: &SetResult) -> ObjectiveComparison {
     let (bj, tj) = (base.assessment.objective, tuned.assessment.objective);
-    let objective = ObjectiveComparison {
+    ObjectiveComparison {
         base: bj,
         tuned: tj,
         improvement_percent: match (bj, tj) {
@@ -1063,6 +1143,24 @@ fn build_report(
         tuned_weighted_costs: tuned.assessment.weighted_costs,
         base_feasible: base.assessment.is_feasible(),
         tuned_feasible: tuned.assessment.is_feasible(),
+    }
+}
+
+type PaperTables = Option<(Vec<MetricComparison>, ObjectiveComparison, Scoring)>;
+
+fn build_report(
+    config: &ValidationConfig,
+    base: SetResult,
+    tuned: SetResult,
+    scales: Scales,
+    paper: PaperTables,
+    movements_bytes: &[u8],
+) -> Result<ValidationReport, ValidationError> {
+    let comparison = comparison_table(&base, &tuned);
+    let objective = objective_comparison(&base, &tuned);
+    let (paper_comparison, paper_objective, paper_scoring) = match paper {
+        Some((c, o, s)) => (Some(c), Some(o), Some(s)),
+        None => (None, None, None),
     };
     let sha = movement_set_sha256(&config.movements);
     let training_sha256 = config
@@ -1108,7 +1206,7 @@ fn build_report(
         controller_idle: config.rollout.controller_idle.clone(),
         sample_time_s: config.robot.model.sample_time,
         deadline_s: config.deadline_s,
-        sphere_radius: MetricSettings::for_robot(&config.robot.model).safe_distance,
+        sphere_radius: config.scoring.sphere_radius,
         order: "every movement with base, then every movement with tuned, on the same node pair(s)"
             .into(),
     };
@@ -1132,12 +1230,15 @@ fn build_report(
             })
             .collect(),
     });
-    let scales_source = match &config.tuning_run {
-        Some(run) => format!(
-            "the tuning run's scales ({}), set by its initial ξ on the training set",
-            run.folder.join("result.json").display()
-        ),
-        None => "the base set's own rollout on this movement set, so J(base) ≈ 1".to_owned(),
+    let scales_source = match scales.normalization {
+        crate::objective::Normalization::PerMovement => {
+            "each movement's own base rollout (per-movement normalization), so J(base) ≈ 1"
+                .to_owned()
+        }
+        crate::objective::Normalization::Set => {
+            "the base set's mean over this movement set (set normalization), so J(base) ≈ 1"
+                .to_owned()
+        }
     };
     let mut seeds = Vec::new();
     if let Some(g) = &config.generator {
@@ -1187,6 +1288,10 @@ fn build_report(
         scales_source,
         comparison,
         objective,
+        scoring: config.scoring,
+        paper_comparison,
+        paper_objective,
+        paper_scoring,
         movement_set,
         room,
         rollout,

@@ -1,0 +1,247 @@
+//! `tuner study`: k seeds of `tune` followed by `validate` on the
+//! paper-style and the human-like held-out sets, and the study report (see
+//! [`tuner::study`]).
+
+use std::ffi::OsString;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::{Args, Parser};
+use tuner::study::{DEFAULT_SEEDS, HeldOutResult, SeedResult, StudyReport, Targets};
+use tuner::tuning::TuneResult;
+use tuner::validation::{ValidationError, ValidationReport};
+
+use super::{Cli, CliError};
+
+/// Arguments of `tuner study`.
+#[derive(Debug, Args)]
+pub struct StudyArgs {
+    /// Number of seeds; seed s tunes with optimizer seed s and training and
+    /// selection movements of seed s.
+    #[arg(long, value_name = "K", default_value_t = DEFAULT_SEEDS)]
+    pub seeds: usize,
+    /// The first seed.
+    #[arg(long, value_name = "SEED", default_value_t = 1)]
+    pub first_seed: u64,
+    /// BO iterations of each tuning run (default: `tune`'s).
+    #[arg(long, value_name = "N")]
+    pub budget: Option<usize>,
+    /// Tune with `--deterministic`.
+    #[arg(long)]
+    pub deterministic: bool,
+    /// Movements in each held-out set.
+    #[arg(long, value_name = "N", default_value_t = tuner::validation::DEFAULT_MOVEMENT_COUNT)]
+    pub held_out_count: usize,
+    /// Seed of the held-out sets (the same for every tuning seed).
+    #[arg(long, value_name = "SEED", default_value_t = tuner::validation::DEFAULT_MOVEMENT_SEED)]
+    pub held_out_seed: u64,
+    /// Paper-style and human-like movements of each training set (default:
+    /// `tune`'s).
+    #[arg(long, value_name = "N")]
+    pub training_count: Option<usize>,
+    /// Movements per style of each selection set (default: `tune`'s).
+    #[arg(long, value_name = "N")]
+    pub selection_count: Option<usize>,
+    /// Parallel node pairs (default: one per CPU).
+    #[arg(long, value_name = "N")]
+    pub workers: Option<usize>,
+    /// Directory of the node programs (default: next to this program).
+    #[arg(long, value_name = "DIR")]
+    pub node_dir: Option<PathBuf>,
+    /// Output folder (default: results/study-<UTC timestamp>); an existing
+    /// seed's finished runs are reused, so an interrupted study continues.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ValidationError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ValidationError::File {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    })?;
+    serde_json::from_str(&text).map_err(|e| ValidationError::File {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    })
+}
+
+/// Runs one subcommand of this program in-process, its report discarded.
+fn sub(words: Vec<String>) -> Result<(), CliError> {
+    let mut argv: Vec<OsString> = vec!["tuner".into()];
+    argv.extend(words.into_iter().map(OsString::from));
+    let cli = Cli::try_parse_from(argv).map_err(|e| {
+        ValidationError::Input(format!("study: an inner command is malformed: {e}"))
+    })?;
+    super::execute(cli, &mut std::io::sink())
+}
+
+/// Runs `tuner study`.
+pub fn run(args: StudyArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    if args.seeds == 0 {
+        return Err(ValidationError::Input("--seeds must be at least 1".into()).into());
+    }
+    let started = Instant::now();
+    let folder = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("results/study-{}", super::tune::utc_stamp())));
+    let mut nodes = Vec::new();
+    if let Some(w) = args.workers {
+        nodes.extend(["--workers".to_owned(), w.to_string()]);
+    }
+    if let Some(d) = &args.node_dir {
+        nodes.extend(["--node-dir".to_owned(), d.display().to_string()]);
+    }
+    let targets = Targets::default();
+    let mut seeds = Vec::new();
+    for k in 0..args.seeds {
+        let seed = args.first_seed + k as u64;
+        let tune_dir = folder.join(format!("seed-{seed}/tune"));
+        if !tune_dir.join("result.json").is_file() {
+            let resume = tune_dir.join("history.jsonl").is_file();
+            let mut words: Vec<String> = ["tune", "--quiet", "--seed"].map(str::to_owned).to_vec();
+            words.extend([
+                seed.to_string(),
+                "--movement-seed".into(),
+                seed.to_string(),
+                "--out".into(),
+                tune_dir.display().to_string(),
+            ]);
+            if resume {
+                words.push("--resume".into());
+            }
+            if let Some(b) = args.budget {
+                words.extend(["--budget".into(), b.to_string()]);
+            }
+            if let Some(n) = args.training_count {
+                words.extend([
+                    "--movement-count".into(),
+                    n.to_string(),
+                    "--human-count".into(),
+                    n.to_string(),
+                ]);
+            }
+            if let Some(n) = args.selection_count {
+                words.extend(["--selection-count".into(), n.to_string()]);
+            }
+            if args.deterministic {
+                words.push("--deterministic".into());
+            }
+            words.extend(nodes.iter().cloned());
+            eprintln!("study: seed {seed}: tuning into {}", tune_dir.display());
+            sub(words)?;
+        }
+        let result: TuneResult = read_json(&tune_dir.join("result.json"))?;
+        let mut held_out = Vec::new();
+        for set in ["paper", "human"] {
+            let name = format!("seed-{seed}/validate-{set}");
+            let dir = folder.join(&name);
+            if !dir.join("report.json").is_file() {
+                // A validation cut short left rollouts but no report: redo it.
+                if dir.exists() {
+                    std::fs::remove_dir_all(&dir).map_err(|e| ValidationError::File {
+                        path: dir.clone(),
+                        detail: e.to_string(),
+                    })?;
+                }
+                let mut words: Vec<String> = vec![
+                    "validate".into(),
+                    "--from".into(),
+                    tune_dir.display().to_string(),
+                    "--style".into(),
+                    set.into(),
+                    "--movement-count".into(),
+                    args.held_out_count.to_string(),
+                    "--movement-seed".into(),
+                    args.held_out_seed.to_string(),
+                    "--out".into(),
+                    dir.display().to_string(),
+                ];
+                words.extend(nodes.iter().cloned());
+                eprintln!("study: seed {seed}: validating on the held-out {set} set");
+                sub(words)?;
+            }
+            let report: ValidationReport = read_json(&dir.join("report.json"))?;
+            held_out.push(tuner::study::held_out_result(set, &name, &report, &targets));
+        }
+        let chosen = result.best_index;
+        seeds.push(SeedResult {
+            seed,
+            tune_folder: format!("seed-{seed}/tune"),
+            tuned_xi: result.best_xi,
+            chosen_index: chosen,
+            selection_reason: result.selection.as_ref().map(|s| s.reason.clone()),
+            training_objective: [result.initial_objective, result.best_objective],
+            tune_wall_s: result.wall_s,
+            held_out,
+        });
+        let h: Vec<String> = seeds
+            .last()
+            .map(|s: &SeedResult| {
+                s.held_out
+                    .iter()
+                    .map(|h: &HeldOutResult| {
+                        format!(
+                            "{} {}",
+                            h.set,
+                            h.improvement_percent
+                                .map_or("-".into(), |i| format!("{i:+.1} %"))
+                        )
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        eprintln!("study: seed {seed}: {}", h.join(", "));
+    }
+    let (passed, verdict) = tuner::study::verdict(&seeds, &targets);
+    let report = StudyReport {
+        version: tuner::study::STUDY_VERSION,
+        created_utc: super::tune::utc_stamp(),
+        targets,
+        seeds,
+        passed,
+        verdict,
+        command_line: std::env::args().collect(),
+        wall_s: started.elapsed().as_secs_f64(),
+    };
+    let files = tuner::study::render(&folder, &report)?;
+    let io = |e: std::io::Error| ValidationError::File {
+        path: PathBuf::from("<stdout>"),
+        detail: e.to_string(),
+    };
+    writeln!(out, "{}", report.verdict).map_err(io)?;
+    for s in &report.seeds {
+        for h in &s.held_out {
+            writeln!(
+                out,
+                "seed {} {:<5}: J {} -> {} ({}), paired p {}, better on {}/{}{}",
+                s.seed,
+                h.set,
+                h.base_objective.map_or("-".into(), tuner::report::num),
+                h.tuned_objective.map_or("-".into(), tuner::report::num),
+                h.improvement_percent
+                    .map_or("-".into(), |i| format!("{i:+.1} %")),
+                h.paired_p.map_or("-".into(), |p| format!("{p:.4}")),
+                h.better,
+                h.compared,
+                if h.missed.is_empty() {
+                    String::new()
+                } else {
+                    format!("; missed: {}", h.missed.join("; "))
+                }
+            )
+            .map_err(io)?;
+        }
+    }
+    writeln!(
+        out,
+        "study: {} (report {})",
+        folder.display(),
+        files
+            .get(2)
+            .map_or(String::new(), |p| p.display().to_string())
+    )
+    .map_err(io)?;
+    Ok(())
+}
