@@ -34,9 +34,10 @@
 //!     `T_on` drawn in `onset_s`: zero velocity and acceleration of the
 //!     stick at both ends;
 //!   - **hold** for `hold_s`, with **corrections**: the heading drifts as an
-//!     Ornstein-Uhlenbeck process (stationary standard deviation
-//!     `heading_drift_deg`, correlation time `drift_time_s`, starting at 0:
-//!     the stroke starts on target), the speed likewise by a relative
+//!     Ornstein-Uhlenbeck process low-passed once more, so that it is smooth
+//!     (stationary standard deviation `heading_drift_deg`, time constant
+//!     `drift_time_s`, starting at 0: the stroke starts on target; see
+//!     `Drift`), the speed likewise by a relative
 //!     `speed_drift_fraction`; at a Poisson rate `reaim_rate_per_s` the
 //!     operator **re-aims**: over a minimum-jerk transition of `reaim_s` the
 //!     aim turns back by the drift accumulated so far and on by a further
@@ -65,8 +66,9 @@
 //!   of full width `tremor_bandwidth_hz` around `f` (phase diffusion,
 //!   `σ² = 2π·bandwidth·Ts`), with amplitude `A = tremor_fraction·v_max`
 //!   (`·ω_max` for ω). The weight `w` is the deflection the hand holds: the
-//!   onset's envelope, 1 during the hold, the release's envelope while it
-//!   is above centre and 0 after; so there is no tremor during pauses.
+//!   onset's envelope, 1 during the hold, the release's envelope where it
+//!   is above centre and 0 where it swings past; so there is no tremor
+//!   during pauses.
 //! - **Limits**: every sample is clamped to the joystick's limits, linear
 //!   speed `‖(vx, vy)‖ ≤ v_max` (scaled along its direction) and
 //!   `|ω| ≤ ω_max`, and then cut towards zero to a multiple of
@@ -621,7 +623,9 @@ fn play(rng: &mut impl Rng, ctx: &Context, aim: Option<[f64; 2]>) -> Trace {
     }
     let mut aim = aim;
     while k < ctx.samples {
-        k = stroke(rng, ctx, aim.take(), k, &mut trace);
+        // A stroke too short to reach a sample (all its times far below Ts)
+        // leaves a zero sample, so that the loop always moves on.
+        k = stroke(rng, ctx, aim.take(), k, &mut trace).max(k + 1);
         k += pause(rng, ctx);
     }
     trace
@@ -1234,6 +1238,33 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("tremor_fractoin"), "{err}");
+    }
+
+    #[test]
+    fn extreme_settings_still_give_valid_sets() {
+        let (robot, room) = defaults();
+        for settings in [
+            // Strokes too short to reach a sample, back to back.
+            HumanInputSettings {
+                onset_s: [1e-9, 1e-9],
+                hold_s: [0.0, 0.0],
+                release_s: [1e-9, 1e-9],
+                pause_s: [0.0, 0.0],
+                ..small(2)
+            },
+            // Barely damped releases, one sample long movements.
+            HumanInputSettings {
+                overshoot_fraction: [0.999, 0.999],
+                ..small(2)
+            },
+            HumanInputSettings {
+                duration_s: 0.05,
+                ..small(2)
+            },
+        ] {
+            let set = generate_human(&robot, &room, &settings).unwrap();
+            validate_set(&set, &robot, &room, "extreme").unwrap();
+        }
     }
 
     #[test]

@@ -8,7 +8,7 @@ use std::path::Path;
 use tune_support::{history_lines, node_dir, short_movements};
 use tuner::bo::Settings;
 use tuner::metrics::MetricProfile;
-use tuner::objective::{CONSTRAINT_COUNT, Scoring};
+use tuner::objective::{CONSTRAINT_COUNT, ComputationTime, Scoring};
 use tuner::rollout::{CSV_COLUMNS, RolloutOptions};
 use tuner::tuning::{
     EvaluationLine, HistoryHeader, SearchBounds, SelectionSettings, Silent, TuneConfig, TuneResult,
@@ -131,4 +131,51 @@ fn a_second_run_into_the_same_folder_is_refused_without_resume() {
     let e = tuner::tuning::run(&tiny_config(&out, 1), &mut Silent).unwrap_err();
     assert!(e.to_string().contains("--resume"), "{e}");
     assert_eq!(std::fs::read(out.join("history.jsonl")).unwrap(), before);
+}
+
+#[test]
+fn deterministic_runs_repeat_their_history_line_for_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str| {
+        let out = dir.path().join(name);
+        let mut config = tiny_config(&out, 4);
+        config.deterministic = true;
+        config.scoring.computation_time = ComputationTime::Counted;
+        // Two node pairs share the movements differently from run to run.
+        config.rollout.workers = 2;
+        config.selection_movements = short_movements(2, 2.0, 21);
+        config.selection = SelectionSettings { candidates: 2 };
+        tuner::tuning::run(&config, &mut Silent).unwrap();
+        (
+            std::fs::read_to_string(out.join("history.jsonl")).unwrap(),
+            std::fs::read_to_string(out.join("selection.json")).unwrap(),
+        )
+    };
+    let (first, first_selection) = run("a");
+    let (second, second_selection) = run("b");
+    assert_eq!(first.lines().count(), 1 + 1 + 4);
+    for (a, b) in first.lines().zip(second.lines()) {
+        assert_eq!(a, b);
+    }
+    assert_eq!(first_selection, second_selection);
+    let lines = read_history(&dir.path().join("a/history.jsonl")).unwrap();
+    assert!(lines.header.deterministic);
+    assert!(lines.evaluations.iter().all(|l| l.rollout_s.is_none()));
+    // Counted t_C is in the range of real solves (µs, not 0 or ms).
+    let t_c = lines.evaluations[0]
+        .assessment
+        .mean_metrics
+        .unwrap()
+        .computation_time;
+    assert!(t_c > 2e-6 && t_c < 5e-4, "{t_c}");
+}
+
+#[test]
+fn measured_runs_record_their_wall_times() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    tuner::tuning::run(&tiny_config(&out, 1), &mut Silent).unwrap();
+    let lines = read_history(&out.join("history.jsonl")).unwrap();
+    assert!(!lines.header.deterministic);
+    assert!(lines.evaluations.iter().all(|l| l.rollout_s.is_some()));
 }
