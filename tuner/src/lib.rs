@@ -8,6 +8,7 @@
 //! ([`reference`](mod@reference)).
 
 pub mod bo;
+pub mod calibration;
 pub mod human_input;
 pub mod metrics;
 pub mod movements;

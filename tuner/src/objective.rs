@@ -34,11 +34,11 @@ pub const METRIC_NAMES: [&str; 6] = ["d_ob", "t_ob", "f_ps", "f_cc", "f_vs", "t_
 /// below any solve, so that computation time counts with its weight.
 pub const SCALE_FLOORS: [f64; 6] = [0.05, 1.0, 1e-7, 0.1, 0.01, 1e-6];
 
-/// With per-movement scales, a movement's scale is also at least this share
-/// of the median over the initial ξ's movements: a movement on which the
-/// initial ξ happened to score almost 0 would otherwise turn a typical value
-/// into a huge ratio.
-pub const RELATIVE_SCALE_FLOOR: f64 = 0.25;
+/// With per-movement scales, the offset `φ_h` added to both sides of a
+/// ratio is at least this share of the median over the initial ξ's
+/// movements: a movement on which the initial ξ happened to score almost 0
+/// would otherwise turn a typical value into a huge ratio.
+pub const RELATIVE_SCALE_FLOOR: f64 = 0.1;
 
 /// Default [`Scoring::clearance_margin`] (m): a ξ whose spheres come within
 /// 1 cm of an obstacle on a training movement is infeasible. Chosen from the
@@ -51,12 +51,14 @@ pub const DEFAULT_CLEARANCE_MARGIN: f64 = 0.01;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Normalization {
-    /// Each movement's metric over the initial ξ's value on the same
-    /// movement, and J the geometric mean of the movements' `J_j`: a
-    /// movement with a hundred times the typical f_cc counts as much as any
-    /// other, and halving one movement's `J_j` while doubling another's
-    /// leaves J unchanged (an arithmetic mean of ratios would call any
-    /// spread of ratios around 1 a loss).
+    /// Each movement's metric as a ratio to the initial ξ's on the same
+    /// movement, `c_hj = (F_hj + φ_h) / (F_hj(ξ0) + φ_h)`, and
+    /// `J = exp(mean_j Σ_h w_h ln c_hj)`, a weighted geometric mean of the
+    /// ratios: 1 for the initial ξ, 0.86 for a ξ that is typically 14 %
+    /// better. A movement with a hundred times the typical f_cc counts as
+    /// much as any other, and halving one movement's ratio while doubling
+    /// another's leaves J unchanged (an arithmetic mean of ratios would
+    /// call any spread of ratios around 1 a loss).
     #[default]
     PerMovement,
     /// The set's mean over the initial ξ's movements (the harmonic mean for
@@ -115,6 +117,10 @@ pub struct Scoring {
     /// The largest collision sphere radius `r_cs` (m), which scales the
     /// clearance constraint.
     pub sphere_radius: f64,
+    /// How much worse than the initial ξ a ξ may track the user's reference
+    /// (a share of the initial ξ's mean [`MovementSummary::tracking_error`])
+    /// and stay feasible; `None`: no such constraint (the paper).
+    pub tracking_tolerance: Option<f64>,
 }
 
 impl Scoring {
@@ -129,9 +135,13 @@ impl Scoring {
             .iter()
             .map(|s| s.radius)
             .fold(0.0, f64::max);
-        let (normalization, clearance_margin) = match profile {
-            MetricProfile::Default => (Normalization::PerMovement, DEFAULT_CLEARANCE_MARGIN),
-            MetricProfile::Paper => (Normalization::Set, 0.0),
+        let (normalization, clearance_margin, tracking_tolerance) = match profile {
+            MetricProfile::Default => (
+                Normalization::PerMovement,
+                DEFAULT_CLEARANCE_MARGIN,
+                Some(DEFAULT_TRACKING_TOLERANCE),
+            ),
+            MetricProfile::Paper => (Normalization::Set, 0.0, None),
         };
         Scoring {
             metrics,
@@ -139,6 +149,7 @@ impl Scoring {
             clearance_margin,
             computation_time: ComputationTime::Measured,
             sphere_radius,
+            tracking_tolerance,
         }
     }
 
@@ -149,6 +160,13 @@ impl Scoring {
             return Err(format!(
                 "clearance margin {} m must be finite and not negative",
                 self.clearance_margin
+            ));
+        }
+        if let Some(t) = self.tracking_tolerance
+            && !(t.is_finite() && t >= 0.0)
+        {
+            return Err(format!(
+                "tracking tolerance {t} must be finite and not negative"
             ));
         }
         if !(self.sphere_radius.is_finite() && self.sphere_radius > 0.0) {
@@ -166,10 +184,17 @@ impl Scoring {
 pub const CLEARANCE_FLOOR: f64 = 0.05;
 
 /// Number of black-box constraints reported to the optimizer.
-pub const CONSTRAINT_COUNT: usize = 2;
+pub const CONSTRAINT_COUNT: usize = 3;
 
 /// Names of the black-box constraints, in evaluation order.
-pub const CONSTRAINT_NAMES: [&str; CONSTRAINT_COUNT] = ["clearance_deficit", "failed_share"];
+pub const CONSTRAINT_NAMES: [&str; CONSTRAINT_COUNT] =
+    ["clearance_deficit", "failed_share", "tracking_loss"];
+
+/// Default [`Scoring::tracking_tolerance`]: the tuned controller may follow
+/// the user's reference at most 5 % worse than the initial ξ. None of the
+/// six metrics rewards following the user, and a controller that barely
+/// moves has the smoothest paths of all.
+pub const DEFAULT_TRACKING_TOLERANCE: f64 = 0.05;
 
 /// Whether a command status counts as a failed solve: the solver failed,
 /// refused the state, was not configured, or no command arrived. Iteration
@@ -201,6 +226,12 @@ pub struct MovementSummary {
     pub min_clearance: f64,
     /// Exact clearance at the start configuration (m), which no ξ chooses.
     pub start_clearance: f64,
+    /// How far the end effector's velocity was from the user's reference:
+    /// the RMS over the samples of `‖(Δx/Δt − ẋ_d, Δy/Δt − ẏ_d) / v_max,
+    /// (Δθ/Δt − θ̇_d) / ω_max‖`, with the joystick's limits (`None`: fewer
+    /// than 2 samples).
+    #[serde(default)]
+    pub tracking_error: Option<f64>,
     /// Samples with a failed solve.
     pub failed_solves: usize,
     /// Samples that failed: failed solves, penetrating samples, and the
@@ -214,7 +245,12 @@ pub struct MovementSummary {
 
 /// Summarizes one log. `expected_samples` is the movement's sample count
 /// (a log cut short by a controller fault has fewer).
-pub fn summarize(log: &MovementLog, expected_samples: usize, scoring: &Scoring) -> MovementSummary {
+pub fn summarize(
+    log: &MovementLog,
+    expected_samples: usize,
+    scoring: &Scoring,
+    joystick: &fixtures::JoystickLimits,
+) -> MovementSummary {
     let settings = &scoring.metrics;
     let samples = &log.samples;
     // Only samples that got a command enter the metrics: a missing command
@@ -283,11 +319,37 @@ pub fn summarize(log: &MovementLog, expected_samples: usize, scoring: &Scoring) 
         start_clearance: samples
             .first()
             .map_or(log.min_clearance, |s| s.min_clearance),
+        tracking_error: tracking_error(samples, joystick),
         failed_solves,
         failed_samples,
         expected_samples,
         success: failed_samples == 0 && log.outcome.is_success(),
     }
+}
+
+/// [`MovementSummary::tracking_error`] of a movement's samples: the velocity
+/// realized over `[t_g, t_{g+1})` against the reference of sample `g`.
+pub fn tracking_error(
+    samples: &[SampleRecord],
+    joystick: &fixtures::JoystickLimits,
+) -> Option<f64> {
+    let (v, w) = (joystick.linear_speed_max, joystick.angular_speed_max);
+    let squares: Vec<f64> = samples
+        .windows(2)
+        .map(|pair| {
+            let (a, b) = (&pair[0], &pair[1]);
+            let dt = b.time_s - a.time_s;
+            let heading = b.ee_pose[2] - a.ee_pose[2];
+            let heading =
+                heading - core::f64::consts::TAU * (heading / core::f64::consts::TAU).round();
+            let ex = ((b.ee_pose[0] - a.ee_pose[0]) / dt - a.reference_velocity[0]) / v;
+            let ey = ((b.ee_pose[1] - a.ee_pose[1]) / dt - a.reference_velocity[1]) / v;
+            let ew = (heading / dt - a.reference_velocity[2]) / w;
+            ex * ex + ey * ey + ew * ew
+        })
+        .collect();
+    let mean = squares.iter().sum::<f64>() / squares.len() as f64;
+    (!squares.is_empty() && mean.is_finite()).then(|| mean.sqrt())
 }
 
 /// The metrics as an array in [`WEIGHTS`] order.
@@ -311,9 +373,18 @@ pub struct Scales {
     /// movement with [`Normalization::Set`], and of a movement the initial
     /// ξ did not play with [`Normalization::PerMovement`].
     pub values: [f64; 6],
-    /// With [`Normalization::PerMovement`]: each movement's scales, by id.
+    /// With [`Normalization::PerMovement`]: each movement's scales
+    /// `F_hj(ξ0) + φ_h` (for `d_ob`, `max(d_ob, floor)`), by id.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub per_movement: BTreeMap<u32, [f64; 6]>,
+    /// With [`Normalization::PerMovement`]: the offsets `φ_h` added to a
+    /// metric before it is divided by its scale (0 for `d_ob`).
+    #[serde(default)]
+    pub offsets: [f64; 6],
+    /// The initial ξ's mean [`MovementSummary::tracking_error`], which the
+    /// tracking constraint compares with (0: unknown).
+    #[serde(default)]
+    pub tracking: f64,
 }
 
 /// Why scales cannot be formed.
@@ -386,30 +457,34 @@ impl Scales {
         for (value, floor) in values.iter_mut().zip(SCALE_FLOORS) {
             *value = value.max(floor);
         }
+        let mut offsets = [0.0; 6];
         let per_movement = match normalization {
             Normalization::Set => BTreeMap::new(),
             Normalization::PerMovement => {
-                let mut floors = SCALE_FLOORS;
-                // d_ob's cost is s/d: its floor is the clearance floor only.
-                for (h, floor) in floors.iter_mut().enumerate().skip(1) {
+                // d_ob's cost is s/d with both at least the clearance floor.
+                for (h, offset) in offsets.iter_mut().enumerate().skip(1) {
                     let mut column: Vec<f64> = rows.iter().map(|(_, r)| r[h]).collect();
-                    *floor = floor.max(RELATIVE_SCALE_FLOOR * median(&mut column));
+                    *offset = SCALE_FLOORS[h].max(RELATIVE_SCALE_FLOOR * median(&mut column));
                 }
                 rows.iter()
                     .map(|(id, r)| {
                         let mut own = [0.0; 6];
-                        for h in 0..6 {
-                            own[h] = r[h].max(floors[h]);
+                        own[0] = r[0].max(CLEARANCE_FLOOR);
+                        for h in 1..6 {
+                            own[h] = r[h] + offsets[h];
                         }
                         (*id, own)
                     })
                     .collect()
             }
         };
+        let tracking: Vec<f64> = summaries.iter().filter_map(|s| s.tracking_error).collect();
         Ok(Scales {
             normalization,
             values,
             per_movement,
+            offsets,
+            tracking: tracking.iter().sum::<f64>() / tracking.len().max(1) as f64,
         })
     }
 
@@ -423,28 +498,47 @@ impl Scales {
         }
     }
 
-    /// The dimensionless costs of one movement's metrics, unweighted.
+    /// The dimensionless costs `c_hj` of one movement's metrics,
+    /// unweighted (see [`Normalization`]).
     pub fn costs(&self, movement_id: u32, m: &Metrics) -> [f64; 6] {
         let scale = self.for_movement(movement_id);
+        let offsets = match self.normalization {
+            Normalization::PerMovement if self.per_movement.contains_key(&movement_id) => {
+                self.offsets
+            }
+            _ => [0.0; 6],
+        };
         let v = metric_values(m);
         let mut costs = [0.0; 6];
         // More clearance is better: the cost is the inverse ratio.
         costs[0] = scale[0] / v[0].max(CLEARANCE_FLOOR);
         for h in 1..6 {
-            costs[h] = v[h] / scale[h];
+            costs[h] = (v[h] + offsets[h]) / scale[h];
         }
         costs
     }
 
-    /// `J_j = Σ_h w_h c_h` of one movement, when it has finite metrics.
+    /// The weighted costs of one movement: `w_h c_hj` with set scales,
+    /// `w_h ln c_hj` with per-movement scales (they sum to `J_j`, or to
+    /// `ln J_j`).
+    pub fn weighted_costs(&self, movement_id: u32, m: &Metrics) -> [f64; 6] {
+        let costs = self.costs(movement_id, m);
+        core::array::from_fn(|h| match self.normalization {
+            Normalization::Set => WEIGHTS[h] * costs[h],
+            Normalization::PerMovement => WEIGHTS[h] * costs[h].ln(),
+        })
+    }
+
+    /// `J_j` of one movement, when it has finite metrics: `Σ_h w_h c_hj`
+    /// with set scales, `exp(Σ_h w_h ln c_hj)` (1 for the initial ξ) with
+    /// per-movement scales.
     pub fn movement_objective(&self, summary: &MovementSummary) -> Option<f64> {
         let m = summary.metrics.as_ref()?;
-        let j: f64 = self
-            .costs(summary.movement_id, m)
-            .iter()
-            .zip(WEIGHTS)
-            .map(|(c, w)| c * w)
-            .sum();
+        let sum: f64 = self.weighted_costs(summary.movement_id, m).iter().sum();
+        let j = match self.normalization {
+            Normalization::Set => sum,
+            Normalization::PerMovement => sum.exp(),
+        };
         j.is_finite().then_some(j)
     }
 }
@@ -454,13 +548,19 @@ impl Scales {
 pub struct Assessment {
     /// J, when every movement has metrics.
     pub objective: Option<f64>,
-    /// The weighted cost of each metric averaged over the movements (they
-    /// sum to J).
+    /// The weighted cost of each metric averaged over the movements: with
+    /// set scales `w_h c_hj` (they sum to J), with per-movement scales
+    /// `w_h ln c_hj` (they sum to ln J; negative is better than the initial
+    /// ξ).
     pub weighted_costs: Option<[f64; 6]>,
     /// Each metric averaged over the movements with metrics, in its unit.
     pub mean_metrics: Option<Metrics>,
     /// `d_ob` of the whole set: the smallest over the movements (m).
     pub min_obstacle_proximity: f64,
+    /// The mean [`MovementSummary::tracking_error`] over the movements that
+    /// have one.
+    #[serde(default)]
+    pub mean_tracking_error: Option<f64>,
     /// Black-box constraint values, [`CONSTRAINT_NAMES`] order, `<= 0`
     /// feasible.
     pub constraints: [f64; CONSTRAINT_COUNT],
@@ -509,41 +609,29 @@ pub fn assess(summaries: &[MovementSummary], scales: &Scales, scoring: &Scoring)
             computation_time: mean(|m| m.computation_time),
         }
     });
+    // With per-movement scales these are the means of w_h ln c_hj, which
+    // sum to ln J; with set scales the means of w_h c_hj, which sum to J.
     let weighted_costs = all.filter(|a| !a.is_empty()).map(|all| {
         let mut total = [0.0; 6];
-        let mut log_sum = 0.0;
         for (s, m) in summaries.iter().zip(&all) {
-            let costs = scales.costs(s.movement_id, m);
-            log_sum += costs
-                .iter()
-                .zip(WEIGHTS)
-                .map(|(c, w)| c * w)
-                .sum::<f64>()
-                .ln();
-            for (t, c) in total.iter_mut().zip(costs) {
+            for (t, c) in total
+                .iter_mut()
+                .zip(scales.weighted_costs(s.movement_id, m))
+            {
                 *t += c;
             }
         }
         let k = all.len() as f64;
-        let mut weighted = [0.0; 6];
-        for h in 0..6 {
-            weighted[h] = WEIGHTS[h] * total[h] / k;
-        }
-        if scales.normalization == Normalization::PerMovement {
-            // J is the geometric mean of the J_j: the weighted costs are the
-            // arithmetic means' shares of it, so that they still sum to J.
-            let mean: f64 = weighted.iter().sum();
-            let geometric = (log_sum / k).exp();
-            if mean > 0.0 {
-                for w in &mut weighted {
-                    *w *= geometric / mean;
-                }
-            }
-        }
-        weighted
+        total.map(|t| t / k)
     });
     let objective = weighted_costs
-        .map(|w| w.iter().sum::<f64>())
+        .map(|w| {
+            let sum = w.iter().sum::<f64>();
+            match scales.normalization {
+                Normalization::Set => sum,
+                Normalization::PerMovement => sum.exp(),
+            }
+        })
         .filter(|j: &f64| j.is_finite());
     // A movement without metrics still has a clearance from the plant: the
     // centre distance is the exact clearance plus the radius.
@@ -568,6 +656,19 @@ pub fn assess(summaries: &[MovementSummary], scales: &Scales, scoring: &Scoring)
     } else {
         1.0
     };
+    let tracking: Vec<f64> = summaries.iter().filter_map(|s| s.tracking_error).collect();
+    let mean_tracking_error =
+        (!tracking.is_empty()).then(|| tracking.iter().sum::<f64>() / tracking.len() as f64);
+    // Worse tracking than the initial ξ's by more than the tolerance is
+    // infeasible; a movement without a tracking error counts as the worst.
+    let tracking_loss = match scoring.tracking_tolerance {
+        None => -1.0,
+        Some(_) if scales.tracking <= 0.0 => -1.0,
+        Some(tolerance) => match mean_tracking_error {
+            Some(e) if tracking.len() == summaries.len() => e / scales.tracking - (1.0 + tolerance),
+            _ => 1.0,
+        },
+    };
     let failed: usize = summaries.iter().map(|s| s.failed_samples).sum();
     let expected: usize = summaries.iter().map(|s| s.expected_samples.max(1)).sum();
     let failed_share = if expected > 0 {
@@ -580,7 +681,8 @@ pub fn assess(summaries: &[MovementSummary], scales: &Scales, scoring: &Scoring)
         weighted_costs: weighted_costs.filter(|_| objective.is_some()),
         mean_metrics,
         min_obstacle_proximity,
-        constraints: [clearance_deficit, failed_share],
+        mean_tracking_error,
+        constraints: [clearance_deficit, failed_share, tracking_loss],
         succeeded: summaries.iter().filter(|s| s.success).count(),
         movements: n,
     }
@@ -605,6 +707,8 @@ mod tests {
         let mut s = Scoring::for_robot(&fixtures::default_robot(), MetricProfile::Paper);
         s.normalization = normalization;
         s.clearance_margin = margin;
+        s.tracking_tolerance =
+            (normalization == Normalization::PerMovement).then_some(DEFAULT_TRACKING_TOLERANCE);
         s
     }
 
@@ -620,6 +724,7 @@ mod tests {
             outcome: "completed".into(),
             min_clearance: m.obstacle_proximity - 0.4,
             start_clearance: m.obstacle_proximity - 0.4,
+            tracking_error: Some(0.5),
             failed_solves: 0,
             failed_samples: 0,
             expected_samples: 400,
@@ -715,7 +820,8 @@ mod tests {
         let own = Scales::from_baseline(&base, Normalization::PerMovement).unwrap();
         let paper = paper();
         let per = scoring(Normalization::PerMovement, 0.0);
-        assert!((assess(&base, &own, &per).objective.unwrap() - 0.7).abs() < 1e-12);
+        // Per movement, the initial ξ's J is exactly 1, floors or not.
+        assert!((assess(&base, &own, &per).objective.unwrap() - 1.0).abs() < 1e-12);
         // Halving f_cc on the big movement only.
         let mut tuned = base.clone();
         tuned[1] = summary(1, metrics(0.6, 0.0, 1e-5, 150.0, 0.3, 4e-5));
@@ -726,19 +832,22 @@ mod tests {
         // Set scales: three quarters of half the f_cc weight; per movement:
         // half of one movement's share, in a geometric mean.
         assert!((gain(&set, &paper) - 0.25 * 150.0 / 2.0 / 200.0).abs() < 1e-12);
-        // Per movement, J is the geometric mean of the J_j (0.7 and 0.575).
-        assert!((gain(&own, &per) - (0.7 - (0.7f64 * 0.575).sqrt())).abs() < 1e-12);
+        // Per movement, J is the weighted geometric mean of the ratios: one
+        // of two movements' f_cc ratio is (150 + φ)/(300 + φ), φ a tenth of
+        // the median.
+        let ratio: f64 = (150.0 + 20.0) / (300.0 + 20.0);
+        assert!((gain(&own, &per) - (1.0 - (0.5 * 0.25 * ratio.ln()).exp())).abs() < 1e-12);
         // A movement the initial ξ did not play falls back to the set scales.
         assert_eq!(own.for_movement(7), &own.values);
-        // The relative floor: a quarter of the median (151.5) of f_cc.
+        // The offset: a tenth of the median (3) of f_cc, added to each scale.
         let small = vec![
             summary(0, metrics(0.6, 0.0, 1e-5, 0.0, 0.3, 4e-5)),
             summary(1, metrics(0.6, 0.0, 1e-5, 300.0, 0.3, 4e-5)),
             summary(2, metrics(0.6, 0.0, 1e-5, 3.0, 0.3, 4e-5)),
         ];
         let own = Scales::from_baseline(&small, Normalization::PerMovement).unwrap();
-        assert_eq!(own.per_movement[&0][3], 0.75);
-        assert_eq!(own.per_movement[&1][3], 300.0);
+        assert!((own.per_movement[&0][3] - 0.3).abs() < 1e-12);
+        assert!((own.per_movement[&1][3] - 300.3).abs() < 1e-12);
     }
 
     #[test]
@@ -763,6 +872,65 @@ mod tests {
         assert!(assess(&[close.clone()], &scales, &margin).is_feasible());
         close.min_clearance = 0.003;
         assert!(!assess(&[close], &scales, &margin).is_feasible());
+    }
+
+    #[test]
+    fn a_xi_that_stops_following_the_user_is_infeasible() {
+        let base = vec![summary(0, metrics(0.6, 0.0, 1e-5, 30.0, 0.3, 4e-5))];
+        let scales = Scales::from_baseline(&base, Normalization::PerMovement).unwrap();
+        assert_eq!(scales.tracking, 0.5);
+        let mut lazy = summary(0, metrics(0.6, 0.0, 1e-6, 3.0, 0.1, 4e-5));
+        lazy.tracking_error = Some(0.6);
+        let default = scoring(Normalization::PerMovement, 0.0);
+        let a = assess(&[lazy.clone()], &scales, &default);
+        assert!(a.objective.unwrap() < 1.0, "smoother and better by J");
+        assert!(!a.is_feasible());
+        assert!((a.constraints[2] - (0.6 / 0.5 - 1.05)).abs() < 1e-12);
+        assert_eq!(a.mean_tracking_error, Some(0.6));
+        // Within the tolerance, or without the constraint (the paper), fine.
+        lazy.tracking_error = Some(0.52);
+        assert!(assess(&[lazy.clone()], &scales, &default).is_feasible());
+        lazy.tracking_error = Some(0.9);
+        assert!(assess(&[lazy.clone()], &scales, &paper()).is_feasible());
+        // No tracking error (too short a log) counts as the worst.
+        lazy.tracking_error = None;
+        assert!(!assess(&[lazy], &scales, &default).is_feasible());
+    }
+
+    #[test]
+    fn tracking_error_is_zero_when_the_reference_is_followed() {
+        let joystick = fixtures::default_robot().joystick;
+        let sample = |g: usize, reference: [f64; 3]| {
+            let t = g as f64 * 0.05;
+            SampleRecord {
+                time_s: t,
+                q: [0.0; 3],
+                q_dot: [0.0; 3],
+                reference_velocity: reference,
+                ee_pose: [0.1 * t, -0.05 * t, 0.2 * t],
+                min_clearance: 1.0,
+                min_centre_distance: 1.4,
+                closest_sphere: 0,
+                command: [0.0; 3],
+                applied_velocity: [0.0; 3],
+                solve_time_ns: 0,
+                solve_cpu_time_ns: 0,
+                status: 0,
+                sqp_iterations: 1,
+                qp_iterations: 1,
+                max_constraint_violation: 0.0,
+                round_trip_ns: 0,
+                deadline_missed: false,
+                command_rejected: false,
+            }
+        };
+        let followed: Vec<_> = (0..10).map(|g| sample(g, [0.1, -0.05, 0.2])).collect();
+        assert!(tracking_error(&followed, &joystick).unwrap() < 1e-12);
+        // Asked for 0.2 m/s more along x than it moved: one v_max.
+        let lagging: Vec<_> = (0..10).map(|g| sample(g, [0.3, -0.05, 0.2])).collect();
+        let e = tracking_error(&lagging, &joystick).unwrap();
+        assert!((e - 1.0).abs() < 1e-9, "{e}");
+        assert_eq!(tracking_error(&followed[..1], &joystick), None);
     }
 
     #[test]

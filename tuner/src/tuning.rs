@@ -602,7 +602,7 @@ pub fn score_logs(
     let summaries: Vec<MovementSummary> = logs
         .iter()
         .zip(movements.iter())
-        .map(|(log, m)| summarize(log, m.sample_count(ts), scoring))
+        .map(|(log, m)| summarize(log, m.sample_count(ts), scoring, &robot.joystick))
         .collect();
     let scales = match scales {
         Some(s) => s,

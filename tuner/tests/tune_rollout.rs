@@ -89,7 +89,14 @@ fn a_dying_controller_fails_its_movement_and_is_restarted() {
     let summaries: Vec<_> = logs
         .iter()
         .zip(movements.iter())
-        .map(|(log, m)| summarize(log, m.sample_count(robot.model.sample_time), &settings))
+        .map(|(log, m)| {
+            summarize(
+                log,
+                m.sample_count(robot.model.sample_time),
+                &settings,
+                &robot.joystick,
+            )
+        })
         .collect();
     for s in &summaries {
         assert!(!s.success, "{s:?}");
@@ -103,7 +110,14 @@ fn a_dying_controller_fails_its_movement_and_is_restarted() {
     let healthy: Vec<_> = healthy
         .iter()
         .zip(movements.iter())
-        .map(|(log, m)| summarize(log, m.sample_count(robot.model.sample_time), &settings))
+        .map(|(log, m)| {
+            summarize(
+                log,
+                m.sample_count(robot.model.sample_time),
+                &settings,
+                &robot.joystick,
+            )
+        })
         .collect();
     assert!(healthy.iter().all(|s| s.success));
     let scales = Scales::from_baseline(&healthy, settings.normalization).unwrap();

@@ -42,7 +42,9 @@ fn tiny_config(out: &Path, budget: usize) -> TuneConfig {
             candidates: 300,
             ..Settings::default()
         },
-        scoring: Scoring::for_robot(&fixtures::default_robot(), MetricProfile::Default),
+        // The paper's scoring, in which BAD_XI's rough path is bad; the
+        // default one also refuses a ξ that stops following the user.
+        scoring: Scoring::for_robot(&fixtures::default_robot(), MetricProfile::Paper),
         deterministic: false,
         selection_movements: Vec::new(),
         selection: SelectionSettings { candidates: 0 },

@@ -125,6 +125,8 @@ fn a_run_without_a_feasible_xi_has_nothing_to_validate() {
             normalization: tuner::objective::Normalization::Set,
             values: [1.0; 6],
             per_movement: Default::default(),
+            offsets: [0.0; 6],
+            tracking: 0.0,
         },
         parameter_names: tuner::tuning::PARAM_NAMES.map(str::to_owned),
         wall_s: 1.0,

@@ -248,6 +248,11 @@ pub struct ScoringArgs {
     /// (paper).
     #[arg(long, value_name = "KIND")]
     pub normalization: Option<String>,
+    /// How much worse than the initial ξ a ξ may follow the user's
+    /// reference and stay feasible (share; default 0.05; paper: none).
+    /// `none` removes the constraint.
+    #[arg(long, value_name = "SHARE")]
+    pub tracking_tolerance: Option<String>,
 }
 
 impl ScoringArgs {
@@ -269,8 +274,17 @@ impl ScoringArgs {
                 }
             };
         }
+        if let Some(t) = &self.tracking_tolerance {
+            scoring.tracking_tolerance = match t.as_str() {
+                "none" => None,
+                text => Some(text.trim().parse::<f64>().map_err(|_| TuneError::Setting {
+                    name: "--tracking-tolerance",
+                    reason: format!("{text:?} is not a number or `none`"),
+                })?),
+            };
+        }
         scoring.validate().map_err(|reason| TuneError::Setting {
-            name: "--clearance-margin",
+            name: "scoring options",
             reason,
         })?;
         Ok(scoring)

@@ -4,6 +4,7 @@
 mod bo_bench;
 mod esdf;
 mod evaluate;
+mod metrics_data;
 mod movements;
 mod report;
 mod study;
@@ -43,6 +44,8 @@ pub enum Command {
     Validate(validate::ValidateArgs),
     /// Render a validation results folder's report again, without rerunning.
     Report(report::ReportArgs),
+    /// The data behind the metric thresholds, from rollout logs (docs/METRICS.md).
+    MetricsData(metrics_data::MetricsDataArgs),
     /// k seeds of tune + validate on held-out paper-style and human-like sets: does tuning help?
     Study(study::StudyArgs),
 }
@@ -100,6 +103,7 @@ pub fn execute(cli: Cli, out: &mut dyn std::io::Write) -> Result<(), CliError> {
         Some(Command::Validate(args)) => Ok(validate::run(args, out)?),
         Some(Command::Report(args)) => Ok(report::run(args, out)?),
         Some(Command::Study(args)) => study::run(args, out),
+        Some(Command::MetricsData(args)) => Ok(metrics_data::run(args, out)?),
     }
 }
 

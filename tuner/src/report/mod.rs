@@ -640,7 +640,14 @@ fn document(r: &ValidationReport, figures: Vec<Figure>) -> Vec<Block> {
     // Objective.
     doc.push(Block::Heading(2, "Objective J".into()));
     let mut header = vec!["set".to_owned(), "J".to_owned()];
-    header.extend(crate::objective::METRIC_NAMES.map(|m| format!("w·c({m})")));
+    let per_movement = r.scales.normalization == crate::objective::Normalization::PerMovement;
+    header.extend(crate::objective::METRIC_NAMES.map(|m| {
+        if per_movement {
+            format!("w·ln c({m})")
+        } else {
+            format!("w·c({m})")
+        }
+    }));
     header.push("feasible".into());
     let cost_row = |label: &str, j: Option<f64>, costs: &Option<[f64; 6]>, feasible: bool| {
         let mut row = vec![label.to_owned(), opt(j)];
@@ -661,8 +668,13 @@ fn document(r: &ValidationReport, figures: Vec<Figure>) -> Vec<Block> {
         .zip(METRIC_UNITS)
         .map(|((m, s), u)| format!("{m} {} {u}", num(s)))
         .collect();
+    if per_movement {
+        doc.push(Block::Paragraph(
+            "Per-movement normalization: each metric of each movement is a ratio c to the base's on the same movement (offsets φ on both sides, in report.json), J = exp(mean over movements of Σ w·ln c), so J(base) = 1 and the columns above, the weighted mean log-ratios, sum to ln J; negative is better than base.".into(),
+        ));
+    }
     doc.push(Block::Paragraph(format!(
-        "Scales: {} — {}.",
+        "Set-level scales: {} — {}.",
         scales.join(", "),
         r.scales_source
     )));
@@ -717,6 +729,10 @@ fn document(r: &ValidationReport, figures: Vec<Figure>) -> Vec<Block> {
                     s.safety.radius_violation_movements, s.safety.radius_violation_samples
                 )
             },
+        ),
+        row(
+            "tracking error: RMS of the velocity error over the joystick limits, mean over movements",
+            &|s| s.assessment.mean_tracking_error.map_or("-".into(), num),
         ),
         row("smallest sphere-surface clearance", &|s| {
             format!("{} m", num(s.safety.min_clearance))

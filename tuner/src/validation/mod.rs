@@ -808,7 +808,15 @@ pub fn compare(
 }
 
 /// Table III from the two sets' per-movement records (same movement order).
-pub fn comparison_table(base: &SetResult, tuned: &SetResult) -> Vec<MetricComparison> {
+/// With per-movement normalization the J row compares `ln J_j`, whose mean
+/// is `ln J` (J is their geometric mean): its paired test is the test of
+/// `J(tuned) < J(base)`.
+pub fn comparison_table(
+    base: &SetResult,
+    tuned: &SetResult,
+    normalization: crate::objective::Normalization,
+) -> Vec<MetricComparison> {
+    let logarithmic = normalization == crate::objective::Normalization::PerMovement;
     let metric = |set: &SetResult, h: usize| -> Vec<Option<f64>> {
         set.movements
             .iter()
@@ -830,12 +838,12 @@ pub fn comparison_table(base: &SetResult, tuned: &SetResult) -> Vec<MetricCompar
     let objective = |set: &SetResult| {
         set.movements
             .iter()
-            .map(|r| r.objective)
+            .map(|r| r.objective.map(|j| if logarithmic { j.ln() } else { j }))
             .collect::<Vec<_>>()
     };
     rows.push(compare(
         OBJECTIVE_ROW,
-        "-",
+        if logarithmic { "ln" } else { "-" },
         None,
         false,
         &objective(base),
@@ -1093,7 +1101,7 @@ pub fn run(config: &ValidationConfig) -> Result<ValidationReport, ValidationErro
         let pb = played("base", &config.base, &base_logs, b, b_assessment);
         let pt = played("tuned", &config.tuned, &tuned_logs, t, t_assessment);
         Some((
-            comparison_table(&pb, &pt),
+            comparison_table(&pb, &pt, paper_scoring.normalization),
             objective_comparison(&pb, &pt),
             paper_scoring,
         ))
@@ -1156,7 +1164,7 @@ fn build_report(
     paper: PaperTables,
     movements_bytes: &[u8],
 ) -> Result<ValidationReport, ValidationError> {
-    let comparison = comparison_table(&base, &tuned);
+    let comparison = comparison_table(&base, &tuned, scales.normalization);
     let objective = objective_comparison(&base, &tuned);
     let (paper_comparison, paper_objective, paper_scoring) = match paper {
         Some((c, o, s)) => (Some(c), Some(o), Some(s)),
