@@ -8,7 +8,7 @@ use std::sync::Arc;
 use clap::Args;
 use serde::Serialize;
 use tuner::metrics::Metrics;
-use tuner::movements::{GeneratorSettings, MovementError};
+use tuner::movements::MovementError;
 use tuner::objective::{
     Assessment, CONSTRAINT_NAMES, METRIC_NAMES, MovementSummary, Normalization, Scales, Scoring,
 };
@@ -82,42 +82,6 @@ pub struct Setup {
     pub rollout: RolloutOptions,
 }
 
-/// Id of the first human-like movement in a mixed set.
-pub const FIRST_HUMAN_ID: u32 = 1000;
-
-/// `paper` paper-style movements (ids from 0) followed by `human` human-like
-/// ones (ids from [`FIRST_HUMAN_ID`]), both from `seed`.
-pub fn mixed_set(
-    robot: &fixtures::RobotSpec,
-    room: &fixtures::RoomSpec,
-    paper: usize,
-    human: usize,
-    duration_s: f64,
-    seed: u64,
-) -> Result<Vec<shm_bridge::MovementSpec>, TuneError> {
-    let mut set = Vec::new();
-    if paper > 0 {
-        let settings = GeneratorSettings {
-            count: paper,
-            duration_s,
-            seed,
-            ..GeneratorSettings::default()
-        };
-        set.extend(tuner::movements::generate(robot, room, &settings)?);
-    }
-    if human > 0 {
-        let settings = tuner::human_input::HumanInputSettings {
-            count: human,
-            duration_s,
-            seed,
-            first_id: FIRST_HUMAN_ID,
-            ..Default::default()
-        };
-        set.extend(tuner::human_input::generate_human(robot, room, &settings)?);
-    }
-    Ok(set)
-}
-
 /// Loads the fixtures and the movement set; builds the room's ESDF into
 /// `esdf_dir` when a room file is given.
 pub fn load_setup(args: &SetupArgs, esdf_dir: &Path) -> Result<Setup, TuneError> {
@@ -135,7 +99,7 @@ pub fn load_setup(args: &SetupArgs, esdf_dir: &Path) -> Result<Setup, TuneError>
     };
     let movements = match &args.movements {
         Some(path) => tuner::movements::load(path, &robot, &room)?,
-        None => mixed_set(
+        None => tuner::movements::mixed_set(
             &robot,
             &room,
             args.movement_count,

@@ -12,7 +12,7 @@ use tuner::tuning::{
     TuneResult, history_path, xi_from_config,
 };
 
-use super::evaluate::{ScoringArgs, SetupArgs, load_setup, mixed_set};
+use super::evaluate::{ScoringArgs, SetupArgs, load_setup};
 
 /// Arguments of `tuner tune`.
 #[derive(Debug, Args)]
@@ -250,7 +250,7 @@ pub fn run(args: TuneArgs, out: &mut dyn Write) -> Result<(), TuneError> {
     let selection_movements = if args.resume || args.selection_candidates == 0 {
         Vec::new()
     } else {
-        mixed_set(
+        tuner::movements::mixed_set(
             &setup.robot,
             &room,
             args.selection_count,

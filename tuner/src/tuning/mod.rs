@@ -37,6 +37,11 @@ use crate::objective::{
 };
 use crate::rollout::{Rollout, RolloutError, RolloutOptions, write_logs};
 
+mod selection;
+pub use selection::{
+    DEFAULT_SELECTION_CANDIDATES, SelectionCandidate, SelectionOutcome, SelectionSettings,
+};
+
 /// Names of ξ's components, in order.
 pub const PARAM_NAMES: [&str; 7] = ["Np", "Nc", "Qx", "Qy", "Qtheta", "c1", "c2"];
 
@@ -282,21 +287,6 @@ pub struct HistoryHeader {
     pub selection: SelectionSettings,
 }
 
-/// How the final ξ is chosen: the best `candidates` feasible evaluations of
-/// the training set and the initial ξ are played again on the selection set
-/// (`selection.toml`, movements the optimizer never saw); the result is the
-/// one with the lowest J there among those feasible there.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SelectionSettings {
-    /// Training-best candidates re-evaluated (0: the training set's best is
-    /// the result, as in the paper's Algorithm 1).
-    pub candidates: usize,
-}
-
-/// Default [`SelectionSettings::candidates`].
-pub const DEFAULT_SELECTION_CANDIDATES: usize = 5;
-
 /// One evaluation line of `history.jsonl`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EvaluationLine {
@@ -510,36 +500,6 @@ pub struct TuneResult {
     pub training_best_index: Option<usize>,
     /// The selection stage, when the run has one.
     pub selection: Option<SelectionOutcome>,
-}
-
-/// One candidate of the selection stage.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SelectionCandidate {
-    /// Its evaluation index in the history (0: the initial ξ).
-    pub index: usize,
-    /// ξ.
-    pub xi: [f64; 7],
-    /// J on the training set.
-    pub training_objective: Option<f64>,
-    /// J and constraints on the selection set (scales: the initial ξ's on
-    /// the selection set).
-    pub assessment: Assessment,
-    /// Selection movements on which this candidate's J_j is below the
-    /// initial ξ's.
-    pub movements_better: usize,
-}
-
-/// What the selection stage found (`selection.json`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SelectionOutcome {
-    /// Movements in the selection set.
-    pub movements: usize,
-    /// Every candidate, the initial ξ first.
-    pub candidates: Vec<SelectionCandidate>,
-    /// The chosen evaluation index.
-    pub chosen_index: usize,
-    /// Why it was chosen, in words.
-    pub reason: String,
 }
 
 /// Progress reports of a run.
@@ -851,7 +811,7 @@ pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResul
     let selection = if header.selection.candidates > 0 && selection_file.is_file() {
         let room = fixtures_room(config)?;
         let selection_set = crate::movements::load(&selection_file, &config.robot, &room)?;
-        Some(select(
+        Some(selection::select(
             &config.rollout,
             &lines,
             &selection_set,
@@ -873,149 +833,12 @@ pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResul
         detail: "no evaluation recorded".into(),
     })?;
     if let Some(outcome) = selection {
-        apply_selection(&mut result, &lines, outcome);
+        selection::apply_selection(&mut result, &lines, outcome);
     }
     let result_path = config.out.join("result.json");
     let text = serde_json::to_string_pretty(&result).map_err(|e| file_error(&result_path, e))?;
     std::fs::write(&result_path, text + "\n").map_err(|e| file_error(&result_path, e))?;
     Ok(result)
-}
-
-/// The selection stage (see [`SelectionSettings`]): the initial ξ and the
-/// best feasible training candidates on the selection set, written to
-/// `selection.json`. A finished stage is read back, not played again.
-fn select(
-    options: &RolloutOptions,
-    lines: &[EvaluationLine],
-    selection_set: &[MovementSpec],
-    robot: &fixtures::RobotSpec,
-    header: &HistoryHeader,
-    out: &Path,
-) -> Result<SelectionOutcome, TuneError> {
-    let path = out.join("selection.json");
-    if let Ok(text) = std::fs::read_to_string(&path)
-        && let Ok(outcome) = serde_json::from_str::<SelectionOutcome>(&text)
-    {
-        return Ok(outcome);
-    }
-    let mut feasible: Vec<&EvaluationLine> = lines
-        .iter()
-        .skip(1)
-        .filter(|l| l.assessment.is_feasible())
-        .collect();
-    feasible.sort_by(|a, b| {
-        let (a, b) = (a.assessment.objective, b.assessment.objective);
-        a.partial_cmp(&b).unwrap_or(std::cmp::Ordering::Equal)
-    });
-    let mut chosen_lines: Vec<&EvaluationLine> = lines.first().into_iter().collect();
-    for line in feasible {
-        if chosen_lines.len() > header.selection.candidates {
-            break;
-        }
-        // The same ξ twice (a duplicate proposal) is played once.
-        if !chosen_lines.iter().any(|l| l.xi == line.xi) {
-            chosen_lines.push(line);
-        }
-    }
-    let movements = Arc::new(selection_set.to_vec());
-    let mut rollout = Rollout::spawn(options)?;
-    let mut candidates: Vec<SelectionCandidate> = Vec::new();
-    let mut initial_scales: Option<Scales> = None;
-    let mut initial_j: Vec<Option<f64>> = Vec::new();
-    for line in chosen_lines {
-        let controller = validate_xi(&line.xi)?;
-        let (_, summaries, scales, assessment) = evaluate_config(
-            &mut rollout,
-            &controller,
-            &movements,
-            robot,
-            initial_scales.clone(),
-            &header.scoring,
-        )?;
-        let per_movement: Vec<Option<f64>> = summaries
-            .iter()
-            .map(|s| scales.movement_objective(s))
-            .collect();
-        if initial_scales.is_none() {
-            initial_scales = Some(scales);
-            initial_j = per_movement.clone();
-        }
-        let movements_better = per_movement
-            .iter()
-            .zip(&initial_j)
-            .filter(|(t, b)| matches!((t, b), (Some(t), Some(b)) if t < b))
-            .count();
-        candidates.push(SelectionCandidate {
-            index: line.index,
-            xi: line.xi,
-            training_objective: line.assessment.objective,
-            assessment,
-            movements_better,
-        });
-    }
-    drop(rollout);
-    let initial = &candidates[0];
-    let best = candidates
-        .iter()
-        .skip(1)
-        .filter(|c| c.assessment.is_feasible())
-        .min_by(|a, b| {
-            let (a, b) = (a.assessment.objective, b.assessment.objective);
-            a.partial_cmp(&b).unwrap_or(std::cmp::Ordering::Equal)
-        });
-    let (chosen_index, reason) = match best {
-        Some(c)
-            if initial
-                .assessment
-                .objective
-                .is_none_or(|j0| c.assessment.objective.is_some_and(|j| j < j0)) =>
-        {
-            (
-                c.index,
-                format!(
-                    "the lowest J on the {} selection movements among the {} candidates feasible there",
-                    selection_set.len(),
-                    candidates
-                        .iter()
-                        .skip(1)
-                        .filter(|c| c.assessment.is_feasible())
-                        .count()
-                ),
-            )
-        }
-        Some(_) => (
-            0,
-            "no candidate beat the initial ξ on the selection movements: the initial ξ is kept"
-                .to_owned(),
-        ),
-        None => (
-            0,
-            "no candidate was feasible on the selection movements: the initial ξ is kept"
-                .to_owned(),
-        ),
-    };
-    let outcome = SelectionOutcome {
-        movements: selection_set.len(),
-        candidates,
-        chosen_index,
-        reason,
-    };
-    let text = serde_json::to_string_pretty(&outcome).map_err(|e| file_error(&path, e))?;
-    std::fs::write(&path, text + "\n").map_err(|e| file_error(&path, e))?;
-    Ok(outcome)
-}
-
-/// Makes the selection's choice the run's result.
-fn apply_selection(result: &mut TuneResult, lines: &[EvaluationLine], outcome: SelectionOutcome) {
-    result.training_best_index = result.best_index;
-    if let Some(line) = lines.get(outcome.chosen_index) {
-        result.best_xi = Some(line.xi);
-        result.best_index = Some(line.index);
-        result.best_objective = line.assessment.objective;
-        result.best_metrics = line.assessment.mean_metrics;
-        result.best_weighted_costs = line.assessment.weighted_costs;
-    }
-    result.selection = Some(outcome);
 }
 
 fn fixtures_room(config: &TuneConfig) -> Result<fixtures::RoomSpec, TuneError> {
