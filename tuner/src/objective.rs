@@ -58,7 +58,9 @@ pub enum Normalization {
     /// better. A movement with a hundred times the typical f_cc counts as
     /// much as any other, and halving one movement's ratio while doubling
     /// another's leaves J unchanged (an arithmetic mean of ratios would
-    /// call any spread of ratios around 1 a loss).
+    /// call any spread of ratios around 1 a loss). On a set of several input
+    /// styles ([`crate::movements::style_of`]) J is that of the worst
+    /// style: a ξ must help piecewise-constant and human-like input alike.
     #[default]
     PerMovement,
     /// The set's mean over the initial ξ's movements (the harmonic mean for
@@ -610,19 +612,42 @@ pub fn assess(summaries: &[MovementSummary], scales: &Scales, scoring: &Scoring)
         }
     });
     // With per-movement scales these are the means of w_h ln c_hj, which
-    // sum to ln J; with set scales the means of w_h c_hj, which sum to J.
+    // sum to ln J, over the worst input style's movements when the set has
+    // several; with set scales the means of w_h c_hj, which sum to J.
     let weighted_costs = all.filter(|a| !a.is_empty()).map(|all| {
-        let mut total = [0.0; 6];
-        for (s, m) in summaries.iter().zip(&all) {
-            for (t, c) in total
-                .iter_mut()
-                .zip(scales.weighted_costs(s.movement_id, m))
-            {
-                *t += c;
+        let mean_over = |style: Option<&str>| {
+            let mut total = [0.0; 6];
+            let mut k = 0usize;
+            for (s, m) in summaries.iter().zip(&all) {
+                if style.is_some_and(|st| crate::movements::style_of(s.movement_id) != st) {
+                    continue;
+                }
+                k += 1;
+                for (t, c) in total
+                    .iter_mut()
+                    .zip(scales.weighted_costs(s.movement_id, m))
+                {
+                    *t += c;
+                }
             }
+            total.map(|t| t / k.max(1) as f64)
+        };
+        let mut styles: Vec<&str> = summaries
+            .iter()
+            .map(|s| crate::movements::style_of(s.movement_id))
+            .collect();
+        styles.sort_unstable();
+        styles.dedup();
+        if scales.normalization == Normalization::PerMovement && styles.len() > 1 {
+            // A ξ is as good as it is on its worst input style.
+            styles
+                .into_iter()
+                .map(|st| mean_over(Some(st)))
+                .max_by(|a, b| a.iter().sum::<f64>().total_cmp(&b.iter().sum::<f64>()))
+                .unwrap_or([0.0; 6])
+        } else {
+            mean_over(None)
         }
-        let k = all.len() as f64;
-        total.map(|t| t / k)
     });
     let objective = weighted_costs
         .map(|w| {
