@@ -72,9 +72,15 @@ pub struct HeldOutResult {
     pub compared: usize,
     /// Movements on which tuned is better.
     pub better: usize,
-    /// Share of the set's gain `Σ_j (J_j base − J_j tuned)` carried by the
-    /// three movements with the largest gains (`None` without a gain).
+    /// Share of the set's gain `Σ_j (ln J_j base − ln J_j tuned)` (the units
+    /// J aggregates) carried by the three movements with the largest gains
+    /// (`None` without a gain).
     pub top3_gain_share: Option<f64>,
+    /// Share of the positive gains (those of the movements the tuned ξ
+    /// improves) carried by the same three movements (`None`: none
+    /// improved). Unlike the net share it stays meaningful when gains and
+    /// losses nearly cancel.
+    pub top3_positive_gain_share: Option<f64>,
     /// Movements with a collision, base and tuned.
     pub collisions: [usize; 2],
     /// Movements with a sphere centre closer than `r_cs`, base and tuned.
@@ -83,6 +89,10 @@ pub struct HeldOutResult {
     pub failed_solves: [usize; 2],
     /// Smallest sphere-surface clearance (m), base and tuned.
     pub min_clearance: [f64; 2],
+    /// Closest approach (m), base and tuned: the smallest clearance of the
+    /// movements that came closer to an obstacle than they started
+    /// ([`closest_approach`]); what the clearance margin bounds.
+    pub closest_approach: [Option<f64>; 2],
     /// Share of time within 5 cm of an obstacle (%), base and tuned.
     pub near_5cm_percent: [f64; 2],
     /// Whether every target holds.
@@ -106,6 +116,8 @@ pub struct SeedResult {
     pub selection_reason: Option<String>,
     /// J of the initial and of the chosen ξ on the training set.
     pub training_objective: [Option<f64>; 2],
+    /// The chosen ξ's [`closest_approach`] on its training movements (m).
+    pub training_closest_approach: Option<f64>,
     /// Wall time of the tuning run (s).
     pub tune_wall_s: f64,
     /// The held-out validations.
@@ -153,10 +165,13 @@ pub fn held_out_result(
         .filter_map(|(b, t)| Some((b.objective?, t.objective?)))
         .collect();
     let better = pairs.iter().filter(|(b, t)| t < b).count();
-    let mut gains: Vec<f64> = pairs.iter().map(|(b, t)| b - t).collect();
+    let mut gains: Vec<f64> = pairs.iter().map(|(b, t)| b.ln() - t.ln()).collect();
     let total: f64 = gains.iter().sum();
     gains.sort_by(|a, b| b.total_cmp(a));
-    let top3_gain_share = (total > 0.0).then(|| gains.iter().take(3).sum::<f64>() / total);
+    let top3: f64 = gains.iter().take(3).filter(|g| **g > 0.0).sum();
+    let top3_gain_share = (total > 0.0).then(|| top3 / total);
+    let positive: f64 = gains.iter().filter(|g| **g > 0.0).sum();
+    let top3_positive_gain_share = (positive > 0.0).then(|| top3 / positive);
     let near = |s: &crate::validation::SetResult| {
         s.safety
             .clearance_profile
@@ -214,14 +229,31 @@ pub fn held_out_result(
         compared: pairs.len(),
         better,
         top3_gain_share,
+        top3_positive_gain_share,
         collisions: [b.collision_movements, t.collision_movements],
         radius_violations: [b.radius_violation_movements, t.radius_violation_movements],
         failed_solves: [b.failed_solves, t.failed_solves],
         min_clearance: [b.min_clearance, t.min_clearance],
+        closest_approach: [
+            closest_approach(report.base.movements.iter().map(|m| &m.summary)),
+            closest_approach(report.tuned.movements.iter().map(|m| &m.summary)),
+        ],
         near_5cm_percent: [near(&report.base), near(&report.tuned)],
         meets_targets: missed.is_empty(),
         missed,
     }
+}
+
+/// The smallest clearance (m) among the movements that came closer to an
+/// obstacle than they started: random starts can lie a few millimetres
+/// from the table, which no ξ chooses and the plain minimum would report.
+pub fn closest_approach<'a>(
+    summaries: impl Iterator<Item = &'a crate::objective::MovementSummary>,
+) -> Option<f64> {
+    summaries
+        .filter(|s| s.min_clearance < s.start_clearance)
+        .map(|s| s.min_clearance)
+        .min_by(f64::total_cmp)
 }
 
 /// The verdict line and the pass counts of a study.
@@ -258,6 +290,10 @@ pub fn verdict(seeds: &[SeedResult], targets: &Targets) -> ([usize; 2], String) 
         )
     };
     ([passed, all.len()], line)
+}
+
+fn mm(v: Option<f64>) -> String {
+    v.map_or("-".into(), |m| format!("{:.1}", 1e3 * m))
 }
 
 fn opt(v: Option<f64>) -> String {
@@ -406,11 +442,11 @@ fn document(report: &StudyReport, figure: Figure) -> Vec<Block> {
         "improvement",
         "paired p",
         "better on",
-        "top-3 share of gain",
+        "top-3 share of gain: net / positive",
         "collisions b/t",
         "radius viol. b/t",
         "failed solves b/t",
-        "min clearance b/t (mm)",
+        "closest approach b/t (mm)",
         "time < 5 cm b/t",
         "targets",
     ]
@@ -428,15 +464,20 @@ fn document(report: &StudyReport, figure: Figure) -> Vec<Block> {
                     .map_or("-".into(), |i| format!("{i:+.1} %")),
                 p_text(h.paired_p),
                 format!("{}/{}", h.better, h.compared),
-                h.top3_gain_share
-                    .map_or("-".into(), |v| format!("{:.0} %", 100.0 * v)),
+                format!(
+                    "{} / {}",
+                    h.top3_gain_share
+                        .map_or("-".into(), |v| format!("{:.0} %", 100.0 * v)),
+                    h.top3_positive_gain_share
+                        .map_or("-".into(), |v| format!("{:.0} %", 100.0 * v))
+                ),
                 format!("{}/{}", h.collisions[0], h.collisions[1]),
                 format!("{}/{}", h.radius_violations[0], h.radius_violations[1]),
                 format!("{}/{}", h.failed_solves[0], h.failed_solves[1]),
                 format!(
-                    "{:.1}/{:.1}",
-                    1e3 * h.min_clearance[0],
-                    1e3 * h.min_clearance[1]
+                    "{}/{}",
+                    mm(h.closest_approach[0]),
+                    mm(h.closest_approach[1])
                 ),
                 format!(
                     "{:.2} %/{:.2} %",
@@ -458,6 +499,7 @@ fn document(report: &StudyReport, figure: Figure) -> Vec<Block> {
         "tuned ξ (Np, Nc, Qx, Qy, Qθ, c1, c2)",
         "evaluation",
         "training J initial → chosen",
+        "training closest approach (mm)",
         "selection",
         "wall (s)",
     ]
@@ -478,6 +520,7 @@ fn document(report: &StudyReport, figure: Figure) -> Vec<Block> {
                     opt(s.training_objective[0]),
                     opt(s.training_objective[1])
                 ),
+                mm(s.training_closest_approach),
                 s.selection_reason.clone().unwrap_or_else(|| "-".into()),
                 format!("{:.1}", s.tune_wall_s),
             ]
@@ -543,10 +586,12 @@ mod tests {
             compared: 50,
             better,
             top3_gain_share: Some(0.2),
+            top3_positive_gain_share: Some(0.15),
             collisions: [0, collisions],
             radius_violations: [0, 0],
             failed_solves: [0, 0],
             min_clearance: [0.02, 0.015],
+            closest_approach: [Some(0.2), Some(0.07)],
             near_5cm_percent: [1.0, 2.0],
             meets_targets: improvement >= 14.0 && better >= 30 && collisions == 0,
             missed: vec![],
@@ -561,6 +606,7 @@ mod tests {
             chosen_index: Some(12),
             selection_reason: Some("lowest J".into()),
             training_objective: [Some(0.7), Some(0.5)],
+            training_closest_approach: Some(0.06),
             tune_wall_s: 60.0,
             held_out,
         }

@@ -37,13 +37,17 @@ fn a_tiny_study_tunes_validates_and_reports_every_seed_and_set() {
     assert!(stdout.contains("Tuning"), "{stdout}");
     let folder = dir.path().join("study");
     let report: StudyReport =
-        serde_json::from_str(&std::fs::read_to_string(folder.join("study.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(folder.join("study.json")).unwrap()).unwrap();
     assert_eq!(report.seeds.len(), 2);
     assert_eq!(report.seeds[0].seed, 4);
     assert_eq!(report.passed[1], 4);
     for seed in &report.seeds {
-        assert!(folder.join(&seed.tune_folder).join("selection.json").is_file());
+        assert!(
+            folder
+                .join(&seed.tune_folder)
+                .join("selection.json")
+                .is_file()
+        );
         let sets: Vec<&str> = seed.held_out.iter().map(|h| h.set.as_str()).collect();
         assert_eq!(sets, ["paper", "human"]);
         for h in &seed.held_out {
@@ -67,8 +71,7 @@ fn a_tiny_study_tunes_validates_and_reports_every_seed_and_set() {
     // A second call reuses every finished run and gives the same numbers.
     let again = success(&tuner(dir.path(), &args));
     let second: StudyReport =
-        serde_json::from_str(&std::fs::read_to_string(folder.join("study.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(folder.join("study.json")).unwrap()).unwrap();
     assert_eq!(second.seeds, report.seeds);
     assert!(again.contains("seed 5 human"), "{again}");
 }

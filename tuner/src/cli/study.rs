@@ -166,6 +166,10 @@ pub fn run(args: StudyArgs, out: &mut dyn Write) -> Result<(), CliError> {
             held_out.push(tuner::study::held_out_result(set, &name, &report, &targets));
         }
         let chosen = result.best_index;
+        let history = tuner::tuning::read_history(&tune_dir.join("history.jsonl"))?;
+        let training_closest_approach = chosen
+            .and_then(|i| history.evaluations.get(i))
+            .and_then(|line| tuner::study::closest_approach(line.movements.iter()));
         seeds.push(SeedResult {
             seed,
             tune_folder: format!("seed-{seed}/tune"),
@@ -173,6 +177,7 @@ pub fn run(args: StudyArgs, out: &mut dyn Write) -> Result<(), CliError> {
             chosen_index: chosen,
             selection_reason: result.selection.as_ref().map(|s| s.reason.clone()),
             training_objective: [result.initial_objective, result.best_objective],
+            training_closest_approach,
             tune_wall_s: result.wall_s,
             held_out,
         });
