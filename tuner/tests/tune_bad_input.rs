@@ -196,3 +196,91 @@ fn evaluate_prints_json_with_metrics_and_j() {
     assert!(report["assessment"]["mean_metrics"]["curvature_change"].is_number());
     assert!(dir.path().join("logs").join("movement-000.csv").is_file());
 }
+
+#[test]
+fn a_bound_beyond_the_horizon_capacity_is_refused_before_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let e = failure(&tuner(
+        dir.path(),
+        &["tune", "--bound", "Np=5:1000", "--out", "run"],
+    ));
+    assert!(e.contains("Np=5:1000") && e.contains("1..=40"), "{e}");
+    assert!(!dir.path().join("run").exists());
+}
+
+/// A finished one-evaluation run to resume.
+fn tiny_run(dir: &std::path::Path) {
+    let nodes = node_dir();
+    let mut args = vec![
+        "tune",
+        "--budget",
+        "1",
+        "--selection-candidates",
+        "0",
+        "--node-dir",
+        nodes.to_str().unwrap(),
+        "--out",
+        "run",
+        "--quiet",
+    ];
+    args.extend(SMALL);
+    let out = tuner(dir, &args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn resume_refuses_options_that_would_change_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    tiny_run(dir.path());
+    let before = history_lines(&dir.path().join("run/history.jsonl"));
+    for (extra, needle) in [
+        (&["--seed", "99"][..], "--seed"),
+        (&["--bound", "c1=2:20"][..], "--bound"),
+        (&["--initial", "20,10,1,1,1,5,20"][..], "--initial"),
+        (&["--cost-exponent", "0"][..], "--cost-exponent"),
+        (&["--metrics", "paper"][..], "--metrics"),
+        (&["--deterministic"][..], "--deterministic"),
+        (&["--movements", "other.toml"][..], "--movements"),
+    ] {
+        let mut args = vec!["tune", "--resume", "--budget", "2", "--out", "run"];
+        args.extend_from_slice(extra);
+        let e = failure(&tuner(dir.path(), &args));
+        assert!(
+            e.contains(needle) && (e.contains("differs") || e.contains("not the run's")),
+            "{extra:?}: {e}"
+        );
+    }
+    // Nothing was evaluated or written by the refused calls.
+    assert_eq!(history_lines(&dir.path().join("run/history.jsonl")), before);
+    // The run's own values are accepted.
+    let e = tuner(
+        dir.path(),
+        &[
+            "tune", "--resume", "--seed", "7", "--budget", "1", "--out", "run",
+        ],
+    );
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+}
+
+#[test]
+fn a_folder_another_process_writes_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir(&run).unwrap();
+    // This test process holds the folder's lock, as a running tune would.
+    let _held = tuner::tuning::lock_folder(&run).unwrap();
+    let mut args = vec!["tune", "--out", "run", "--quiet"];
+    args.extend(SMALL);
+    let e = failure(&tuner(dir.path(), &args));
+    assert!(e.contains("another tuner process"), "{e}");
+    assert!(!run.join("history.jsonl").exists());
+    let e = failure(&tuner(
+        dir.path(),
+        &["validate", "--params", "Np=21", "--out", "run"],
+    ));
+    assert!(e.contains("another tuner process"), "{e}");
+}

@@ -183,3 +183,21 @@ fn a_missing_node_program_is_named() {
         "{e}"
     );
 }
+
+#[test]
+fn a_tuning_run_folder_is_not_a_validation_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("out");
+    std::fs::create_dir(&run).unwrap();
+    std::fs::write(run.join("history.jsonl"), "{}\n").unwrap();
+    std::fs::write(run.join("movements.toml"), "the run's own\n").unwrap();
+    let e = validate(dir.path(), &["--params", "Np=21"]);
+    assert!(
+        e.contains("tuning run") && e.contains("history.jsonl"),
+        "{e}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(run.join("movements.toml")).unwrap(),
+        "the run's own\n"
+    );
+}

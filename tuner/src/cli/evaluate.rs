@@ -18,7 +18,7 @@ use tuner::tuning::{
 };
 
 /// Fixtures, movement set and node options shared by `tune` and `evaluate`.
-#[derive(Debug, Args)]
+#[derive(Clone, Debug, Args)]
 pub struct SetupArgs {
     /// Movement set file (TOML, see `tuner/src/movements.rs`); default: a
     /// generated set (40 paper-style and 40 human-like movements of 20 s,
@@ -200,10 +200,11 @@ pub struct EvaluateArgs {
 /// How rollouts are scored: shared by `tune`, `evaluate` and `validate`.
 #[derive(Clone, Debug, Args)]
 pub struct ScoringArgs {
-    /// Metric definitions: `default` (docs/METRICS.md) or `paper` (the
-    /// paper's exact definitions, set normalization, no clearance margin).
-    #[arg(long, value_name = "PROFILE", default_value = "default")]
-    pub metrics: tuner::metrics::MetricProfile,
+    /// Metric definitions: `default` (docs/METRICS.md; the default) or
+    /// `paper` (the paper's exact definitions, set normalization, no
+    /// clearance margin or tracking constraint).
+    #[arg(long, value_name = "PROFILE")]
+    pub metrics: Option<tuner::metrics::MetricProfile>,
     /// Clearance margin (m, sphere surface to obstacle) below which a
     /// training movement makes ξ infeasible (default 0.01; paper: 0).
     #[arg(long, value_name = "M", allow_hyphen_values = true)]
@@ -220,9 +221,17 @@ pub struct ScoringArgs {
 }
 
 impl ScoringArgs {
+    /// Whether any scoring option was given.
+    pub fn given(&self) -> bool {
+        self.metrics.is_some()
+            || self.clearance_margin.is_some()
+            || self.normalization.is_some()
+            || self.tracking_tolerance.is_some()
+    }
+
     /// The scoring these options ask for, checked.
     pub fn scoring(&self, robot: &fixtures::RobotSpec) -> Result<Scoring, TuneError> {
-        let mut scoring = Scoring::for_robot(robot, self.metrics);
+        let mut scoring = Scoring::for_robot(robot, self.metrics.unwrap_or_default());
         if let Some(m) = self.clearance_margin {
             scoring.clearance_margin = m;
         }

@@ -21,9 +21,10 @@ pub struct TuneArgs {
     /// run's own unless given).
     #[arg(long, value_name = "N")]
     pub budget: Option<usize>,
-    /// Seed of the optimizer.
-    #[arg(long, default_value_t = DEFAULT_SEED)]
-    pub seed: u64,
+    /// Seed of the optimizer (default 7; on --resume, the run's own: another
+    /// value is refused).
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Output folder (default: results/tune-<UTC timestamp>).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -44,9 +45,9 @@ pub struct TuneArgs {
     #[arg(long, value_name = "N")]
     pub initial_points: Option<usize>,
     /// Weight γ of an evaluation's wall time in the acquisition (EI per
-    /// second^γ; 0 ignores the cost).
-    #[arg(long, value_name = "GAMMA", default_value_t = tuner::tuning::DEFAULT_COST_EXPONENT)]
-    pub cost_exponent: f64,
+    /// second^γ; 0 ignores the cost; default 1).
+    #[arg(long, value_name = "GAMMA")]
+    pub cost_exponent: Option<f64>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -62,9 +63,9 @@ pub struct TuneArgs {
     /// set's best, as in the paper).
     #[arg(long, value_name = "N", default_value_t = 20)]
     pub selection_count: usize,
-    /// Training-best candidates played on the selection set.
-    #[arg(long, value_name = "K", default_value_t = tuner::tuning::DEFAULT_SELECTION_CANDIDATES)]
-    pub selection_candidates: usize,
+    /// Training-best candidates played on the selection set (default 8).
+    #[arg(long, value_name = "K")]
+    pub selection_candidates: Option<usize>,
     /// How rollouts are scored.
     #[command(flatten)]
     pub scoring: ScoringArgs,
@@ -126,6 +127,87 @@ fn newest_run() -> Result<PathBuf, TuneError> {
         path: dir,
         detail: "no results/tune-* folder with a history.jsonl to resume; pass --out".into(),
     })
+}
+
+/// On `--resume` the run continues as it was started: an option that would
+/// change what it optimizes, or how, is refused rather than ignored.
+fn check_resume_options(
+    args: &TuneArgs,
+    header: &tuner::tuning::HistoryHeader,
+    bounds: &SearchBounds,
+    initial_xi: &[f64; 7],
+    robot: &fixtures::RobotSpec,
+) -> Result<(), TuneError> {
+    let refuse = |option: &'static str, given: String, run: String| {
+        Err(TuneError::Setting {
+            name: option,
+            reason: format!(
+                "{given} differs from the run's {run} (its history.jsonl header); --resume continues a run as it was started: drop the option, or start a new run with another --out"
+            ),
+        })
+    };
+    if let Some(seed) = args.seed
+        && seed != header.seed
+    {
+        return refuse("--seed", seed.to_string(), header.seed.to_string());
+    }
+    if !args.bounds.is_empty() {
+        let space = bounds.space()?;
+        if space != header.space {
+            return refuse("--bound", args.bounds.join(" "), "search box".to_owned());
+        }
+    }
+    if args.initial.is_some() && *initial_xi != header.initial_xi {
+        return refuse(
+            "--initial",
+            format!("{initial_xi:?}"),
+            format!("initial ξ {:?}", header.initial_xi),
+        );
+    }
+    if let Some(g) = args.cost_exponent
+        && g != header.settings.cost_exponent
+    {
+        return refuse(
+            "--cost-exponent",
+            g.to_string(),
+            header.settings.cost_exponent.to_string(),
+        );
+    }
+    if args.initial_points.is_some() && args.initial_points != header.settings.initial_points {
+        return refuse(
+            "--initial-points",
+            format!("{:?}", args.initial_points),
+            format!("{:?}", header.settings.initial_points),
+        );
+    }
+    if let Some(k) = args.selection_candidates
+        && k != header.selection.candidates
+    {
+        return refuse(
+            "--selection-candidates",
+            k.to_string(),
+            header.selection.candidates.to_string(),
+        );
+    }
+    if args.deterministic && !header.deterministic {
+        return refuse(
+            "--deterministic",
+            "deterministic".to_owned(),
+            "measured mode".to_owned(),
+        );
+    }
+    if args.scoring.given() {
+        let mut scoring = args.scoring.scoring(robot)?;
+        scoring.computation_time = header.scoring.computation_time;
+        if scoring != header.scoring {
+            return refuse(
+                "--metrics/--clearance-margin/--normalization/--tracking-tolerance",
+                format!("{scoring:?}"),
+                format!("scoring {:?}", header.scoring),
+            );
+        }
+    }
+    Ok(())
 }
 
 fn parse_bound(text: &str, bounds: &mut SearchBounds) -> Result<(), TuneError> {
@@ -220,20 +302,38 @@ pub fn run(args: TuneArgs, out: &mut dyn Write) -> Result<(), TuneError> {
         Some(list) => parse_list(list)?,
         None => xi_from_config(&shm_bridge::ControllerConfig::baseline()),
     };
-    let mut setup_args = args.setup;
+    let mut setup_args = args.setup.clone();
+    let mut resumed_header = None;
     if args.resume {
         // The run's own movements and fixtures.
+        if let Some(given) = &setup_args.movements
+            && *given != out_dir.join("movements.toml")
+        {
+            return Err(TuneError::Setting {
+                name: "--movements",
+                reason: format!(
+                    "{} is not the run's own movements.toml; --resume plays the run's movement set",
+                    given.display()
+                ),
+            });
+        }
         setup_args.movements = Some(out_dir.join("movements.toml"));
         let header = tuner::tuning::read_history(&history_path(&out_dir))?.header;
-        setup_args.robot = setup_args.robot.or(header.robot);
-        setup_args.room = setup_args.room.or(header.room);
+        setup_args.robot = setup_args.robot.or(header.robot.clone());
+        setup_args.room = setup_args.room.or(header.room.clone());
+        resumed_header = Some(header);
     }
     let mut setup = load_setup(&setup_args, &out_dir)?;
+    if let Some(header) = &resumed_header {
+        check_resume_options(&args, header, &bounds, &initial_xi, &setup.robot)?;
+    }
     // The nodes' stderr (a line per movement) would scroll the progress bar away.
     setup.rollout.node_log_dir = Some(out_dir.join("nodes"));
     let settings = Settings {
         initial_points: args.initial_points,
-        cost_exponent: args.cost_exponent,
+        cost_exponent: args
+            .cost_exponent
+            .unwrap_or(tuner::tuning::DEFAULT_COST_EXPONENT),
         ..Settings::default()
     };
     let mut scoring = args.scoring.scoring(&setup.robot)?;
@@ -247,7 +347,10 @@ pub fn run(args: TuneArgs, out: &mut dyn Write) -> Result<(), TuneError> {
         })?,
         None => fixtures::default_room(),
     };
-    let selection_movements = if args.resume || args.selection_candidates == 0 {
+    let selection_candidates = args
+        .selection_candidates
+        .unwrap_or(tuner::tuning::DEFAULT_SELECTION_CANDIDATES);
+    let selection_movements = if args.resume || selection_candidates == 0 {
         Vec::new()
     } else {
         tuner::movements::mixed_set(
@@ -263,7 +366,7 @@ pub fn run(args: TuneArgs, out: &mut dyn Write) -> Result<(), TuneError> {
         out: out_dir.clone(),
         resume: args.resume,
         budget: args.budget,
-        seed: args.seed,
+        seed: args.seed.unwrap_or(DEFAULT_SEED),
         movements: setup.movements,
         robot_path: setup_args.robot.clone(),
         room_path: setup_args.room.clone(),
@@ -276,7 +379,7 @@ pub fn run(args: TuneArgs, out: &mut dyn Write) -> Result<(), TuneError> {
         deterministic: args.deterministic,
         selection_movements,
         selection: tuner::tuning::SelectionSettings {
-            candidates: args.selection_candidates,
+            candidates: selection_candidates,
         },
     };
     let bar = (!args.quiet).then(|| {

@@ -100,6 +100,23 @@ impl SearchBounds {
                 )));
             }
         }
+        // Every ξ the optimizer may propose must be one the controller
+        // accepts: refused here, not when it is proposed mid-run.
+        let capacity = shm_bridge::config::HORIZON_CAPACITY as f64;
+        for (name, (lo, hi)) in PARAM_NAMES.iter().zip(b).take(2) {
+            if lo.fract() != 0.0 || hi.fract() != 0.0 || *lo < 1.0 || *hi > capacity {
+                return Err(TuneError::Bounds(format!(
+                    "{name}={lo}:{hi} is out of range: the bounds must be integers within 1..={capacity} (the controller's horizon capacity)"
+                )));
+            }
+        }
+        for (name, (lo, _)) in PARAM_NAMES.iter().zip(b).skip(2) {
+            if *lo <= 0.0 {
+                return Err(TuneError::Bounds(format!(
+                    "{name}: lower bound {lo} must be positive (the weights and barrier parameters are searched on a log scale)"
+                )));
+            }
+        }
         let mut builder = Space::builder()
             .integer("Np", b[0].0 as i64, b[0].1 as i64)
             .integer("Nc", b[1].0 as i64, b[1].1 as i64);
@@ -611,6 +628,32 @@ fn xi_of(candidate: &Candidate) -> [f64; 7] {
     core::array::from_fn(|i| v.get(i).copied().unwrap_or(f64::NAN))
 }
 
+/// Name of the lock file in a run or results folder.
+pub const LOCK_FILE: &str = ".lock";
+
+/// Takes the exclusive lock of a run or results folder (`.lock` in it),
+/// held until the returned file is dropped, so that two processes never
+/// write the same folder: a second one is refused at once, naming the
+/// folder. The lock is the operating system's (`flock`): a process that
+/// dies releases it.
+pub fn lock_folder(dir: &Path) -> Result<File, TuneError> {
+    let path = dir.join(LOCK_FILE);
+    let file = OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(|e| file_error(&path, e))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(TuneError::File {
+            path: dir.to_path_buf(),
+            detail: "another tuner process is writing this folder (it holds .lock); wait for it to finish, or choose another --out".into(),
+        }),
+        Err(std::fs::TryLockError::Error(e)) => Err(file_error(&path, e)),
+    }
+}
+
 /// Runs (or resumes) a tuning run and writes `result.json`.
 pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResult, TuneError> {
     let started = Instant::now();
@@ -644,6 +687,12 @@ pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResul
         }
     }
     let selection_file = config.out.join("selection.toml");
+    if !config.resume {
+        std::fs::create_dir_all(&config.out).map_err(|e| file_error(&config.out, e))?;
+    } else if !config.out.is_dir() {
+        return Err(file_error(&config.out, "no such run folder to resume"));
+    }
+    let _lock = lock_folder(&config.out)?;
     let (header, mut lines, note, movements) = if config.resume {
         let recovered = read_history(&history_file)?;
         let movements =
@@ -920,6 +969,24 @@ mod tests {
                 .contains("Qtheta")
         );
         assert_eq!(param_index("Qθ").unwrap(), 4);
+    }
+
+    #[test]
+    fn bounds_beyond_the_horizon_capacity_are_refused_up_front() {
+        let mut bounds = SearchBounds::default();
+        bounds.set("Np", 5.0, 1000.0).unwrap();
+        let e = bounds.space().unwrap_err().to_string();
+        assert!(e.contains("Np=5:1000") && e.contains("1..=40"), "{e}");
+        let mut bounds = SearchBounds::default();
+        bounds.set("Nc", 0.0, 10.0).unwrap();
+        assert!(bounds.space().unwrap_err().to_string().contains("Nc"));
+        let mut bounds = SearchBounds::default();
+        bounds.set("Np", 5.5, 10.0).unwrap();
+        assert!(bounds.space().unwrap_err().to_string().contains("integers"));
+        let mut bounds = SearchBounds::default();
+        bounds.set("c1", -1.0, 10.0).unwrap();
+        assert!(bounds.space().unwrap_err().to_string().contains("positive"));
+        SearchBounds::default().space().unwrap();
     }
 
     #[test]

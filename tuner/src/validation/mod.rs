@@ -1023,9 +1023,25 @@ pub fn run(config: &ValidationConfig) -> Result<ValidationReport, ValidationErro
             config.deadline_s
         )));
     }
+    // A tuning run's folder holds its own movements.toml, which this would
+    // overwrite with the held-out set (a later --resume would then tune on
+    // the wrong movements).
+    if crate::tuning::history_path(&config.out).exists() {
+        return Err(file_error(
+            &config.out,
+            "is a tuning run's folder (it has a history.jsonl); a validation writes its own movements.toml and would overwrite the run's: choose another --out",
+        ));
+    }
     let base_config = validate_xi(&config.base.xi)?;
     let tuned_config = validate_xi(&config.tuned.xi)?;
     std::fs::create_dir_all(&config.out).map_err(|e| file_error(&config.out, e))?;
+    let _lock = crate::tuning::lock_folder(&config.out)?;
+    if report_path.exists() {
+        return Err(file_error(
+            &report_path,
+            "a validation report already exists here; choose another --out (or rerender it with `tuner report`)",
+        ));
+    }
     let movements_path = config.out.join("movements.toml");
     crate::movements::save(
         &movements_path,
