@@ -243,6 +243,11 @@ pub struct MovementSummary {
     pub expected_samples: usize,
     /// No collision, no failed solve, every sample played.
     pub success: bool,
+    /// How many times the movement was played again because its controller
+    /// process died (an infrastructure fault, not ξ's); the summary is of
+    /// the last play.
+    #[serde(default)]
+    pub replays: u32,
 }
 
 /// Summarizes one log. `expected_samples` is the movement's sample count
@@ -326,6 +331,7 @@ pub fn summarize(
         failed_samples,
         expected_samples,
         success: failed_samples == 0 && log.outcome.is_success(),
+        replays: 0,
     }
 }
 
@@ -754,6 +760,7 @@ mod tests {
             failed_samples: 0,
             expected_samples: 400,
             success: true,
+            replays: 0,
         }
     }
 

@@ -67,7 +67,16 @@ pub struct RolloutOptions {
     /// solve 7-15 % shorter (`docs/ROLLOUTS.md`): a core that never idles
     /// answers faster, as a dedicated real-time core would.
     pub controller_idle: String,
+    /// How many times a movement whose controller process died is played
+    /// again on the restarted node before its log counts (see
+    /// [`DEFAULT_REPLAYS`]).
+    pub replays: u32,
 }
+
+/// Default [`RolloutOptions::replays`]: a controller killed from outside
+/// (by the machine, an operator or an out-of-memory kill) costs a replay,
+/// not the evaluation; one that keeps dying still fails it.
+pub const DEFAULT_REPLAYS: u32 = 2;
 
 impl Default for RolloutOptions {
     fn default() -> Self {
@@ -81,6 +90,7 @@ impl Default for RolloutOptions {
             binary_dir: None,
             extra_controller_args: Vec::new(),
             controller_idle: "auto".to_owned(),
+            replays: DEFAULT_REPLAYS,
         }
     }
 }
@@ -240,36 +250,51 @@ impl Worker {
     }
 
     /// Plays one movement; a controller that died is restarted (with the
-    /// configuration re-sent) so the next movement can run.
-    fn play(&mut self, movement: &MovementSpec) -> Result<MovementLog, RolloutError> {
-        let log = self
-            .driver
-            .run_movement(movement)
-            .map_err(|source| RolloutError::Driver {
-                worker: self.index,
-                source,
-            })?;
-        let died = matches!(
-            log.outcome,
-            MovementOutcome::ControllerDied { .. } | MovementOutcome::ControllerUnresponsive { .. }
-        );
-        if died || !self.driver.controller_alive() {
-            self.driver
-                .restart_controller(None)
-                .map_err(|source| RolloutError::Restart {
-                    worker: self.index,
-                    movement: movement.id,
-                    source,
-                })?;
+    /// configuration re-sent) so the next movement can run. A movement
+    /// whose controller process died is played again on the restarted node,
+    /// up to `replays` times: the controller never exits of its own accord
+    /// (it does not panic), so its death is a fault of the machine, not of
+    /// ξ. Returns the last log and how many times the movement was replayed.
+    fn play(
+        &mut self,
+        movement: &MovementSpec,
+        replays: u32,
+    ) -> Result<(MovementLog, u32), RolloutError> {
+        let mut replayed = 0;
+        loop {
+            let log =
+                self.driver
+                    .run_movement(movement)
+                    .map_err(|source| RolloutError::Driver {
+                        worker: self.index,
+                        source,
+                    })?;
+            let died = matches!(log.outcome, MovementOutcome::ControllerDied { .. });
+            let lost = died
+                || matches!(log.outcome, MovementOutcome::ControllerUnresponsive { .. })
+                || !self.driver.controller_alive();
+            if lost {
+                self.driver
+                    .restart_controller(None)
+                    .map_err(|source| RolloutError::Restart {
+                        worker: self.index,
+                        movement: movement.id,
+                        source,
+                    })?;
+            }
+            if died && replayed < replays {
+                replayed += 1;
+                continue;
+            }
+            return Ok((log, replayed));
         }
-        Ok(log)
     }
 }
 
 /// A configuration, the movements, and the index of the next movement not
 /// yet taken by any worker.
 type Job = (ControllerConfig, Arc<Vec<MovementSpec>>, Arc<AtomicUsize>);
-type JobResult = Result<Vec<(usize, MovementLog)>, RolloutError>;
+type JobResult = Result<Vec<(usize, MovementLog, u32)>, RolloutError>;
 
 /// A worker on its own thread (a driver's shared-memory ports stay on the
 /// thread that created them).
@@ -283,6 +308,8 @@ struct WorkerThread {
 pub struct Rollout {
     local: Option<Worker>,
     threads: Vec<WorkerThread>,
+    replays: u32,
+    last_replays: Vec<u32>,
 }
 
 impl Rollout {
@@ -299,6 +326,8 @@ impl Rollout {
             return Ok(Rollout {
                 local: Some(Worker::spawn(options, 0)?),
                 threads: Vec::new(),
+                replays: options.replays,
+                last_replays: Vec::new(),
             });
         }
         let mut threads = Vec::new();
@@ -328,8 +357,8 @@ impl Rollout {
                             let Some(movement) = movements.get(i) else {
                                 return Ok(done);
                             };
-                            match worker.play(movement) {
-                                Ok(log) => done.push((i, log)),
+                            match worker.play(movement, options.replays) {
+                                Ok((log, replayed)) => done.push((i, log, replayed)),
                                 Err(e) => {
                                     // The others stop taking movements too.
                                     next.store(movements.len(), Ordering::Relaxed);
@@ -357,7 +386,15 @@ impl Rollout {
         Ok(Rollout {
             local: None,
             threads,
+            replays: options.replays,
+            last_replays: Vec::new(),
         })
+    }
+
+    /// How many times each movement of the last [`Rollout::run`] was
+    /// replayed after its controller process died, in the movements' order.
+    pub fn last_replays(&self) -> &[u32] {
+        &self.last_replays
     }
 
     /// Number of node pairs.
@@ -378,7 +415,13 @@ impl Rollout {
     ) -> Result<Vec<MovementLog>, RolloutError> {
         if let Some(worker) = self.local.as_mut() {
             worker.configure(config)?;
-            return movements.iter().map(|m| worker.play(m)).collect();
+            let played: Vec<(MovementLog, u32)> = movements
+                .iter()
+                .map(|m| worker.play(m, self.replays))
+                .collect::<Result<_, _>>()?;
+            let (logs, replays) = played.into_iter().unzip();
+            self.last_replays = replays;
+            return Ok(logs);
         }
         let n = self.threads.len();
         let next = Arc::new(AtomicUsize::new(0));
@@ -389,12 +432,14 @@ impl Rollout {
                 .map_err(|_| RolloutError::WorkerLost(w))?;
         }
         let mut logs: Vec<Option<MovementLog>> = vec![None; movements.len()];
+        self.last_replays = vec![0; movements.len()];
         let mut first_error = None;
         for (w, thread) in self.threads.iter().enumerate() {
             match thread.results.recv() {
                 Ok(Ok(done)) => {
-                    for (i, log) in done {
+                    for (i, log, replayed) in done {
                         logs[i] = Some(log);
+                        self.last_replays[i] = replayed;
                     }
                 }
                 Ok(Err(e)) => {

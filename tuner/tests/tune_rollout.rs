@@ -127,3 +127,66 @@ fn a_dying_controller_fails_its_movement_and_is_restarted() {
     assert_eq!(failed.succeeded, 0);
     assert!(assess(&healthy, &scales, &settings).is_feasible());
 }
+
+#[test]
+fn a_controller_killed_once_costs_a_replay_not_the_evaluation() {
+    let robot = fixtures::default_robot();
+    let movements = Arc::new(short_movements(2, 2.0, 9));
+    let dir = tempfile::tempdir().unwrap();
+    let once = dir.path().join("crashed-once");
+    let once = once.to_str().unwrap();
+    // The first controller process aborts at its 30th command, mid-way
+    // through the first movement; its restarted successor runs clean.
+    let mut crashing = Rollout::spawn(&options(
+        1,
+        &["--fault-abort-after", "30", "--fault-once", once],
+    ))
+    .unwrap();
+    let config = ControllerConfig::baseline();
+    let logs = crashing.run(&config, &movements).unwrap();
+    assert_eq!(crashing.last_replays(), [1, 0]);
+    let healthy = Rollout::spawn(&options(1, &[]))
+        .unwrap()
+        .run(&config, &movements)
+        .unwrap();
+    // The replayed movement is the movement a healthy node pair plays.
+    for (a, b) in logs.iter().zip(&healthy) {
+        assert_eq!(a.outcome, b.outcome);
+        let commands = |log: &shm_bridge::MovementLog| -> Vec<[u64; 3]> {
+            log.samples
+                .iter()
+                .map(|s| s.command.map(f64::to_bits))
+                .collect()
+        };
+        assert_eq!(commands(a), commands(b), "movement {}", a.movement_id);
+    }
+    // Through the tuner, the evaluation is feasible and records the replay.
+    let scoring = Scoring::for_robot(&robot, MetricProfile::Default);
+    std::fs::remove_file(dir.path().join("crashed-once")).unwrap();
+    let mut crashing = Rollout::spawn(&options(
+        1,
+        &["--fault-abort-after", "30", "--fault-once", once],
+    ))
+    .unwrap();
+    let (_, summaries, _, assessment) =
+        tuner::tuning::evaluate_config(&mut crashing, &config, &movements, &robot, None, &scoring)
+            .unwrap();
+    assert!(assessment.is_feasible(), "{assessment:?}");
+    assert_eq!(summaries[0].replays, 1);
+    assert!(summaries.iter().all(|s| s.success));
+    // Without replays the same fault fails the evaluation.
+    std::fs::remove_file(dir.path().join("crashed-once")).unwrap();
+    let mut no_replays = options(1, &["--fault-abort-after", "30", "--fault-once", once]);
+    no_replays.replays = 0;
+    let (_, summaries, _, assessment) = tuner::tuning::evaluate_config(
+        &mut Rollout::spawn(&no_replays).unwrap(),
+        &config,
+        &movements,
+        &robot,
+        None,
+        &scoring,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert!(!summaries[0].success);
+    assert!(!assessment.is_feasible() || assessment.objective.is_none());
+}

@@ -74,6 +74,11 @@ struct Args {
     /// Fault injection for tests: abort the process at the n-th command.
     #[arg(long)]
     fault_abort_after: Option<u64>,
+    /// Fault injection for tests: apply the --fault-* option only in the
+    /// first process that creates this file (a restarted node finds it and
+    /// runs without the fault): a one-off crash.
+    #[arg(long, value_name = "FILE")]
+    fault_once: Option<std::path::PathBuf>,
     /// Fault injection for tests: stop answering (staying alive) after n commands.
     #[arg(long)]
     fault_stall_after: Option<u64>,
@@ -119,6 +124,10 @@ fn run(args: Args) -> Result<(), String> {
     if given.next().is_some() {
         return Err("at most one --fault-* option may be given".to_owned());
     }
+    let fault = match &args.fault_once {
+        Some(path) if std::fs::File::create_new(path).is_err() => Fault::None,
+        _ => fault,
+    };
     match args.controller {
         Kind::Mpc => {
             let table: &'static [u8] = match &args.esdf {

@@ -563,7 +563,10 @@ pub fn evaluate_config(
     TuneError,
 > {
     let logs = rollout.run(config, movements)?;
-    let (summaries, scales, assessment) = score_logs(&logs, movements, robot, scales, scoring)?;
+    let (mut summaries, scales, assessment) = score_logs(&logs, movements, robot, scales, scoring)?;
+    for (summary, replays) in summaries.iter_mut().zip(rollout.last_replays()) {
+        summary.replays = *replays;
+    }
     Ok((logs, summaries, scales, assessment))
 }
 
