@@ -88,7 +88,8 @@ pub const MPC_ERROR_WORKSPACE_MISALIGNED: i32 = 3;
 pub const MPC_ERROR_NOT_INITIALIZED: i32 = 4;
 /// The robot description is invalid (a bad number, sphere count or link code).
 pub const MPC_ERROR_INVALID_ROBOT: i32 = 5;
-/// The ESDF bytes are not a valid table (header, length or checksum).
+/// The ESDF bytes are not a valid table (header, length, checksum or a
+/// non-finite value).
 pub const MPC_ERROR_INVALID_ESDF: i32 = 6;
 /// The parameters are out of range (horizons, weights, blending).
 pub const MPC_ERROR_INVALID_PARAMS: i32 = 7;

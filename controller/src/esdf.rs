@@ -21,6 +21,9 @@
 //! between voxel centres, shifted by half a voxel so that the zero level sits
 //! on the voxel faces between occupied and free cells: a free voxel next to an
 //! occupied one holds `+h/2`, an occupied voxel next to a free one `−h/2`.
+//! Every value must be finite: [`EsdfView::from_bytes`] refuses a table
+//! holding a NaN or an infinity ([`EsdfError::NonFiniteValue`], naming the
+//! first such voxel), which would make every lookup near it invalid.
 //!
 //! # Why a quadratic B-spline on the borrowed table
 //! The controller's SQP measures convergence on the exact gradient. A
@@ -165,6 +168,17 @@ pub enum EsdfError {
         /// Checksum of the content.
         computed: u32,
     },
+    /// A value is NaN or infinite (with a matching checksum, so written that
+    /// way): every lookup whose stencil reads it would be invalid. Names the
+    /// first such voxel in table order.
+    NonFiniteValue {
+        /// The voxel `(ix, iy, iz)`.
+        voxel: [u32; 3],
+        /// Its index among the values, `ix + nx·(iy + ny·iz)`.
+        index: usize,
+        /// The stored `f32`'s bits (a NaN has no equality, its bits do).
+        bits: u32,
+    },
 }
 
 impl core::fmt::Display for EsdfError {
@@ -195,6 +209,14 @@ impl core::fmt::Display for EsdfError {
             EsdfError::BadChecksum { stored, computed } => write!(
                 f,
                 "ESDF checksum mismatch: stored {stored:#010x}, content {computed:#010x}"
+            ),
+            EsdfError::NonFiniteValue { voxel, index, bits } => write!(
+                f,
+                "ESDF value {index} at voxel ({}, {}, {}) is {}, not a finite distance",
+                voxel[0],
+                voxel[1],
+                voxel[2],
+                f32::from_bits(*bits)
             ),
         }
     }
@@ -276,6 +298,28 @@ pub fn checksum(content: &[u8]) -> u32 {
     crc32fast::hash(content)
 }
 
+/// The first value of `values` (the table's value bytes) that is NaN or
+/// infinite, as a [`EsdfError::NonFiniteValue`]. One linear scan, at load
+/// time only.
+fn check_values_finite(header: &EsdfHeader, values: &[u8]) -> Result<(), EsdfError> {
+    // An f32 is NaN or infinite exactly when its exponent bits are all set.
+    const EXPONENT: u32 = 0x7f80_0000;
+    for (index, chunk) in values.chunks_exact(4).enumerate() {
+        let &[a, b, c, d] = chunk else {
+            continue;
+        };
+        let bits = u32::from_le_bytes([a, b, c, d]);
+        if bits & EXPONENT == EXPONENT {
+            // Dims are non-zero and their product fits usize (checked by
+            // `parse_header`), and each coordinate is below its u32 dim.
+            let [nx, ny, _] = header.dims.map(|d| d as usize);
+            let voxel = [index % nx, (index / nx) % ny, index / (nx * ny)].map(|i| i as u32);
+            return Err(EsdfError::NonFiniteValue { voxel, index, bits });
+        }
+    }
+    Ok(())
+}
+
 /// A signed distance field borrowed from a table in memory.
 #[derive(Clone, Copy, Debug)]
 pub struct EsdfView<'a> {
@@ -286,7 +330,9 @@ pub struct EsdfView<'a> {
 }
 
 impl<'a> EsdfView<'a> {
-    /// Validates a complete table (header, length, checksum) and borrows it.
+    /// Validates a complete table (header, length, checksum, every value
+    /// finite) and borrows it. The checks read every byte once; the view
+    /// then reads the table in place.
     pub fn from_bytes(bytes: &'a [u8]) -> Result<Self, EsdfError> {
         let header = parse_header(bytes)?;
         let content_len = bytes.len() - TRAILER_LEN;
@@ -295,9 +341,11 @@ impl<'a> EsdfView<'a> {
         if stored != computed {
             return Err(EsdfError::BadChecksum { stored, computed });
         }
+        let values = &bytes[HEADER_LEN..content_len];
+        check_values_finite(&header, values)?;
         Ok(EsdfView {
             header,
-            values: &bytes[HEADER_LEN..content_len],
+            values,
             inv_voxel: 1.0 / header.voxel_size,
             checksum: stored,
         })

@@ -184,6 +184,66 @@ fn header_fields_get_their_own_errors() {
     }
 }
 
+/// The valid table with value `index` replaced by `value`, checksum
+/// recomputed with the crate's own function.
+fn with_value(index: usize, value: f32) -> Vec<u8> {
+    let mut bytes = table(&HEADER);
+    let at = HEADER_LEN + 4 * index;
+    bytes[at..at + 4].copy_from_slice(&value.to_le_bytes());
+    reseal(&mut bytes);
+    bytes
+}
+
+#[test]
+fn non_finite_values_are_refused_naming_the_first_voxel() {
+    // Voxel (3, 1, 1) of the 4 x 3 x 2 grid: index 3 + 4·(1 + 3·1) = 19.
+    for value in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        let bytes = with_value(19, value);
+        let err = decode(&bytes).unwrap_err();
+        assert_eq!(
+            err,
+            EsdfError::NonFiniteValue {
+                voxel: [3, 1, 1],
+                index: 19,
+                bits: value.to_bits(),
+            },
+            "{value}"
+        );
+        let text = err.to_string();
+        assert!(
+            text.contains("voxel (3, 1, 1)") && text.contains(&value.to_string()),
+            "{text}"
+        );
+    }
+    // A NaN and an infinity: the first in table order is named.
+    let mut both = with_value(19, f32::INFINITY);
+    let at = HEADER_LEN + 4 * 5;
+    both[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+    reseal(&mut both);
+    assert!(
+        matches!(
+            decode(&both),
+            Err(EsdfError::NonFiniteValue {
+                voxel: [1, 1, 0],
+                index: 5,
+                ..
+            })
+        ),
+        "{:?}",
+        decode(&both)
+    );
+    // Corruption is still reported as such, before the values are read.
+    let mut corrupt = with_value(19, f32::NAN);
+    corrupt[HEADER_LEN] ^= 0x01;
+    assert!(matches!(
+        decode(&corrupt),
+        Err(EsdfError::BadChecksum { .. })
+    ));
+    // Extreme but finite values are distances, however odd.
+    assert!(decode(&with_value(19, f32::MAX)).is_ok());
+    assert!(decode(&with_value(0, -f32::MAX)).is_ok());
+}
+
 #[test]
 fn a_single_voxel_table_is_valid() {
     let header = EsdfHeader {
@@ -241,8 +301,8 @@ proptest! {
         let len = (bytes.len() as i64 + resize).max(0) as usize;
         bytes.resize(len, 0xAB);
         if fix_checksum {
-            // Gets mutated values (possibly NaN or infinite) past the
-            // checksum, so that lookups on them are exercised too.
+            // Gets mutated values past the checksum, so that lookups on
+            // them are exercised too (NaN or infinite ones are refused).
             reseal(&mut bytes);
         }
         match EsdfView::from_bytes(&bytes) {

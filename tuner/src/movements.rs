@@ -49,6 +49,14 @@
 //! A CSV with header `t,vx,vy,omega` (s, m/s, m/s, rad/s), times strictly
 //! increasing. Row `i` holds on `[t_i, t_{i+1})`; the last row holds for the
 //! median sampling interval. Consecutive equal rows merge into one segment.
+//!
+//! # Velocities and the joystick
+//! Every segment of every set, read, generated or imported, must be a
+//! request the joystick can make ([`validate_set`], and each CSV row in
+//! [`import_joystick_csv`]): planar speed `‖(ẋ, ẏ)‖ ≤
+//! robot.joystick.linear_speed_max` and `|θ̇| ≤ angular_speed_max`, up to a
+//! relative [`JOYSTICK_TOLERANCE`] for rounding. Faster requests are
+//! refused, never clamped.
 
 use std::f64::consts::PI;
 use std::path::Path;
@@ -60,7 +68,7 @@ use shm_bridge::movement::{MovementSpec, Segment};
 use shm_bridge::plant::{Actuator, Plant};
 use thiserror::Error;
 
-use fixtures::{RobotSpec, RoomSpec};
+use fixtures::{JoystickLimits, RobotSpec, RoomSpec};
 
 use crate::human_input::HumanInputSettings;
 
@@ -69,6 +77,53 @@ pub const MAX_START_ATTEMPTS: usize = 100_000;
 
 /// The movement file format version this build reads and writes.
 pub const FORMAT_VERSION: u32 = 1;
+
+/// Relative tolerance of the joystick check: a velocity written in decimal,
+/// or a planar speed recomputed as a norm, may round a few ulps above the
+/// limit it was meant to equal.
+pub const JOYSTICK_TOLERANCE: f64 = 1e-9;
+
+/// Why `velocity` (ẋ, ẏ in m/s, θ̇ in rad/s) is beyond what `joystick` can
+/// request, naming the limit, or `None` if it is within the limits (up to
+/// [`JOYSTICK_TOLERANCE`]). The planar speed is `‖(ẋ, ẏ)‖`.
+pub fn joystick_excess(velocity: &[f64; 3], joystick: &JoystickLimits) -> Option<String> {
+    let speed = velocity[0].hypot(velocity[1]);
+    let v_max = joystick.linear_speed_max;
+    let w_max = joystick.angular_speed_max;
+    if speed.is_nan() || speed > v_max * (1.0 + JOYSTICK_TOLERANCE) {
+        return Some(format!(
+            "planar speed {speed} m/s is above the robot's joystick.linear_speed_max {v_max} m/s"
+        ));
+    }
+    if velocity[2].is_nan() || velocity[2].abs() > w_max * (1.0 + JOYSTICK_TOLERANCE) {
+        return Some(format!(
+            "angular rate {} rad/s is beyond the robot's joystick.angular_speed_max \
+             {w_max} rad/s",
+            velocity[2]
+        ));
+    }
+    None
+}
+
+/// Checks that `robot` fits `room` (every sphere between floor and ceiling,
+/// the rail inside the room; [`fixtures::check_robot_fits_room`]) for a set
+/// labelled `path`, before any movement is made or checked for them.
+pub(crate) fn check_fits(
+    robot: &RobotSpec,
+    room: &RoomSpec,
+    path: &str,
+) -> Result<(), MovementError> {
+    fixtures::check_robot_fits_room(robot, room, "the robot", "the room").map_err(|e| {
+        let detail = match e {
+            fixtures::FixtureError::Invalid { key, problem, .. } => format!("`{key}`: {problem}"),
+            other => other.to_string(),
+        };
+        MovementError::Invalid {
+            path: path.to_owned(),
+            problem: format!("the robot does not fit the room: {detail}"),
+        }
+    })
+}
 
 /// How a movement set is generated. Defaults are the paper's.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -186,8 +241,10 @@ struct FileSegment {
     velocity: [f64; 3],
 }
 
-/// Checks a set against the robot and room: unique ids, finite values,
-/// positive durations, starts within the joint limits and collision-free.
+/// Checks a set against the robot and room: the robot fits the room
+/// ([`fixtures::check_robot_fits_room`]), unique ids, finite values,
+/// positive durations, every velocity within the joystick's limits
+/// ([`joystick_excess`]), starts within the joint limits and collision-free.
 pub fn validate_set(
     movements: &[MovementSpec],
     robot: &RobotSpec,
@@ -201,6 +258,7 @@ pub fn validate_set(
     if movements.is_empty() {
         return Err(invalid("the set has no movements".into()));
     }
+    check_fits(robot, room, path)?;
     let plant = Plant::new(robot.model.clone(), room.clone(), Actuator::Ideal).map_err(invalid)?;
     let mut ids = std::collections::BTreeSet::new();
     for m in movements {
@@ -209,6 +267,14 @@ pub fn validate_set(
         }
         m.validate(&robot.model.limits, robot.model.sample_time)
             .map_err(invalid)?;
+        for (i, segment) in m.segments.iter().enumerate() {
+            if let Some(excess) = joystick_excess(&segment.velocity, &robot.joystick) {
+                return Err(invalid(format!(
+                    "movement {}: segments[{i}].velocity {:?}: {excess}",
+                    m.id, segment.velocity
+                )));
+            }
+        }
         let clearance = plant.clearance(&m.initial_q);
         if clearance.min_clearance.is_nan() || clearance.min_clearance < 0.0 {
             return Err(invalid(format!(
@@ -329,6 +395,7 @@ pub fn generate(
     settings: &GeneratorSettings,
 ) -> Result<Vec<MovementSpec>, MovementError> {
     check_settings(settings)?;
+    check_fits(robot, room, "generator")?;
     let plant =
         Plant::new(robot.model.clone(), room.clone(), Actuator::Ideal).map_err(|problem| {
             MovementError::Invalid {
@@ -579,13 +646,15 @@ struct JoystickRow {
     omega: f64,
 }
 
-/// Imports a recorded joystick trace (CSV `t,vx,vy,omega`) as one movement
-/// starting at `initial_q`.
+/// Imports a recorded joystick trace (CSV `t,vx,vy,omega`: s, m/s, m/s,
+/// rad/s) as one movement starting at `initial_q`. A row whose velocity is
+/// beyond `joystick` ([`joystick_excess`]) is refused, naming its line.
 pub fn import_joystick_csv(
     text: &str,
     path: &str,
     id: u32,
     initial_q: [f64; 3],
+    joystick: &JoystickLimits,
 ) -> Result<MovementSpec, MovementError> {
     let invalid = |problem: String| MovementError::Invalid {
         path: path.to_owned(),
@@ -608,6 +677,15 @@ pub fn import_joystick_csv(
             return Err(invalid(format!(
                 "line {}: every value must be finite",
                 i + 2
+            )));
+        }
+        if let Some(excess) = joystick_excess(&[row.vx, row.vy, row.omega], joystick) {
+            return Err(invalid(format!(
+                "line {}: vx, vy, omega = {}, {}, {}: {excess}",
+                i + 2,
+                row.vx,
+                row.vy,
+                row.omega
             )));
         }
         if let Some(previous) = rows.last().map(|r: &JoystickRow| r.t) {
@@ -760,7 +838,8 @@ mod tests {
     #[test]
     fn joystick_traces_import_as_segments() {
         let csv = "t,vx,vy,omega\n0.0,0.1,0,0\n0.1,0.1,0,0\n0.2,0,0.2,0.05\n0.3,0,0.2,0.05\n";
-        let m = import_joystick_csv(csv, "trace.csv", 7, [1.0, 0.0, 0.0]).unwrap();
+        let joystick = fixtures::default_robot().joystick;
+        let m = import_joystick_csv(csv, "trace.csv", 7, [1.0, 0.0, 0.0], &joystick).unwrap();
         assert_eq!(m.id, 7);
         assert_eq!(m.segments.len(), 2);
         assert!((m.segments[0].duration_s - 0.2).abs() < 1e-12);
@@ -773,9 +852,119 @@ mod tests {
             ("t,vx,vy,omega\n0,x,0,0\n1,0,0,0\n", "line 2"),
             ("t,vx,vy,omega\n0,0,0,0\n", "two rows"),
         ] {
-            let err = import_joystick_csv(bad, "trace.csv", 0, [1.0, 0.0, 0.0]).unwrap_err();
+            let err =
+                import_joystick_csv(bad, "trace.csv", 0, [1.0, 0.0, 0.0], &joystick).unwrap_err();
             assert!(err.to_string().contains(needle), "{needle}: {err}");
         }
+    }
+
+    #[test]
+    fn a_robot_whose_spheres_leave_the_rooms_height_range_is_refused() {
+        let (robot, room) = defaults();
+        let set = generate(
+            &robot,
+            &room,
+            &GeneratorSettings {
+                count: 2,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let mut high = robot.clone();
+        high.model.spheres[0].offset[2] = 9.0;
+        let err = validate_set(&set, &high, &room, "set.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("set.toml") && err.contains("sphere[0]") && err.contains("height 9.0 m"),
+            "{err}"
+        );
+        // The generators refuse such a robot too.
+        let err = generate(&high, &room, &GeneratorSettings::default()).unwrap_err();
+        assert!(err.to_string().contains("sphere[0]"), "{err}");
+        let err =
+            crate::human_input::generate_human(&high, &room, &Default::default()).unwrap_err();
+        assert!(err.to_string().contains("sphere[0]"), "{err}");
+        let mut low_room = room.clone();
+        low_room.bounds.max[2] = 2.5;
+        let err = validate_set(&set, &robot, &low_room, "set.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("sphere[0]") && err.contains("2.5"), "{err}");
+    }
+
+    #[test]
+    fn velocities_beyond_the_joystick_are_refused() {
+        let (robot, room) = defaults();
+        let set = generate(
+            &robot,
+            &room,
+            &GeneratorSettings {
+                count: 3,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let mut fast = set.clone();
+        fast[1].segments[1].velocity = [1e6, 0.0, 0.0];
+        let err = validate_set(&fast, &robot, &room, "fast.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("fast.toml") && err.contains("movement 1") && err.contains("segments[1]"),
+            "{err}"
+        );
+        assert!(
+            err.contains("linear_speed_max") && err.contains("0.2"),
+            "{err}"
+        );
+        let mut spinning = set.clone();
+        spinning[2].segments[0].velocity[2] = -0.5;
+        let err = validate_set(&spinning, &robot, &room, "spin.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("movement 2")
+                && err.contains("segments[0]")
+                && err.contains("angular_speed_max"),
+            "{err}"
+        );
+        // Planar speed is the norm: 0.15 and 0.15 along x and y is 0.21 m/s.
+        let mut diagonal = set.clone();
+        diagonal[0].segments[0].velocity = [0.15, 0.15, 0.0];
+        assert!(validate_set(&diagonal, &robot, &room, "d.toml").is_err());
+        // Exactly at the limits, and a rounding above them, are fine.
+        let mut at_limit = set.clone();
+        at_limit[0].segments[0].velocity = [0.0, -0.2 * (1.0 + 1e-12), 0.3];
+        validate_set(&at_limit, &robot, &room, "edge.toml").unwrap();
+        // Through a file as well.
+        let err = parse(&to_toml(&fast, None), "fast.toml", &robot, &room).unwrap_err();
+        assert!(err.to_string().contains("movement 1"), "{err}");
+    }
+
+    #[test]
+    fn joystick_traces_beyond_the_limits_are_refused_naming_the_row() {
+        let (robot, room) = defaults();
+        let q = [2.0, 0.3, -0.5];
+        let csv = "t,vx,vy,omega\n0,0.1,0,0\n0.5,1000,0,0\n1,0,0,0\n";
+        let err = import_joystick_csv(csv, "fast.csv", 0, q, &robot.joystick)
+            .unwrap_err()
+            .to_string();
+        for needle in ["fast.csv", "line 3", "1000", "linear_speed_max", "0.2 m/s"] {
+            assert!(err.contains(needle), "{needle}: {err}");
+        }
+        let spin = "t,vx,vy,omega\n0,0.1,0,0\n0.5,0,0,0.1\n1,0,0,-0.31\n";
+        let err = import_joystick_csv(spin, "spin.csv", 0, q, &robot.joystick)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("line 4") && err.contains("angular_speed_max"),
+            "{err}"
+        );
+        // At the limits: imported, and the set passes validation.
+        let edge = "t,vx,vy,omega\n0,0.12,-0.16,0.3\n1,0,0,-0.3\n";
+        let m = import_joystick_csv(edge, "edge.csv", 0, q, &robot.joystick).unwrap();
+        validate_set(&[m], &robot, &room, "edge.csv").unwrap();
     }
 
     #[test]

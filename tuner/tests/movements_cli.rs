@@ -259,3 +259,97 @@ fn bad_traces_and_starts_are_named_errors() {
         assert!(!out.exists(), "{args:?} wrote a file");
     }
 }
+
+#[test]
+fn traces_beyond_the_joystick_are_refused_naming_the_file_and_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let trace = dir.path().join("fast.csv");
+    std::fs::write(&trace, "t,vx,vy,omega\n0,0.1,0,0\n0.5,1000,0,0\n1,0,0,0\n").unwrap();
+    let out = dir.path().join("never.toml");
+    let output = tuner(&[
+        "movements",
+        "import",
+        trace.to_str().unwrap(),
+        "--initial-q",
+        "2.0, 0.3, -0.5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!output.status.success(), "1000 m/s imported");
+    let text = stderr(&output);
+    assert!(
+        text.contains("fast.csv") && text.contains("line 3") && text.contains("linear_speed_max"),
+        "{text}"
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn a_robot_above_the_ceiling_is_refused_naming_the_file_and_sphere() {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = dir.path().join("high.toml");
+    let text = fixtures::DEFAULT_ROBOT_TOML.replacen(
+        "offset = [0.0, 0.0, 2.35]",
+        "offset = [0.0, 0.0, 9.0]",
+        1,
+    );
+    assert_ne!(text, fixtures::DEFAULT_ROBOT_TOML);
+    std::fs::write(&robot, text).unwrap();
+    let out = dir.path().join("never.toml");
+    let output = tuner(&[
+        "movements",
+        "generate",
+        "--count",
+        "2",
+        "--robot",
+        robot.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!output.status.success(), "a sphere at 9 m was accepted");
+    let text = stderr(&output);
+    assert!(
+        text.contains("high.toml") && text.contains("sphere[0]"),
+        "{text}"
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn absurd_robot_numbers_are_refused_naming_the_file_and_key() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, from, to, key) in [
+        (
+            "ts.toml",
+            "sample_time = 0.05",
+            "sample_time = 1e-300",
+            "`sample_time`",
+        ),
+        (
+            "ee.toml",
+            "ee_velocity_max = [0.3, 0.3, 0.5]",
+            "ee_velocity_max = [0.3, 1e300, 0.5]",
+            "`limits.ee_velocity_max[1]`",
+        ),
+    ] {
+        let robot = dir.path().join(name);
+        let text = fixtures::DEFAULT_ROBOT_TOML.replacen(from, to, 1);
+        assert_ne!(text, fixtures::DEFAULT_ROBOT_TOML);
+        std::fs::write(&robot, text).unwrap();
+        let out = dir.path().join("never.toml");
+        let output = tuner(&[
+            "movements",
+            "generate",
+            "--robot",
+            robot.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(!output.status.success(), "{to} was accepted");
+        let text = stderr(&output);
+        assert!(text.contains(key), "{key}: {text}");
+        // The file is named once, not twice.
+        assert_eq!(text.matches(name).count(), 1, "{text}");
+        assert!(!out.exists());
+    }
+}

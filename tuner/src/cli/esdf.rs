@@ -250,6 +250,50 @@ mod tests {
     }
 
     #[test]
+    fn info_refuses_a_table_with_a_non_finite_value() {
+        use controller::esdf::{EsdfHeader, HEADER_LEN, checksum};
+        let header = EsdfHeader {
+            dims: [3, 2, 2],
+            origin: [0.05, 0.05, 0.05],
+            voxel_size: 0.1,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        for (name, value) in [("nan.esdf", f32::NAN), ("inf.esdf", f32::INFINITY)] {
+            let mut bytes = header.encode().to_vec();
+            for i in 0..12 {
+                let v = if i == 7 { value } else { 0.1 * i as f32 };
+                bytes.extend_from_slice(&v.to_le_bytes());
+            }
+            let crc = checksum(&bytes);
+            bytes.extend_from_slice(&crc.to_le_bytes());
+            let path = dir.path().join(name);
+            std::fs::write(&path, &bytes).unwrap();
+            assert_eq!(bytes.len(), HEADER_LEN + 4 * 12 + 4);
+            let (result, text) = run_args(&["tuner", "esdf", "info", path.to_str().unwrap()]);
+            assert!(!text.contains("(valid)"), "{text}");
+            let err = result.unwrap_err();
+            assert!(
+                matches!(
+                    &err,
+                    CliError::Esdf(EsdfCliError::Decode {
+                        error: EsdfError::NonFiniteValue {
+                            voxel: [1, 0, 1],
+                            index: 7,
+                            ..
+                        },
+                        ..
+                    })
+                ),
+                "{err}"
+            );
+            let err = err.to_string();
+            assert!(err.contains(name), "{err}");
+            assert!(err.contains("voxel (1, 0, 1)"), "{err}");
+            assert!(err.contains(&value.to_string()), "{err}");
+        }
+    }
+
+    #[test]
     fn a_missing_room_file_is_named() {
         let (result, _) = run_args(&["tuner", "esdf", "build", "--room", "/nonexistent/room.toml"]);
         let message = result.unwrap_err().to_string();

@@ -97,6 +97,16 @@ pub fn load_setup(args: &SetupArgs, esdf_dir: &Path) -> Result<Setup, TuneError>
         Some(path) => fixtures::load_room(path).map_err(|e| file_error(path, &e))?,
         None => fixtures::default_room(),
     };
+    let label = |path: &Option<PathBuf>, embedded: &str| {
+        path.as_ref()
+            .map_or(embedded.to_owned(), |p| p.display().to_string())
+    };
+    fixtures::check_robot_fits_room(
+        &robot,
+        &room,
+        &label(&args.robot, "robot.toml (embedded)"),
+        &label(&args.room, "room.toml (embedded)"),
+    )?;
     let movements = match &args.movements {
         Some(path) => tuner::movements::load(path, &robot, &room)?,
         None => tuner::movements::mixed_set(

@@ -98,21 +98,43 @@ pub struct ImportArgs {
     pub fixtures: FixtureArgs,
 }
 
+/// A fixture error as a movement error; both name the file once.
+fn fixture_error(error: fixtures::FixtureError) -> MovementError {
+    use fixtures::FixtureError;
+    match error {
+        FixtureError::Io { path, source } => MovementError::Io { path, source },
+        FixtureError::Parse { file, message } => MovementError::Parse {
+            path: file,
+            message,
+        },
+        FixtureError::Invalid { file, key, problem } => MovementError::Invalid {
+            path: file,
+            problem: format!("`{key}`: {problem}"),
+        },
+    }
+}
+
 fn load_fixtures(
     args: &FixtureArgs,
 ) -> Result<(fixtures::RobotSpec, fixtures::RoomSpec), MovementError> {
-    let invalid = |path: &Path, problem: String| MovementError::Invalid {
-        path: path.display().to_string(),
-        problem,
-    };
     let robot = match &args.robot {
-        Some(path) => fixtures::load_robot(path).map_err(|e| invalid(path, e.to_string()))?,
+        Some(path) => fixtures::load_robot(path).map_err(fixture_error)?,
         None => fixtures::default_robot(),
     };
     let room = match &args.room {
-        Some(path) => fixtures::load_room(path).map_err(|e| invalid(path, e.to_string()))?,
+        Some(path) => fixtures::load_room(path).map_err(fixture_error)?,
         None => fixtures::default_room(),
     };
+    // Checked here with the files' names; `validate_set` and the generators
+    // check it again, naming only "the robot" and "the room".
+    let label = |path: &Option<PathBuf>, embedded: &str| {
+        path.as_ref()
+            .map_or_else(|| embedded.to_owned(), |p| p.display().to_string())
+    };
+    let robot_file = label(&args.robot, "robot.toml (embedded)");
+    let room_file = label(&args.room, "room.toml (embedded)");
+    fixtures::check_robot_fits_room(&robot, &room, &robot_file, &room_file)
+        .map_err(fixture_error)?;
     Ok((robot, room))
 }
 
@@ -239,10 +261,16 @@ pub fn run(command: MovementsCommand, out: &mut dyn Write) -> Result<(), Movemen
                     Some(q) => q,
                     None => random_start(&plant, &mut rng)?,
                 };
-                movements.push(import_joystick_csv(&text, &name, id, start)?);
+                movements.push(import_joystick_csv(
+                    &text,
+                    &name,
+                    id,
+                    start,
+                    &robot.joystick,
+                )?);
             }
             // The same checks as for a set read from a file: limits, finite
-            // values, collision-free starts.
+            // values, joystick limits, collision-free starts.
             validate_set(&movements, &robot, &room, "--initial-q / traces")?;
             save(&args.out, &movements, None)?;
             summary(out, &args.out, &movements);

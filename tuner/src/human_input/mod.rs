@@ -84,7 +84,7 @@ use serde::{Deserialize, Serialize};
 use shm_bridge::movement::{MAX_SAMPLES, MovementSpec, Segment};
 use shm_bridge::plant::{Actuator, Plant};
 
-use crate::movements::{MovementError, aim_at_nearest_obstacle, random_start};
+use crate::movements::{MovementError, aim_at_nearest_obstacle, check_fits, random_start};
 
 /// Every generated command is a multiple of this (m/s, rad/s), cut towards
 /// zero: a micrometre per second, far below any meaningful input, keeps the
@@ -655,6 +655,7 @@ fn generate_traces(
 ) -> Result<Vec<(MovementSpec, Trace)>, MovementError> {
     let sample_time = robot.model.sample_time;
     check_settings(settings, sample_time)?;
+    check_fits(robot, room, "human generator")?;
     let plant =
         Plant::new(robot.model.clone(), room.clone(), Actuator::Ideal).map_err(|problem| {
             MovementError::Invalid {

@@ -217,6 +217,9 @@ pub enum TuneError {
     /// The movement set could not be loaded.
     #[error(transparent)]
     Movements(#[from] crate::movements::MovementError),
+    /// The robot and room do not fit together (the message names both files).
+    #[error(transparent)]
+    Fixture(#[from] fixtures::FixtureError),
 }
 
 fn file_error(path: &Path, e: impl std::fmt::Display) -> TuneError {
@@ -647,13 +650,21 @@ pub fn lock_folder(dir: &Path) -> Result<File, TuneError> {
         .write(true)
         .open(&path)
         .map_err(|e| file_error(&path, e))?;
-    match file.try_lock() {
-        Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => Err(TuneError::File {
+    use std::os::fd::AsRawFd;
+    // SAFETY: flock only reads the descriptor, which `file` keeps open for
+    // the duration of the call; it touches no memory of ours.
+    let taken = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    if taken == 0 {
+        return Ok(file);
+    }
+    let e = std::io::Error::last_os_error();
+    if e.kind() == std::io::ErrorKind::WouldBlock {
+        Err(TuneError::File {
             path: dir.to_path_buf(),
             detail: "another tuner process is writing this folder (it holds .lock); wait for it to finish, or choose another --out".into(),
-        }),
-        Err(std::fs::TryLockError::Error(e)) => Err(file_error(&path, e)),
+        })
+    } else {
+        Err(file_error(&path, e))
     }
 }
 
