@@ -388,6 +388,36 @@ pub fn renumber(movements: &mut [MovementSpec], first_id: u32) {
     }
 }
 
+/// What both generators start from: the robot and room checked, the plant
+/// for collision-free starts, the seeded stream, and which movements aim
+/// their first stroke at the nearest obstacle (`towards_share` of `count`,
+/// spread over the set by a seeded shuffle, not bunched). `what` names the
+/// generator in errors.
+pub(crate) fn generator_start(
+    robot: &RobotSpec,
+    room: &RoomSpec,
+    what: &str,
+    seed: u64,
+    count: usize,
+    towards_share: f64,
+) -> Result<(Plant, ChaCha8Rng, Vec<bool>), MovementError> {
+    check_fits(robot, room, what)?;
+    let plant =
+        Plant::new(robot.model.clone(), room.clone(), Actuator::Ideal).map_err(|problem| {
+            MovementError::Invalid {
+                path: what.into(),
+                problem,
+            }
+        })?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let towards = (towards_share * count as f64).round() as usize;
+    let mut seeking: Vec<bool> = (0..count).map(|i| i < towards).collect();
+    for i in (1..seeking.len()).rev() {
+        seeking.swap(i, rng.random_range(0..=i));
+    }
+    Ok((plant, rng, seeking))
+}
+
 /// Generates a movement set as documented in the module docs.
 pub fn generate(
     robot: &RobotSpec,
@@ -395,21 +425,14 @@ pub fn generate(
     settings: &GeneratorSettings,
 ) -> Result<Vec<MovementSpec>, MovementError> {
     check_settings(settings)?;
-    check_fits(robot, room, "generator")?;
-    let plant =
-        Plant::new(robot.model.clone(), room.clone(), Actuator::Ideal).map_err(|problem| {
-            MovementError::Invalid {
-                path: "generator".into(),
-                problem,
-            }
-        })?;
-    let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
-    let towards = (settings.towards_obstacle_share * settings.count as f64).round() as usize;
-    // The obstacle-seeking movements are spread over the set, not bunched.
-    let mut seeking: Vec<bool> = (0..settings.count).map(|i| i < towards).collect();
-    for i in (1..seeking.len()).rev() {
-        seeking.swap(i, rng.random_range(0..=i));
-    }
+    let (plant, mut rng, seeking) = generator_start(
+        robot,
+        room,
+        "generator",
+        settings.seed,
+        settings.count,
+        settings.towards_obstacle_share,
+    )?;
     let v_max = robot.joystick.linear_speed_max;
     let w_max = robot.joystick.angular_speed_max;
     let segment_duration = settings.duration_s / settings.segments_per_movement as f64;

@@ -11,6 +11,14 @@ use tuner::metrics::MetricProfile;
 use tuner::objective::{Scales, Scoring, assess, summarize};
 use tuner::rollout::{Rollout, RolloutOptions};
 
+/// A log's commands, bit for bit.
+fn commands(log: &shm_bridge::MovementLog) -> Vec<[u64; 3]> {
+    log.samples
+        .iter()
+        .map(|s| s.command.map(f64::to_bits))
+        .collect()
+}
+
 fn options(workers: usize, extra: &[&str]) -> RolloutOptions {
     RolloutOptions {
         workers,
@@ -65,12 +73,6 @@ fn two_workers_play_the_same_trajectories_as_one() {
         .unwrap();
     assert_eq!(again.len(), 3);
     for (a, b) in again.iter().zip(&fresh) {
-        let commands = |log: &shm_bridge::MovementLog| -> Vec<[u64; 3]> {
-            log.samples
-                .iter()
-                .map(|s| s.command.map(f64::to_bits))
-                .collect()
-        };
         assert_eq!(commands(a), commands(b), "movement {}", a.movement_id);
     }
 }
@@ -152,12 +154,6 @@ fn a_controller_killed_once_costs_a_replay_not_the_evaluation() {
     // The replayed movement is the movement a healthy node pair plays.
     for (a, b) in logs.iter().zip(&healthy) {
         assert_eq!(a.outcome, b.outcome);
-        let commands = |log: &shm_bridge::MovementLog| -> Vec<[u64; 3]> {
-            log.samples
-                .iter()
-                .map(|s| s.command.map(f64::to_bits))
-                .collect()
-        };
         assert_eq!(commands(a), commands(b), "movement {}", a.movement_id);
     }
     // Through the tuner, the evaluation is feasible and records the replay.

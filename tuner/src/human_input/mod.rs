@@ -78,13 +78,11 @@
 use std::f64::consts::PI;
 
 use fixtures::{JoystickLimits, RobotSpec, RoomSpec};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use rand::Rng;
 use serde::{Deserialize, Serialize};
 use shm_bridge::movement::{MAX_SAMPLES, MovementSpec, Segment};
-use shm_bridge::plant::{Actuator, Plant};
 
-use crate::movements::{MovementError, aim_at_nearest_obstacle, check_fits, random_start};
+use crate::movements::{MovementError, aim_at_nearest_obstacle, random_start};
 
 /// Every generated command is a multiple of this (m/s, rad/s), cut towards
 /// zero: a micrometre per second, far below any meaningful input, keeps the
@@ -655,21 +653,14 @@ fn generate_traces(
 ) -> Result<Vec<(MovementSpec, Trace)>, MovementError> {
     let sample_time = robot.model.sample_time;
     check_settings(settings, sample_time)?;
-    check_fits(robot, room, "human generator")?;
-    let plant =
-        Plant::new(robot.model.clone(), room.clone(), Actuator::Ideal).map_err(|problem| {
-            MovementError::Invalid {
-                path: "human generator".into(),
-                problem,
-            }
-        })?;
-    let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
-    let towards = (settings.towards_obstacle_share * settings.count as f64).round() as usize;
-    // The obstacle-seeking movements are spread over the set, not bunched.
-    let mut seeking: Vec<bool> = (0..settings.count).map(|i| i < towards).collect();
-    for i in (1..seeking.len()).rev() {
-        seeking.swap(i, rng.random_range(0..=i));
-    }
+    let (plant, mut rng, seeking) = crate::movements::generator_start(
+        robot,
+        room,
+        "human generator",
+        settings.seed,
+        settings.count,
+        settings.towards_obstacle_share,
+    )?;
     let ctx = Context {
         settings,
         sample_time,
