@@ -207,7 +207,9 @@ fn spawn_node(
         .arg("--parent-pid")
         .arg(std::process::id().to_string())
         .args(args)
-        .stdin(Stdio::null());
+        .stdin(Stdio::null())
+        // The driver's own node has already warned about stale files, once.
+        .env(crate::services::STALE_WARNED_ENV, "1");
     if let Some(path) = log {
         let file = std::fs::OpenOptions::new()
             .create(true)

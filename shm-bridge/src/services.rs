@@ -3,7 +3,7 @@
 //! names and settings have one definition (mirrored in `PROTOCOL.md`).
 
 use core::fmt::Debug;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use iceoryx2::node::{NodeState, NodeView};
@@ -274,15 +274,52 @@ pub fn create_node(name: &str, handle_signals: bool) -> Result<Node<Ipc>, Bridge
         // (parallel runs start together); give it a moment.
         state = node.blocking_cleanup_dead_nodes(Duration::from_millis(200));
     }
-    if state.failed_cleanups > 0 {
+    if state.failed_cleanups > 0 && take_stale_warning() {
         // Not fatal: this run's names are its own, so stale files of other
-        // runs cannot disturb it. Say exactly what is left behind.
+        // runs cannot disturb it. One short line per run; the paths are in
+        // the error's text for whoever asks (`IOX2_STALE_DETAIL=1`).
+        let detail = std::env::var_os(STALE_DETAIL_ENV).is_some();
+        let stale = stale_resources(&node, state.failed_cleanups);
         eprintln!(
             "{name}: warning: {}",
-            stale_resources(&node, state.failed_cleanups)
+            if detail {
+                stale.to_string()
+            } else {
+                stale_warning_line(
+                    state.failed_cleanups,
+                    &node.config().global.node_dir().to_string(),
+                )
+            }
         );
     }
     Ok(node)
+}
+
+/// Set by the driver in the environment of the nodes it starts: the run has
+/// already said that stale iceoryx2 files are left, so they stay quiet.
+pub const STALE_WARNED_ENV: &str = "MPC_SHM_STALE_WARNED";
+
+/// When set, the stale-resources warning lists every path to remove.
+pub const STALE_DETAIL_ENV: &str = "IOX2_STALE_DETAIL";
+
+/// Whether this process should print the stale-resources warning: once per
+/// process, and not at all in a node whose driver has printed it.
+fn take_stale_warning() -> bool {
+    static WARNED: AtomicBool = AtomicBool::new(false);
+    first_warning(&WARNED, std::env::var_os(STALE_WARNED_ENV).is_some())
+}
+
+/// Whether a warning guarded by `warned` is due: not when the parent said
+/// it already, else the first time only.
+fn first_warning(warned: &AtomicBool, parent_warned: bool) -> bool {
+    !parent_warned && !warned.swap(true, Ordering::Relaxed)
+}
+
+/// The one-line warning about dead nodes that could not be removed.
+pub fn stale_warning_line(failed: u64, node_dir: &str) -> String {
+    format!(
+        "{failed} dead iceoryx2 node(s) of earlier runs could not be removed from {node_dir} (harmless: names are per run); delete them when no iceoryx2 process runs, or set {STALE_DETAIL_ENV}=1 to list them"
+    )
 }
 
 /// Opens (or creates) the plant state service.
@@ -545,6 +582,24 @@ pub fn wait_for_node(name: &str, timeout: Duration) -> bool {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn the_stale_warning_is_one_short_line_said_once() {
+        let line = stale_warning_line(6, "/tmp/iceoryx2/nodes");
+        assert!(!line.contains('\n'));
+        assert!(line.len() < 250, "{} characters: {line}", line.len());
+        assert!(
+            line.contains("6 dead") && line.contains("/tmp/iceoryx2/nodes"),
+            "{line}"
+        );
+        // The first node of a process says it; the others do not, nor any
+        // node whose driver said it.
+        let warned = AtomicBool::new(false);
+        assert!(first_warning(&warned, false));
+        assert!(!first_warning(&warned, false));
+        assert!(!first_warning(&AtomicBool::new(false), true));
+    }
+
     use super::*;
 
     #[test]
