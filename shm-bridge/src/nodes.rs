@@ -29,9 +29,9 @@ use crate::movement::{
 };
 use crate::plant::{Advance, Plant};
 use crate::services::{
-    BridgeError, COMMAND_KEY, Ipc, Liveness, ServiceNames, command_entry_error, create_node,
-    node_liveness, open_command_board, open_config_service, open_movement_service,
-    open_state_service,
+    BridgeError, COMMAND_KEY, Ipc, Liveness, ServiceNames, command_entry_error,
+    command_writer_error, create_node, node_liveness, open_command_board, open_config_service,
+    open_movement_service, open_state_service,
 };
 
 /// How long an idle loop spins before it starts sleeping.
@@ -154,7 +154,7 @@ pub fn run_controller_node<C: SampleController>(
         .map_err(port_error("writer", names.joint_command()))?;
     let command_entry = writer
         .entry::<JointCommand>(&COMMAND_KEY)
-        .map_err(|e| command_entry_error(names, e))?;
+        .map_err(|e| command_writer_error(names, e))?;
     let server = configs
         .server_builder()
         .create()

@@ -72,6 +72,19 @@ pub enum BridgeError {
         /// iceoryx2's error.
         detail: String,
     },
+    /// The controller found the command board's entry still held by a
+    /// writer: a plant keeps the board of a controller that died, so the
+    /// new controller cannot write it.
+    #[error(
+        "the command board `{service}` still holds the entry of an earlier controller: a plant \
+         kept the board of a controller that died. It closes the board when its current \
+         movement ends (the driver then restarts the controller); if that plant is gone, stop \
+         every process of this run and start it again"
+    )]
+    CommandBoardHeld {
+        /// The service name.
+        service: String,
+    },
     /// Opening or creating a service failed for another reason.
     #[error("cannot open service `{service}`: {detail}")]
     Service {
@@ -388,7 +401,7 @@ pub fn open_command_board(
             Err(BlackboardOpenError::IncompatibleKeys) => {
                 return Err(BridgeError::IncompatibleType {
                     service: name,
-                    expected: "blackboard u32 -> JointCommand.v1",
+                    expected: COMMAND_BOARD_TYPE,
                     detail: "IncompatibleKeys".to_owned(),
                 });
             }
@@ -414,11 +427,31 @@ pub fn open_command_board(
     }
 }
 
+/// The command board's layout as this build names it (the entry's type
+/// name is [`JointCommand`]'s).
+pub const COMMAND_BOARD_TYPE: &str = "blackboard u32 -> JointCommand.v2";
+
+/// The error for a command board entry the controller cannot write: held by
+/// an earlier writer, or of another type.
+pub fn command_writer_error(
+    names: &ServiceNames,
+    e: iceoryx2::port::writer::EntryHandleMutError,
+) -> BridgeError {
+    match e {
+        iceoryx2::port::writer::EntryHandleMutError::HandleAlreadyExists => {
+            BridgeError::CommandBoardHeld {
+                service: names.joint_command(),
+            }
+        }
+        other => command_entry_error(names, other),
+    }
+}
+
 /// The error for a command board whose entry has another type.
 pub fn command_entry_error(names: &ServiceNames, detail: impl Debug) -> BridgeError {
     BridgeError::IncompatibleType {
         service: names.joint_command(),
-        expected: "JointCommand.v1",
+        expected: COMMAND_BOARD_TYPE,
         detail: error_text(detail),
     }
 }
@@ -582,6 +615,25 @@ pub fn wait_for_node(name: &str, timeout: Duration) -> bool {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn a_held_command_board_is_diagnosed_as_held_with_the_current_type_name() {
+        use iceoryx2::port::writer::EntryHandleMutError;
+        let names = ServiceNames::unique();
+        let e = command_writer_error(&names, EntryHandleMutError::HandleAlreadyExists);
+        assert!(matches!(e, BridgeError::CommandBoardHeld { .. }), "{e}");
+        let text = e.to_string();
+        assert!(text.contains("earlier controller") && text.contains(&names.joint_command()));
+        assert!(!text.contains("another message type"), "{text}");
+        let e = command_writer_error(&names, EntryHandleMutError::EntryDoesNotExist);
+        assert!(matches!(e, BridgeError::IncompatibleType { .. }), "{e}");
+        // SAFETY: `type_name` only returns a string constant.
+        let current = unsafe { <JointCommand as iceoryx2::prelude::ZeroCopySend>::type_name() };
+        assert!(
+            COMMAND_BOARD_TYPE.ends_with(current),
+            "{COMMAND_BOARD_TYPE} vs {current}"
+        );
+    }
 
     #[test]
     fn the_stale_warning_is_one_short_line_said_once() {
