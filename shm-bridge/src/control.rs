@@ -27,6 +27,10 @@ use crate::messages::{
 pub struct StepInput {
     /// Measured joint positions.
     pub q: [f64; NUM_JOINTS],
+    /// Measured joint velocities. The controllers plan from their own last
+    /// commands, but a state with a non-finite velocity is corrupt and gets
+    /// the invalid-state answer like any other.
+    pub q_dot: [f64; NUM_JOINTS],
     /// The user's reference end-effector velocity.
     pub reference_velocity: [f64; 3],
     /// The command sent at the previous sample (zero at a movement's start).
@@ -111,6 +115,7 @@ impl SampleController for ResolvedRate {
         if !input
             .q
             .iter()
+            .chain(&input.q_dot)
             .chain(&input.reference_velocity)
             .all(|v| v.is_finite())
         {
@@ -279,6 +284,16 @@ impl SampleController for MpcController<'_> {
     }
 
     fn step(&mut self, input: &StepInput) -> StepOutput {
+        let invalid = StepOutput {
+            u: safe_command(&self.robot, &input.previous_command),
+            status: CommandStatus::InvalidState,
+            sqp_iterations: 0,
+            qp_iterations: 0,
+            max_constraint_violation: 0.0,
+        };
+        if !input.q_dot.iter().all(|v| v.is_finite()) {
+            return invalid;
+        }
         let problem = MpcProblem {
             robot: &self.robot,
             esdf: self.esdf,
@@ -314,13 +329,7 @@ impl SampleController for MpcController<'_> {
                 qp_iterations: report.qp_iterations,
                 max_constraint_violation: report.max_constraint_violation,
             },
-            Err(_) => StepOutput {
-                u: safe_command(&self.robot, &input.previous_command),
-                status: CommandStatus::InvalidState,
-                sqp_iterations: 0,
-                qp_iterations: 0,
-                max_constraint_violation: 0.0,
-            },
+            Err(_) => invalid,
         }
     }
 }
@@ -386,6 +395,7 @@ impl<C: SampleController> ControllerCore<C> {
         }
         let input = StepInput {
             q: state.q,
+            q_dot: state.q_dot,
             reference_velocity: state.reference_velocity,
             previous_command: self.previous,
             command_before_previous: self.before_previous,
@@ -490,6 +500,17 @@ mod tests {
             reply.reason_text()
         );
         assert_eq!(core.controller().config(), ControllerConfig::paper_tuned());
+    }
+
+    #[test]
+    fn a_non_finite_joint_velocity_is_an_invalid_state() {
+        let robot = fixtures::default_robot().model;
+        let mut core = ControllerCore::new(ResolvedRate::new(robot));
+        let mut s = state(0, FLAG_MOVEMENT_START, [0.1, 0.0, 0.0]);
+        s.q_dot[2] = f64::INFINITY;
+        let cmd = core.handle_state(&s).unwrap();
+        assert_eq!(cmd.u, [0.0; 3]);
+        assert_eq!(cmd.status, CommandStatus::InvalidState as u32);
     }
 
     #[test]

@@ -527,3 +527,42 @@ fn a_configuration_right_after_a_movement_is_never_refused_as_during_it() {
         assert_eq!(log.config, Some(config));
     }
 }
+
+#[test]
+fn the_mpc_answers_a_non_finite_joint_velocity_as_an_invalid_state() {
+    let robot = fixtures::default_robot().model;
+    let esdf = fixtures::default_esdf();
+    let layers = shm_bridge::control::leaked_layers(&esdf, &robot).unwrap();
+    let mpc = MpcController::new(
+        robot,
+        esdf,
+        Some(layers),
+        controller::mpc::SolverSettings::default(),
+    )
+    .unwrap();
+    let mut core = ControllerCore::new(mpc);
+    let start = movement(3).initial_q;
+    let mut state = shm_bridge::messages::PlantState {
+        sequence: 0,
+        time_s: 0.0,
+        movement_id: 3,
+        flags: shm_bridge::messages::FLAG_MOVEMENT_START,
+        q: start,
+        q_dot: [0.0; 3],
+        reference_velocity: [0.1, 0.0, 0.0],
+    };
+    let healthy = core.handle_state(&state).unwrap();
+    assert_ne!(
+        healthy.status,
+        shm_bridge::messages::CommandStatus::InvalidState as u32
+    );
+    state.flags = 0;
+    state.sequence = 1;
+    state.q_dot[0] = f64::INFINITY;
+    let refused = core.handle_state(&state).unwrap();
+    assert_eq!(
+        refused.status,
+        shm_bridge::messages::CommandStatus::InvalidState as u32
+    );
+    assert!(refused.u.iter().all(|v| v.is_finite()));
+}
