@@ -278,10 +278,19 @@ pub fn print_summary(out: &mut dyn Write, dir: &Path, r: &ValidationReport) -> s
     }
     for row in &r.comparison {
         let p = row.paired.map(|t| t.p_one_tailed);
+        // The J row holds ln J_j with per-movement normalization.
+        let name = if row.unit == "ln" {
+            format!("ln {}", row.name)
+        } else {
+            row.name.clone()
+        };
+        let unit = match row.unit.as_str() {
+            "-" | "ln" => String::new(),
+            u => format!(" {u}"),
+        };
         writeln!(
             out,
-            "{:<5} base {:>10} tuned {:>10}  paired one-tailed p {}",
-            row.name,
+            "{name:<5} base {:>10} tuned {:>10}{unit:<9} paired one-tailed p {}",
             row.base.map_or("-".into(), |s| num(s.mean)),
             row.tuned.map_or("-".into(), |s| num(s.mean)),
             p.map_or("-".into(), |p| format!("{p:.4}"))
