@@ -48,7 +48,7 @@ pub enum DriverError {
     /// A node program is not where it was looked for.
     #[error(
         "node program `{name}` not found (looked in {looked_in}); build it with \
-         `cargo build -p shm-bridge --bins` or set MPC_SHM_BIN_DIR"
+         `cargo build --release --workspace` (next to a release `tuner`; `cargo build --workspace` for a debug one) or set MPC_SHM_BIN_DIR"
     )]
     BinaryNotFound {
         /// The program's name.

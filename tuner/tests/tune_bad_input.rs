@@ -284,3 +284,90 @@ fn a_folder_another_process_writes_is_refused() {
     ));
     assert!(e.contains("another tuner process"), "{e}");
 }
+
+#[test]
+fn evaluate_takes_named_parameters_like_validate() {
+    let dir = tempfile::tempdir().unwrap();
+    let real = node_dir();
+    let mut args = vec![
+        "evaluate",
+        "--params",
+        "Np=21,Nc=5",
+        "--json",
+        "--node-dir",
+        real.to_str().unwrap(),
+    ];
+    args.extend(SMALL);
+    let out = tuner(dir.path(), &args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // Named components change, the others keep the baseline's values.
+    assert_eq!(report["xi"][0], 21.0);
+    assert_eq!(report["xi"][1], 5.0);
+    assert_eq!(report["xi"][5], 5.0);
+    let e = failure(&tuner(dir.path(), &["evaluate", "--params", "Np=25,Nc=x"]));
+    assert!(e.contains("Nc") && e.contains("\"x\""), "{e}");
+}
+
+#[test]
+fn validate_without_a_source_takes_the_newest_tuning_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let nodes = node_dir();
+    for stamp in ["20260101T000000Z", "20261224T000000Z"] {
+        let out = format!("results/tune-{stamp}");
+        let mut args = vec![
+            "tune",
+            "--budget",
+            "1",
+            "--selection-candidates",
+            "0",
+            "--node-dir",
+            nodes.to_str().unwrap(),
+            "--out",
+            &out,
+            "--quiet",
+        ];
+        args.extend(SMALL);
+        let run = tuner(dir.path(), &args);
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+    }
+    let out = tuner(
+        dir.path(),
+        &[
+            "validate",
+            "--movement-count",
+            "1",
+            "--movement-duration",
+            "2",
+            "--no-pin",
+            "--node-dir",
+            nodes.to_str().unwrap(),
+            "--out",
+            "v",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("v/report.json")).unwrap())
+            .unwrap();
+    assert!(
+        report["tuning_run"]["folder"]
+            .as_str()
+            .unwrap()
+            .ends_with("tune-20261224T000000Z"),
+        "{}",
+        report["tuning_run"]
+    );
+}

@@ -71,8 +71,12 @@ fn out_of_range_values_name_the_parameter_and_list_the_ranges() {
 #[test]
 fn the_tuned_set_must_come_from_exactly_one_source() {
     let dir = tempfile::tempdir().unwrap();
+    // Without either, the newest results/tune-* run, and there is none.
     let e = validate(dir.path(), &[]);
-    assert!(e.contains("--from") && e.contains("--params"), "{e}");
+    assert!(
+        e.contains("--from") && e.contains("--params") && e.contains("results"),
+        "{e}"
+    );
     std::fs::create_dir(dir.path().join("run")).unwrap();
     let e = validate(dir.path(), &["--from", "run", "--params", "Np=21"]);
     assert!(e.contains("cannot be used with"), "{e}");

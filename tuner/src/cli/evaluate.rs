@@ -160,8 +160,10 @@ pub fn load_setup(args: &SetupArgs, esdf_dir: &Path) -> Result<Setup, TuneError>
 /// Arguments of `tuner evaluate`.
 #[derive(Debug, Args)]
 pub struct EvaluateArgs {
-    /// ξ as `Np,Nc,Qx,Qy,Qtheta,c1,c2`; default: the paper's baseline.
-    /// Single components can be overridden with the named options.
+    /// ξ as `Np,Nc,Qx,Qy,Qtheta,c1,c2` or `NAME=VALUE` pairs
+    /// (`Np=21,Nc=5`; the others keep the baseline's value), as `validate
+    /// --params` takes it; default: the paper's baseline. Single components
+    /// can be overridden with the named options.
     #[arg(long, value_name = "LIST", allow_hyphen_values = true)]
     pub params: Option<String>,
     /// Named components, e.g. `--set Np=21 --set c1=7.3` (names: Np, Nc,
@@ -283,17 +285,9 @@ pub fn parse_xi(args: &EvaluateArgs) -> Result<[f64; 7], TuneError> {
             .map_err(|_| TuneError::InvalidXi(format!("{name} = {text:?} is not a number")))
     };
     if let Some(list) = &args.params {
-        let parts: Vec<&str> = list.split(',').collect();
-        if parts.len() != 7 {
-            return Err(TuneError::InvalidXi(format!(
-                "--params needs 7 comma-separated values ({}), got {}",
-                PARAM_NAMES.join(","),
-                parts.len()
-            )));
-        }
-        for (i, part) in parts.iter().enumerate() {
-            xi[i] = number(PARAM_NAMES[i], part)?;
-        }
+        // The same two forms as `validate --params`: seven values, or
+        // NAME=VALUE pairs over the baseline.
+        xi = tuner::validation::parse_xi(list, &xi, "--params")?;
     }
     for assignment in &args.set {
         let (name, value) = assignment.split_once('=').ok_or_else(|| {

@@ -107,7 +107,9 @@ pub(super) fn utc_stamp() -> String {
     )
 }
 
-fn newest_run() -> Result<PathBuf, TuneError> {
+/// The newest `results/tune-*` folder with a history (`--resume`, and
+/// `validate` without `--from`).
+pub(super) fn newest_run() -> Result<PathBuf, TuneError> {
     let dir = PathBuf::from("results");
     let mut runs: Vec<PathBuf> = std::fs::read_dir(&dir)
         .map_err(|e| TuneError::File {

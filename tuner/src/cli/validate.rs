@@ -17,7 +17,7 @@ use super::evaluate::{NodeArgs, ScoringArgs, SetupArgs, load_setup};
 
 /// Arguments of `tuner validate`.
 #[derive(Debug, Args)]
-#[command(group(clap::ArgGroup::new("tuned").required(true).args(["from", "params"])))]
+#[command(group(clap::ArgGroup::new("tuned").args(["from", "params"])))]
 pub struct ValidateArgs {
     /// Tuning run folder of `tuner tune`: the tuned ξ is its result.json's
     /// best, J is normalized with its scales, and its history gives the
@@ -96,7 +96,17 @@ fn command_line() -> Vec<String> {
 }
 
 /// Runs `tuner validate`.
-pub fn run(args: ValidateArgs, out: &mut dyn Write) -> Result<(), ValidationError> {
+pub fn run(mut args: ValidateArgs, out: &mut dyn Write) -> Result<(), ValidationError> {
+    if args.from.is_none() && args.params.is_none() {
+        // Like `tune --resume`: the newest tuning run under results/.
+        let newest = super::tune::newest_run().map_err(|e| {
+            ValidationError::Input(format!(
+                "give the tuned ξ with --from DIR or --params LIST ({e})"
+            ))
+        })?;
+        eprintln!("validate: the newest tuning run, {}", newest.display());
+        args.from = Some(newest);
+    }
     let baseline = xi_from_config(&shm_bridge::ControllerConfig::baseline());
     let base_xi = match &args.base {
         Some(text) => parse_xi(text, &baseline, "--base")?,
