@@ -25,7 +25,7 @@ fn a_python_plant_from_the_protocol_gets_the_rust_plants_commands() {
     );
     let names = ServiceNames::unique();
     let controller = env!("CARGO_BIN_EXE_controller-node");
-    let mut child = Command::new(&controller)
+    let mut child = Command::new(controller)
         .args(["--prefix", names.prefix(), "--idle", "yield"])
         .arg("--parent-pid")
         .arg(std::process::id().to_string())
