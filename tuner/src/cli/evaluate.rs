@@ -20,7 +20,7 @@ use tuner::tuning::{
 /// Fixtures, movement set and node options shared by `tune` and `evaluate`.
 #[derive(Clone, Debug, Args)]
 pub struct SetupArgs {
-    /// Movement set file (TOML, see `tuner/src/movements.rs`); default: a
+    /// Movement set file (TOML, see `tuner/src/movements/mod.rs`); default: a
     /// generated set (40 paper-style and 40 human-like movements of 20 s,
     /// seed 1).
     #[arg(long, value_name = "FILE")]

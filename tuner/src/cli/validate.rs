@@ -33,7 +33,7 @@ pub struct ValidateArgs {
     /// 25,13,1,1,1,5,20).
     #[arg(long, value_name = "LIST", allow_hyphen_values = true)]
     pub base: Option<String>,
-    /// Held-out movement set file (TOML, see `tuner/src/movements.rs`);
+    /// Held-out movement set file (TOML, see `tuner/src/movements/mod.rs`);
     /// default: a generated set.
     #[arg(long, value_name = "FILE")]
     pub movements: Option<PathBuf>,
