@@ -80,10 +80,10 @@ fn assert_same_trajectory(a: &MovementLog, b: &MovementLog) {
     assert_eq!(a.outcome, b.outcome);
 }
 
-fn in_process_mpc(movement: MovementSpec, config: &ControllerConfig) -> MovementLog {
+/// The MPC controller as `controller-node` runs it by default: the
+/// embedded robot and ESDF, the table's layers at the sphere heights.
+fn default_mpc_core() -> ControllerCore<MpcController<'static>> {
     let robot = fixtures::default_robot().model;
-    let mut plant = Plant::new(robot.clone(), fixtures::default_room(), Actuator::Ideal).unwrap();
-    // The node's default: the table's layers at the sphere heights.
     let esdf = fixtures::default_esdf();
     let layers = shm_bridge::control::leaked_layers(&esdf, &robot).unwrap();
     let mpc = MpcController::new(
@@ -93,7 +93,13 @@ fn in_process_mpc(movement: MovementSpec, config: &ControllerConfig) -> Movement
         controller::mpc::SolverSettings::default(),
     )
     .unwrap();
-    let mut core = ControllerCore::new(mpc);
+    ControllerCore::new(mpc)
+}
+
+fn in_process_mpc(movement: MovementSpec, config: &ControllerConfig) -> MovementLog {
+    let robot = fixtures::default_robot().model;
+    let mut plant = Plant::new(robot, fixtures::default_room(), Actuator::Ideal).unwrap();
+    let mut core = default_mpc_core();
     let reply = core.handle_config(&shm_bridge::messages::ConfigRequest::from(config));
     assert_eq!(reply.accepted, 1, "{}", reply.reason_text());
     closed_loop::run_movement(&mut plant, &mut core, movement).unwrap()
@@ -530,17 +536,7 @@ fn a_configuration_right_after_a_movement_is_never_refused_as_during_it() {
 
 #[test]
 fn the_mpc_answers_a_non_finite_joint_velocity_as_an_invalid_state() {
-    let robot = fixtures::default_robot().model;
-    let esdf = fixtures::default_esdf();
-    let layers = shm_bridge::control::leaked_layers(&esdf, &robot).unwrap();
-    let mpc = MpcController::new(
-        robot,
-        esdf,
-        Some(layers),
-        controller::mpc::SolverSettings::default(),
-    )
-    .unwrap();
-    let mut core = ControllerCore::new(mpc);
+    let mut core = default_mpc_core();
     let start = movement(3).initial_q;
     let mut state = shm_bridge::messages::PlantState {
         sequence: 0,
