@@ -42,8 +42,13 @@ fn a_python_plant_from_the_protocol_gets_the_rust_plants_commands() {
         .args(["--q", "2.0,0.3,-0.4", "--ref", "0.1,-0.05,0.1"])
         .output()
         .unwrap();
-    let _ = child.kill();
-    let _ = child.wait();
+    // SIGTERM, not SIGKILL: the node leaves its loop and removes its
+    // iceoryx2 resources, so no dead node is left for later runs to clean.
+    // SAFETY: kill only sends a signal to the child's pid.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+    }
+    child.wait().unwrap();
     assert!(
         output.status.success(),
         "{}",
