@@ -271,6 +271,15 @@ pub fn create_node(name: &str, handle_signals: bool) -> Result<Node<Ipc>, Bridge
     // iceoryx2 warns on stderr about the missing optional config file; only
     // errors matter here. IOX2_LOG_LEVEL still overrides.
     set_log_level_from_env_or(LogLevel::Error);
+    let prefix = iceoryx2::config::Config::global_config()
+        .global
+        .prefix
+        .to_string();
+    remove_interrupted_segments(
+        std::path::Path::new(SHM_DIR),
+        &prefix,
+        INTERRUPTED_SEGMENT_AGE,
+    );
     let node_name = NodeName::new(name).map_err(|e| node_error(error_text(e)))?;
     let node = NodeBuilder::new()
         .name(&node_name)
@@ -306,6 +315,44 @@ pub fn create_node(name: &str, handle_signals: bool) -> Result<Node<Ipc>, Bridge
         );
     }
     Ok(node)
+}
+
+/// Where POSIX shared memory lives on Linux.
+const SHM_DIR: &str = "/dev/shm";
+
+/// A zero-size dynamic config older than this is a creation that was
+/// interrupted (a process killed between creating and sizing it), not one
+/// in progress, which takes microseconds.
+pub const INTERRUPTED_SEGMENT_AGE: Duration = Duration::from_secs(10);
+
+/// Removes the zero-size service dynamic configs (`<prefix>*.dynamic`) in
+/// `dir` older than `age`, and returns how many. iceoryx2 0.10 waits
+/// without a timeout for such a segment to be sized when it opens it, which
+/// its dead-node cleanup does: one left by an interrupted service creation
+/// would hang every later node's start-up.
+pub fn remove_interrupted_segments(dir: &std::path::Path, prefix: &str, age: Duration) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    let now = SystemTime::now();
+    let mut removed = 0;
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if !(name.starts_with(prefix) && name.ends_with(".dynamic")) {
+            continue;
+        }
+        let Ok(meta) = entry.metadata() else { continue };
+        let old = meta
+            .modified()
+            .ok()
+            .and_then(|m| now.duration_since(m).ok())
+            .is_some_and(|d| d >= age);
+        if meta.is_file() && meta.len() == 0 && old && std::fs::remove_file(entry.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
 }
 
 /// Set by the driver in the environment of the nodes it starts: the run has
@@ -615,6 +662,36 @@ pub fn wait_for_node(name: &str, timeout: Duration) -> bool {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn only_old_zero_size_dynamic_configs_are_removed() {
+        let dir = tempfile::tempdir().unwrap();
+        let old = SystemTime::now() - Duration::from_secs(60);
+        let make = |name: &str, len: usize, modified: SystemTime| {
+            let path = dir.path().join(name);
+            std::fs::write(&path, vec![0u8; len]).unwrap();
+            let file = std::fs::File::options().write(true).open(&path).unwrap();
+            file.set_modified(modified).unwrap();
+            path
+        };
+        let interrupted = make("iox2_abc_123.dynamic", 0, old);
+        let kept = [
+            make("iox2_def_456.dynamic", 0, SystemTime::now()),
+            make("iox2_ghi_789.dynamic", 64, old),
+            make("other_abc.dynamic", 0, old),
+            make("iox2_abc.data", 0, old),
+        ];
+        let removed = remove_interrupted_segments(dir.path(), "iox2_", INTERRUPTED_SEGMENT_AGE);
+        assert_eq!(removed, 1);
+        assert!(!interrupted.exists());
+        assert!(kept.iter().all(|p| p.exists()));
+        // The prefix create_node passes is iceoryx2's own.
+        let prefix = iceoryx2::config::Config::global_config()
+            .global
+            .prefix
+            .to_string();
+        assert_eq!(prefix, "iox2_");
+    }
 
     #[test]
     fn a_held_command_board_is_diagnosed_as_held_with_the_current_type_name() {
