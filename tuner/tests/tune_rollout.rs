@@ -19,6 +19,26 @@ fn commands(log: &shm_bridge::MovementLog) -> Vec<[u64; 3]> {
         .collect()
 }
 
+/// Each log's summary with `settings`.
+fn summaries_of(
+    logs: &[shm_bridge::MovementLog],
+    movements: &[shm_bridge::MovementSpec],
+    robot: &fixtures::RobotSpec,
+    settings: &Scoring,
+) -> Vec<tuner::objective::MovementSummary> {
+    logs.iter()
+        .zip(movements)
+        .map(|(log, m)| {
+            summarize(
+                log,
+                m.sample_count(robot.model.sample_time),
+                settings,
+                &robot.joystick,
+            )
+        })
+        .collect()
+}
+
 fn options(workers: usize, extra: &[&str]) -> RolloutOptions {
     RolloutOptions {
         workers,
@@ -88,18 +108,7 @@ fn a_dying_controller_fails_its_movement_and_is_restarted() {
         .run(&ControllerConfig::baseline(), &movements)
         .unwrap();
     let settings = Scoring::for_robot(&robot, MetricProfile::Default);
-    let summaries: Vec<_> = logs
-        .iter()
-        .zip(movements.iter())
-        .map(|(log, m)| {
-            summarize(
-                log,
-                m.sample_count(robot.model.sample_time),
-                &settings,
-                &robot.joystick,
-            )
-        })
-        .collect();
+    let summaries = summaries_of(&logs, &movements, &robot, &settings);
     for s in &summaries {
         assert!(!s.success, "{s:?}");
         assert!(s.outcome.contains("controller died"), "{}", s.outcome);
@@ -109,18 +118,7 @@ fn a_dying_controller_fails_its_movement_and_is_restarted() {
         .unwrap()
         .run(&ControllerConfig::baseline(), &movements)
         .unwrap();
-    let healthy: Vec<_> = healthy
-        .iter()
-        .zip(movements.iter())
-        .map(|(log, m)| {
-            summarize(
-                log,
-                m.sample_count(robot.model.sample_time),
-                &settings,
-                &robot.joystick,
-            )
-        })
-        .collect();
+    let healthy = summaries_of(&healthy, &movements, &robot, &settings);
     assert!(healthy.iter().all(|s| s.success));
     let scales = Scales::from_baseline(&healthy, settings.normalization).unwrap();
     let failed = assess(&summaries, &scales, &settings);
