@@ -17,10 +17,15 @@
 //! | 64 | 4·nx·ny·nz | values, index `ix + nx·(iy + ny·iz)` |
 //! | end − 4 | 4 | CRC-32 (IEEE) of every preceding byte |
 //!
-//! Values are sampled at voxel centres. They are the exact Euclidean distance
-//! between voxel centres, shifted by half a voxel so that the zero level sits
-//! on the voxel faces between occupied and free cells: a free voxel next to an
-//! occupied one holds `+h/2`, an occupied voxel next to a free one `−h/2`.
+//! Values are sampled at voxel centres and are the spline's coefficients
+//! (below). What they hold is the builder's choice (`fixtures::esdf_build`):
+//! for a room given as boxes, the exact distance lowered by a certified
+//! margin, so that the interpolated distance never exceeds the true one by
+//! more than 1 mm; for a room known only by its occupancy, the distance
+//! transform between voxel centres shifted by half a voxel (a free voxel next
+//! to an occupied one holds `+h/2`, an occupied voxel next to a free one
+//! `−h/2`), which is not conservative.
+//!
 //! Every value must be finite: [`EsdfView::from_bytes`] refuses a table
 //! holding a NaN or an infinity ([`EsdfError::NonFiniteValue`], naming the
 //! first such voxel), which would make every lookup near it invalid.
@@ -36,10 +41,10 @@
 //! values is C¹ (value and gradient continuous), reproduces affine fields
 //! exactly, and has a Hessian for Newton-type curvature; it reads 27 values
 //! instead of 8. The same benchmark then had no line search failure.
-//! Smoothing the samples (kernel variance `h²/4` per axis) adds about
-//! `h²/8·Δsd` to the distance, `Δsd ≤ 2/R` at distance `R` from a corner:
-//! at most `h²/(4R)`, 1.6 mm for `h = 5 cm` at `R = 0.4 m`, well below the
-//! table's own discretization error.
+//! The spline does not interpolate its coefficients: it smooths them with
+//! non-negative weights of second moment `h²/4` per axis, which raises a
+//! distance field near convex corners and edges. The conservative builder
+//! bounds that rise and subtracts it (docs/ESDF.md).
 //!
 //! The sphere heights are fixed, so the same spline collapsed onto each
 //! distinct height reads a third of the values: [`crate::esdf_layers`]. That

@@ -1,14 +1,15 @@
 //! The committed ESDF table must be exactly what the builder makes from the
-//! committed room file, so the fixture cannot silently rot.
+//! committed room file, so the fixture cannot silently rot, and it must keep
+//! the builder's promise: no more than 1 mm of clearance that is not there.
 
 use std::path::{Path, PathBuf};
 
 use controller::EsdfView;
-use fixtures::esdf_build::build_room_esdf;
+use fixtures::esdf_build::{CLEARANCE_TOLERANCE, build_room_esdf, check_table, dense_sample};
 use fixtures::room::load_room;
 
 const REGENERATE: &str =
-    "cargo run -p tuner -- esdf build --room fixtures/room.toml --out fixtures/room.esdf";
+    "cargo run --release -p tuner -- esdf build --room fixtures/room.toml --out fixtures/room.esdf";
 
 fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -49,28 +50,22 @@ fn committed_table_is_the_build_of_the_committed_room() {
 }
 
 #[test]
-fn embedded_table_is_the_committed_file_and_agrees_with_the_room() {
+fn embedded_table_is_the_committed_file_and_never_overstates_clearance() {
     let committed = std::fs::read(workspace_root().join("fixtures/room.esdf")).unwrap();
     assert_eq!(fixtures::DEFAULT_ESDF_TABLE, committed.as_slice());
     // A view straight on the `static`: no copy, no alignment assumptions.
     let view: EsdfView<'static> = fixtures::default_esdf();
     let room = fixtures::default_room();
-    let h = view.header().voxel_size;
-    // Inside the room the interpolated field stays within the voxel-size
-    // bound of fixtures/tests/esdf_build.rs, plus h/2 because the default
-    // room's box faces do not all lie on voxel faces.
-    let bound = (3f64.sqrt() - 0.5) * h + 0.5 * h;
-    for p in [
-        [4.0, 3.0, 1.5],
-        [1.0, 1.0, 1.0],
-        [6.0, 5.0, 2.0],
-        [7.5, 0.5, 0.4],
-    ] {
-        let d = view.distance(&p.into());
-        let exact = room.exact_signed_distance(p);
-        assert!(
-            (d - exact).abs() <= bound,
-            "{p:?}: table {d}, exact {exact}"
-        );
-    }
+    let points = dense_sample(&room, 100_000, 0xE5DF);
+    let check = check_table(&room, &points, CLEARANCE_TOLERANCE, |p| {
+        view.distance(&(*p).into())
+    });
+    assert_eq!(
+        check.over_tolerance,
+        0,
+        "the embedded table claims up to {:.3} mm of clearance that is not there, at {:?}; \
+         regenerate it with `{REGENERATE}`",
+        check.worst_excess * 1e3,
+        check.worst_point
+    );
 }

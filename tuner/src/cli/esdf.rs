@@ -1,29 +1,48 @@
-//! `tuner esdf build` and `tuner esdf info`.
+//! `tuner esdf build`, `tuner esdf info` and `tuner esdf check`.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use clap::Subcommand;
+use clap::{Subcommand, ValueEnum};
 use controller::esdf::{FORMAT_VERSION, TRAILER_LEN};
 use controller::{EsdfError, EsdfView};
 use fixtures::error::FixtureError;
-use fixtures::esdf_build::{EsdfBuildError, TableStats, build_room_esdf, write_table_atomic};
+use fixtures::esdf_build::{
+    CLEARANCE_TOLERANCE, EsdfBuildError, TableStats, build_room_esdf, build_room_esdf_edt,
+    check_table, dense_sample, write_table_atomic,
+};
 use fixtures::room::{RoomSpec, default_room, load_room};
 
 /// Label of the embedded room in messages.
 const EMBEDDED_ROOM: &str = "room.toml (embedded)";
 
+/// How `esdf build` computes the table's values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BuildMethod {
+    /// Exact distances from the room's boxes, lowered by a certified margin:
+    /// the controller never reads more than 1 mm of clearance that is not
+    /// there (fixtures/src/esdf_build/exact.rs).
+    Exact,
+    /// The distance transform of the voxelized room: what a room known only
+    /// by its occupancy gets; not conservative.
+    Edt,
+}
+
 /// The `esdf` subcommands.
 #[derive(Debug, Subcommand)]
 pub enum EsdfCommand {
-    /// Voxelize a room, compute its signed distance table and write it.
+    /// Compute a room's signed distance table and write it.
     Build {
         /// Room file; the embedded default room when absent.
         #[arg(long, value_name = "FILE")]
         room: Option<PathBuf>,
-        /// Table file to write (replaced atomically).
-        #[arg(long, value_name = "FILE", default_value = "fixtures/room.esdf")]
-        out: PathBuf,
+        /// Table file to write (replaced atomically); default: the room
+        /// file with the extension `.esdf`, required for the embedded room.
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+        /// How the values are computed.
+        #[arg(long, value_enum, default_value = "exact")]
+        method: BuildMethod,
         /// Voxel edge in metres, instead of the room file's.
         #[arg(long, value_name = "M")]
         voxel_size: Option<f64>,
@@ -35,6 +54,22 @@ pub enum EsdfCommand {
     Info {
         /// The table file.
         file: PathBuf,
+    },
+    /// Compare a table with its room's exact distance on a dense seeded
+    /// sample (corners, edges, faces, inside boxes); fails when the table
+    /// claims more than 1 mm of clearance that is not there.
+    Check {
+        /// The table file.
+        file: PathBuf,
+        /// Room file; the embedded default room when absent.
+        #[arg(long, value_name = "FILE")]
+        room: Option<PathBuf>,
+        /// Uniform points; as many again go around the obstacles' features.
+        #[arg(long, value_name = "N", default_value_t = 1_000_000)]
+        samples: usize,
+        /// Seed of the sample.
+        #[arg(long, value_name = "SEED", default_value_t = 1)]
+        seed: u64,
     },
 }
 
@@ -73,6 +108,35 @@ pub enum EsdfCliError {
         /// What the reader rejected.
         error: EsdfError,
     },
+    /// `esdf build` of the embedded room was given no `--out`.
+    #[error(
+        "--out is required when building the embedded room (no --room file to name the table \
+         after); e.g. `--out room.esdf`"
+    )]
+    MissingOut,
+    /// The table claims clearance that its room does not have.
+    #[error(
+        "{}: the table reads more than {tolerance_mm} mm above the exact distance of {room} at \
+         {count} of {samples} points; worst {worst_mm:.3} mm at [{:.4}, {:.4}, {:.4}] m; rebuild \
+         it with `tuner esdf build --method exact`",
+        path.display(), at[0], at[1], at[2]
+    )]
+    NotConservative {
+        /// The table file.
+        path: PathBuf,
+        /// The room's file or label.
+        room: String,
+        /// The tolerance (mm).
+        tolerance_mm: f64,
+        /// Points above the tolerance.
+        count: usize,
+        /// Points sampled.
+        samples: usize,
+        /// The largest excess (mm).
+        worst_mm: f64,
+        /// Where it occurs (m).
+        at: [f64; 3],
+    },
 }
 
 /// Runs an `esdf` subcommand, writing its report to `out`.
@@ -81,16 +145,31 @@ pub fn run(command: EsdfCommand, out: &mut dyn Write) -> Result<(), EsdfCliError
         EsdfCommand::Build {
             room,
             out: table_path,
+            method,
             voxel_size,
             npy,
-        } => build(
-            room.as_deref(),
-            &table_path,
-            voxel_size,
-            npy.as_deref(),
-            out,
-        ),
+        } => {
+            let table_path = match (table_path, &room) {
+                (Some(path), _) => path,
+                (None, Some(room)) => room.with_extension("esdf"),
+                (None, None) => return Err(EsdfCliError::MissingOut),
+            };
+            build(
+                room.as_deref(),
+                &table_path,
+                method,
+                voxel_size,
+                npy.as_deref(),
+                out,
+            )
+        }
         EsdfCommand::Info { file } => info(&file, out),
+        EsdfCommand::Check {
+            file,
+            room,
+            samples,
+            seed,
+        } => check(&file, room.as_deref(), samples, seed, out),
     }
 }
 
@@ -113,6 +192,7 @@ fn load(room: Option<&Path>, voxel_size: Option<f64>) -> Result<(RoomSpec, Strin
 fn build(
     room: Option<&Path>,
     table_path: &Path,
+    method: BuildMethod,
     voxel_size: Option<f64>,
     npy: Option<&Path>,
     out: &mut dyn Write,
@@ -122,16 +202,28 @@ fn build(
         room: label.clone(),
         source,
     };
-    let built = build_room_esdf(&spec).map_err(build_error)?;
+    let built = match method {
+        BuildMethod::Exact => build_room_esdf(&spec),
+        BuildMethod::Edt => build_room_esdf_edt(&spec),
+    }
+    .map_err(build_error)?;
     let bytes = built.table_bytes().map_err(build_error)?;
     write_table_atomic(table_path, &bytes).map_err(EsdfCliError::Write)?;
     // The report is informational: a closed stdout must not fail the build.
     let _ = writeln!(
         out,
-        "built {} ({} bytes) from {label} in {:.1} ms",
+        "built {} ({} bytes) from {label} in {:.1} ms, {}",
         table_path.display(),
         bytes.len(),
-        built.build_time.as_secs_f64() * 1e3
+        built.build_time.as_secs_f64() * 1e3,
+        match method {
+            BuildMethod::Exact => format!(
+                "exact distances with a certified margin (never more than {} mm above the \
+                 exact distance)",
+                CLEARANCE_TOLERANCE * 1e3
+            ),
+            BuildMethod::Edt => "distance transform of the occupancy (not conservative)".into(),
+        }
     );
     let _ = writeln!(out, "{}", built.stats());
     if let Some(dir) = npy {
@@ -144,10 +236,7 @@ fn build(
 }
 
 fn info(path: &Path, out: &mut dyn Write) -> Result<(), EsdfCliError> {
-    let bytes = std::fs::read(path).map_err(|source| EsdfCliError::Read {
-        path: path.to_owned(),
-        source,
-    })?;
+    let bytes = read_table(path)?;
     let decode_error = |error| EsdfCliError::Decode {
         path: path.to_owned(),
         error,
@@ -171,6 +260,75 @@ fn info(path: &Path, out: &mut dyn Write) -> Result<(), EsdfCliError> {
         o[0], o[1], o[2]
     );
     let _ = writeln!(out, "{}", TableStats::from_view(&view));
+    Ok(())
+}
+
+fn read_table(path: &Path) -> Result<Vec<u8>, EsdfCliError> {
+    std::fs::read(path).map_err(|source| EsdfCliError::Read {
+        path: path.to_owned(),
+        source,
+    })
+}
+
+fn check(
+    path: &Path,
+    room: Option<&Path>,
+    samples: usize,
+    seed: u64,
+    out: &mut dyn Write,
+) -> Result<(), EsdfCliError> {
+    let (spec, label) = load(room, None)?;
+    let bytes = read_table(path)?;
+    let view = EsdfView::from_bytes(&bytes).map_err(|error| EsdfCliError::Decode {
+        path: path.to_owned(),
+        error,
+    })?;
+    let points = dense_sample(&spec, samples, seed);
+    let result = check_table(&spec, &points, CLEARANCE_TOLERANCE, |p| {
+        view.distance(&(*p).into())
+    });
+    let p = result.worst_point;
+    let _ = writeln!(
+        out,
+        "{} against {label}: {} points (seed {seed})\nlargest excess over the exact distance \
+         {:.3} mm at [{:.4}, {:.4}, {:.4}] m (exact {:.4} m); above {} mm at {} points",
+        path.display(),
+        result.samples,
+        result.worst_excess * 1e3,
+        p[0],
+        p[1],
+        p[2],
+        result.worst_exact,
+        CLEARANCE_TOLERANCE * 1e3,
+        result.over_tolerance
+    );
+    let _ = writeln!(
+        out,
+        "clearance given away (exact − table), free points by exact distance:"
+    );
+    for band in &result.bands {
+        let _ = writeln!(
+            out,
+            "  {:.2}-{:.2} m  {:>8} points  mean {:>7.3} mm  p95 {:>7.3} mm  max {:>7.3} mm",
+            band.low,
+            band.high,
+            band.samples,
+            band.mean_understatement * 1e3,
+            band.p95_understatement * 1e3,
+            band.max_understatement * 1e3
+        );
+    }
+    if result.over_tolerance > 0 {
+        return Err(EsdfCliError::NotConservative {
+            path: path.to_owned(),
+            room: label,
+            tolerance_mm: CLEARANCE_TOLERANCE * 1e3,
+            count: result.over_tolerance,
+            samples: result.samples,
+            worst_mm: result.worst_excess * 1e3,
+            at: result.worst_point,
+        });
+    }
     Ok(())
 }
 
@@ -215,10 +373,82 @@ mod tests {
 
     #[test]
     fn a_voxel_size_that_does_not_divide_the_room_names_the_room() {
-        let (result, _) = run_args(&["tuner", "esdf", "build", "--voxel-size", "0.07"]);
+        let (result, _) = run_args(&[
+            "tuner",
+            "esdf",
+            "build",
+            "--voxel-size",
+            "0.07",
+            "--out",
+            "unused.esdf",
+        ]);
         let message = result.unwrap_err().to_string();
         assert!(message.contains(EMBEDDED_ROOM), "{message}");
         assert!(message.contains("voxel_size"), "{message}");
+    }
+
+    #[test]
+    fn the_table_is_named_after_the_room_file_and_the_embedded_room_needs_out() {
+        let dir = tempfile::tempdir().unwrap();
+        let room = dir.path().join("lab.toml");
+        let coarse =
+            fixtures::room::DEFAULT_ROOM_TOML.replace("voxel_size = 0.05", "voxel_size = 0.2");
+        std::fs::write(&room, coarse).unwrap();
+        let (result, text) =
+            run_args(&["tuner", "esdf", "build", "--room", room.to_str().unwrap()]);
+        result.unwrap();
+        assert!(dir.path().join("lab.esdf").is_file(), "{text}");
+        let (result, _) = run_args(&["tuner", "esdf", "build"]);
+        let err = result.unwrap_err();
+        assert!(
+            matches!(&err, CliError::Esdf(EsdfCliError::MissingOut)),
+            "{err}"
+        );
+        assert!(err.to_string().contains("--out"), "{err}");
+    }
+
+    #[test]
+    fn check_passes_the_exact_table_and_names_where_the_edt_table_overstates() {
+        let dir = tempfile::tempdir().unwrap();
+        let exact = dir.path().join("exact.esdf");
+        let edt = dir.path().join("edt.esdf");
+        for (path, method) in [(&exact, "exact"), (&edt, "edt")] {
+            let (result, _) = run_args(&[
+                "tuner",
+                "esdf",
+                "build",
+                "--voxel-size",
+                "0.1",
+                "--method",
+                method,
+                "--out",
+                path.to_str().unwrap(),
+            ]);
+            result.unwrap();
+        }
+        let check = |path: &Path| {
+            run_args(&[
+                "tuner",
+                "esdf",
+                "check",
+                path.to_str().unwrap(),
+                "--samples",
+                "20000",
+            ])
+        };
+        let (result, text) = check(&exact);
+        result.unwrap();
+        assert!(text.contains("above 1 mm at 0 points"), "{text}");
+        assert!(text.contains("0.35-0.60 m"), "{text}");
+        let (result, _) = check(&edt);
+        let err = result.unwrap_err();
+        assert!(
+            matches!(&err, CliError::Esdf(EsdfCliError::NotConservative { .. })),
+            "{err}"
+        );
+        let message = err.to_string();
+        assert!(message.contains("edt.esdf"), "{message}");
+        assert!(message.contains("--method exact"), "{message}");
     }
 
     #[test]
