@@ -296,6 +296,10 @@ pub fn create_node(name: &str, handle_signals: bool) -> Result<Node<Ipc>, Bridge
         // (parallel runs start together); give it a moment.
         state = node.blocking_cleanup_dead_nodes(Duration::from_millis(200));
     }
+    if state.failed_cleanups > 0 && repair_interrupted_creations(&node, INTERRUPTED_SEGMENT_AGE) > 0
+    {
+        state = node.try_cleanup_dead_nodes();
+    }
     if state.failed_cleanups > 0 && take_stale_warning() {
         // Not fatal: this run's names are its own, so stale files of other
         // runs cannot disturb it. One short line per run; the paths are in
@@ -353,6 +357,115 @@ pub fn remove_interrupted_segments(dir: &std::path::Path, prefix: &str, age: Dur
         }
     }
     removed
+}
+
+/// Whether `meta` is an iceoryx2 static file (service config, node tag)
+/// whose creation was interrupted: iceoryx2 writes such a file and then
+/// makes it read-only, so one still writable after `age` will never be
+/// finished.
+fn is_interrupted_static_file(meta: &std::fs::Metadata, now: SystemTime, age: Duration) -> bool {
+    use std::os::unix::fs::PermissionsExt;
+    const OWNER_WRITE: u32 = 0o200;
+    meta.is_file()
+        && meta.permissions().mode() & OWNER_WRITE != 0
+        && meta
+            .modified()
+            .ok()
+            .and_then(|m| now.duration_since(m).ok())
+            .is_some_and(|d| d >= age)
+}
+
+/// What [`repair_interrupted_static_files`] does with an unfinished file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Repair {
+    /// Delete it: nobody can use a half-written service config.
+    Remove,
+    /// Make it read-only, as iceoryx2 would have: a node's tags are empty
+    /// files, so a finished one is whole, and iceoryx2's cleanup then
+    /// processes it like any other.
+    Finish,
+}
+
+/// Repairs the files in `dir` named `<prefix>…<suffix>` whose creation was
+/// interrupted (see [`is_interrupted_static_file`]); returns how many.
+pub fn repair_interrupted_static_files(
+    dir: &std::path::Path,
+    prefix: &str,
+    suffix: &str,
+    age: Duration,
+    repair: Repair,
+) -> usize {
+    use std::os::unix::fs::PermissionsExt;
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    let now = SystemTime::now();
+    let mut repaired = 0;
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if !(name.starts_with(prefix) && name.ends_with(suffix)) {
+            continue;
+        }
+        let Ok(meta) = entry.metadata() else { continue };
+        if !is_interrupted_static_file(&meta, now, age) {
+            continue;
+        }
+        let done = match repair {
+            Repair::Remove => std::fs::remove_file(entry.path()),
+            Repair::Finish => {
+                let read_only = meta.permissions().mode() & !0o222;
+                std::fs::set_permissions(entry.path(), std::fs::Permissions::from_mode(read_only))
+            }
+        };
+        repaired += usize::from(done.is_ok());
+    }
+    repaired
+}
+
+/// Repairs what interrupted creations left behind, so that iceoryx2 can
+/// clean up the dead nodes it failed on: it removes service configs never
+/// finished and finishes the unfinished service and port tags in dead
+/// nodes' folders. iceoryx2 0.10 skips an unfinished tag when it cleans a
+/// dead node, then cannot remove the node's folder because the tag is still
+/// in it, and so fails on that node at every later start (a process killed
+/// while opening a service leaves one). Finished, the tag is handled as
+/// usual: the dead node is taken out of that service, or the tag removed if
+/// the service is gone. Returns how many files were repaired.
+fn repair_interrupted_creations(node: &Node<Ipc>, age: Duration) -> usize {
+    let global = &node.config().global;
+    let prefix = global.prefix.to_string();
+    let mut repaired = repair_interrupted_static_files(
+        std::path::Path::new(&global.service_dir().to_string()),
+        &prefix,
+        &global.service.static_config_storage_suffix.to_string(),
+        age,
+        Repair::Remove,
+    );
+    let nodes_dir = global.node_dir().to_string();
+    let mut dead = Vec::new();
+    let _ = Node::<Ipc>::list(node.config(), |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view.id().value().to_string());
+        }
+        CallbackProgression::Continue
+    });
+    for id in dead {
+        let folder = std::path::Path::new(&nodes_dir).join(id);
+        for suffix in [
+            &global.node.service_tag_suffix,
+            &global.node.port_tag_suffix,
+        ] {
+            repaired += repair_interrupted_static_files(
+                &folder,
+                &prefix,
+                &suffix.to_string(),
+                age,
+                Repair::Finish,
+            );
+        }
+    }
+    repaired
 }
 
 /// Set by the driver in the environment of the nodes it starts: the run has
@@ -691,6 +804,48 @@ mod tests {
             .prefix
             .to_string();
         assert_eq!(prefix, "iox2_");
+    }
+
+    #[test]
+    fn only_unfinished_static_files_past_the_age_are_repaired() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let old = SystemTime::now() - 2 * INTERRUPTED_SEGMENT_AGE;
+        let make = |name: &str, mode: u32, modified: SystemTime| {
+            let path = dir.path().join(name);
+            std::fs::write(&path, b"").unwrap();
+            let file = std::fs::File::options().write(true).open(&path).unwrap();
+            file.set_modified(modified).unwrap();
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode)).unwrap();
+            path
+        };
+        let unfinished = make("iox2_aa.service_tag", 0o600, old);
+        let kept = [
+            make("iox2_bb.service_tag", 0o400, old),
+            make("iox2_cc.service_tag", 0o600, SystemTime::now()),
+            make("iox2_dd.port_tag", 0o600, old),
+            make("other_ee.service_tag", 0o600, old),
+        ];
+        let mode = |p: &std::path::Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        let modes: Vec<u32> = kept.iter().map(|p| mode(p)).collect();
+        let repair = |how| {
+            repair_interrupted_static_files(
+                dir.path(),
+                "iox2_",
+                ".service_tag",
+                INTERRUPTED_SEGMENT_AGE,
+                how,
+            )
+        };
+        assert_eq!(repair(Repair::Finish), 1);
+        assert_eq!(mode(&unfinished), 0o400);
+        // Finished, it is no longer a candidate.
+        assert_eq!(repair(Repair::Remove), 0);
+        std::fs::set_permissions(&unfinished, std::fs::Permissions::from_mode(0o600)).unwrap();
+        assert_eq!(repair(Repair::Remove), 1);
+        assert!(!unfinished.exists());
+        assert!(kept.iter().all(|p| p.exists()));
+        assert_eq!(kept.iter().map(|p| mode(p)).collect::<Vec<_>>(), modes);
     }
 
     #[test]

@@ -352,6 +352,80 @@ fn stale_resources_of_a_killed_node_are_cleaned_up_at_start() {
 }
 
 #[test]
+fn a_dead_node_with_an_unfinished_service_tag_is_removed_at_start() {
+    use shm_bridge::iceoryx2::node::{NodeState, NodeView};
+    use shm_bridge::iceoryx2::prelude::*;
+    use std::os::unix::fs::PermissionsExt;
+    let names = shm_bridge::ServiceNames::unique();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_controller-node"))
+        .args(["--prefix", names.prefix(), "--idle", "spin-sleep"])
+        .spawn()
+        .unwrap();
+    let config = Config::global_config();
+    let nodes_dir = std::path::PathBuf::from(config.global.node_dir().to_string());
+    let controller_folder = || {
+        let mut folder = None;
+        Node::<shm_bridge::services::Ipc>::list(config, |state| {
+            if let NodeState::Alive(v) = &state {
+                if v.details()
+                    .as_ref()
+                    .is_some_and(|d| d.name().as_str() == names.controller_node())
+                {
+                    folder = Some(nodes_dir.join(v.id().value().to_string()));
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .unwrap();
+        folder
+    };
+    let start = Instant::now();
+    // Up, with its services open (the config server is its last).
+    let folder = loop {
+        if let Some(folder) = controller_folder() {
+            let tags = std::fs::read_dir(&folder)
+                .map(|d| {
+                    d.flatten()
+                        .filter(|e| e.file_name().to_string_lossy().ends_with(".service_tag"))
+                        .count()
+                })
+                .unwrap_or(0);
+            if tags >= 3 {
+                break folder;
+            }
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "controller never came up"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    child.kill().unwrap(); // SIGKILL: no chance to clean up
+    child.wait().unwrap();
+    // What a process killed while opening a service leaves: a tag iceoryx2
+    // created but never made read-only, from a while ago.
+    let tag = std::fs::read_dir(&folder)
+        .unwrap()
+        .flatten()
+        .find(|e| e.file_name().to_string_lossy().ends_with(".service_tag"))
+        .unwrap()
+        .path();
+    std::fs::set_permissions(&tag, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let file = std::fs::File::options().write(true).open(&tag).unwrap();
+    file.set_modified(std::time::SystemTime::now() - Duration::from_secs(60))
+        .unwrap();
+    drop(file);
+    // Any bridge node's start-up removes the whole dead node.
+    let _node = shm_bridge::services::create_node(&names.driver_node(), false).unwrap();
+    assert!(
+        !folder.exists(),
+        "{} is left: {:?}",
+        folder.display(),
+        std::fs::read_dir(&folder).map(|d| d.flatten().map(|e| e.file_name()).collect::<Vec<_>>())
+    );
+}
+
+#[test]
 fn a_dead_controller_is_named_when_a_movement_is_requested() {
     let mut driver = Driver::spawn(options(&[], &["--liveness-ms", "5"])).unwrap();
     let pid = driver.controller_pid().unwrap();
