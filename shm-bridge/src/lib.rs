@@ -7,6 +7,7 @@
 //! - [`plant`]: the simulated robot (integration, limits, exact clearance);
 //! - [`control`]: one controller sample, transport-independent;
 //! - [`closed_loop`]: plant and controller in one process;
+//! - [`live`]: the live joystick input of `plant-node --live-input`;
 //! - [`nodes`]: the main loops of `plant-node` and `controller-node`;
 //! - [`driver`]: spawns or connects to the nodes and runs movements.
 //!
@@ -20,6 +21,7 @@ pub mod closed_loop;
 pub mod config;
 pub mod control;
 pub mod driver;
+pub mod live;
 pub mod messages;
 pub mod movement;
 pub mod nodes;

@@ -265,6 +265,59 @@ impl ConfigReply {
 #[type_name("MovementRequest.postcard.v1")]
 pub struct MovementRequestByte(pub u8);
 
+/// The user's live joystick input, on the `<prefix>/live/input` blackboard
+/// that `tuner live` creates and a `plant-node --live-input` reads before
+/// every sample: it replaces the movement's recorded reference.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("LiveInput.v1")]
+pub struct LiveInput {
+    /// Increases with every write; 0 is the board's initial value.
+    pub sequence: u64,
+    /// Reference end-effector velocity ẋ_d: ẋ, ẏ (m/s), θ̇ (rad/s). The
+    /// plant takes it only when finite and within the robot's joystick
+    /// limits, else zero.
+    pub velocity: [f64; 3],
+    /// When it was written, on the system's monotonic clock
+    /// (`CLOCK_MONOTONIC`, ns). An input older than the plant's staleness
+    /// limit counts as zero: a stalled or dead writer brings the robot to
+    /// rest.
+    pub written_ns: u64,
+    /// Ends movement [`Self::stop_movement_id`] at the next sample when 1.
+    pub stop: u32,
+    /// The movement to end when [`Self::stop`] is 1.
+    pub stop_movement_id: u32,
+}
+
+impl LiveInput {
+    /// The board's initial value: no input yet (zero velocity, written at
+    /// time 0, hence stale).
+    pub const NONE: LiveInput = LiveInput {
+        sequence: 0,
+        velocity: [0.0; 3],
+        written_ns: 0,
+        stop: 0,
+        stop_movement_id: 0,
+    };
+}
+
+/// The system's monotonic clock (`CLOCK_MONOTONIC`) in ns, shared by every
+/// process on the host: the time base of [`LiveInput::written_ns`].
+pub fn monotonic_ns() -> u64 {
+    let mut now = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec into the pointer given.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut now) };
+    if rc != 0 {
+        return 0;
+    }
+    (now.tv_sec as u64)
+        .saturating_mul(1_000_000_000)
+        .saturating_add(now.tv_nsec as u64)
+}
+
 /// One byte of a postcard-encoded [`crate::movement::MovementReply`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ZeroCopySend)]
@@ -276,6 +329,22 @@ mod tests {
     use super::*;
     use core::mem::{align_of, offset_of, size_of};
     use iceoryx2::prelude::ZeroCopySend;
+
+    #[test]
+    fn live_input_layout_matches_protocol() {
+        assert_eq!(size_of::<LiveInput>(), 48);
+        assert_eq!(align_of::<LiveInput>(), 8);
+        assert_eq!(offset_of!(LiveInput, sequence), 0);
+        assert_eq!(offset_of!(LiveInput, velocity), 8);
+        assert_eq!(offset_of!(LiveInput, written_ns), 32);
+        assert_eq!(offset_of!(LiveInput, stop), 40);
+        assert_eq!(offset_of!(LiveInput, stop_movement_id), 44);
+        // SAFETY: `type_name` only returns a string constant.
+        assert_eq!(unsafe { LiveInput::type_name() }, "LiveInput.v1");
+        let a = monotonic_ns();
+        let b = monotonic_ns();
+        assert!(a > 0 && b >= a);
+    }
 
     #[test]
     fn plant_state_layout_matches_protocol() {

@@ -23,7 +23,11 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
 use crate::control::{ControllerCore, SampleController};
-use crate::messages::{ConfigReply, ConfigRequest, JointCommand, MovementReplyByte, PlantState};
+use crate::live::{LiveInputSettings, live_reference};
+use crate::messages::{
+    ConfigReply, ConfigRequest, JointCommand, LiveInput, MovementReplyByte, PlantState,
+    monotonic_ns,
+};
 use crate::movement::{
     MovementOutcome, MovementReply, MovementRequest, PacingMode, decode, encode,
 };
@@ -286,6 +290,9 @@ pub struct PlantTiming {
     /// How to wait for a command: busy (the timing reference, one core
     /// busy) or yielding, for node pairs that share cores.
     pub command_wait: IdleStrategy,
+    /// Take every movement's reference from the live input board instead of
+    /// its segments (`plant-node --live-input`, for `tuner live`).
+    pub live_input: Option<LiveInputSettings>,
 }
 
 impl Default for PlantTiming {
@@ -297,6 +304,7 @@ impl Default for PlantTiming {
             liveness_interval: Duration::from_millis(20),
             connect_timeout: Duration::from_secs(5),
             command_wait: IdleStrategy::BusyPoll,
+            live_input: None,
         }
     }
 }
@@ -330,11 +338,42 @@ pub fn run_plant_node(
         .create()
         .map_err(|e| format!("{e:?}"))
         .map_err(port("server", names.plant_movement()))?;
+    // The live board exists before this node starts (`tuner live` creates
+    // it first) and outlives every movement, so it is opened once.
+    let live = match &timing.live_input {
+        None => None,
+        Some(settings) => {
+            let board =
+                crate::services::open_live_input_board(&node, names, settings.open_timeout)?;
+            let reader = board
+                .reader_builder()
+                .create()
+                .map_err(|e| BridgeError::Port {
+                    port: "reader",
+                    service: names.live_input(),
+                    detail: format!("{e:?}"),
+                })?;
+            let entry = reader
+                .entry::<LiveInput>(&crate::services::LIVE_INPUT_KEY)
+                .map_err(|e| BridgeError::IncompatibleType {
+                    service: names.live_input(),
+                    expected: crate::services::LIVE_INPUT_BOARD_TYPE,
+                    detail: format!("{e:?}"),
+                })?;
+            Some(LiveLink {
+                settings: *settings,
+                entry,
+                _reader: reader,
+                _board: board,
+            })
+        }
+    };
     let links = PlantLinks {
         node: &node,
         names,
         states: &states,
         publisher: &publisher,
+        live: live.as_ref(),
     };
     loop {
         let Some(request) = server
@@ -371,6 +410,27 @@ struct PlantLinks<'a> {
     names: &'a ServiceNames,
     states: &'a crate::services::StateService,
     publisher: &'a iceoryx2::port::publisher::Publisher<Ipc, PlantState, ()>,
+    live: Option<&'a LiveLink>,
+}
+
+/// The plant's side of the live input board. Fields drop in order: entry,
+/// reader, board.
+struct LiveLink {
+    settings: LiveInputSettings,
+    entry: iceoryx2::port::reader::EntryHandle<Ipc, u32, LiveInput>,
+    _reader: iceoryx2::port::reader::Reader<Ipc, u32>,
+    _board: crate::services::LiveInputBoard,
+}
+
+impl LiveLink {
+    /// Sets the plant's reference from the board; true when the board asks
+    /// to end movement `movement_id`.
+    fn apply(&self, plant: &mut Plant, movement_id: u32) -> bool {
+        let input: LiveInput = *self.entry.get();
+        let reference = live_reference(&input, &self.settings, monotonic_ns());
+        plant.set_live_reference(Some(reference.velocity()));
+        input.stop == 1 && input.stop_movement_id == movement_id
+    }
 }
 
 /// The plant's side of the command board, open for one movement. Fields drop
@@ -452,6 +512,10 @@ fn play(
             timing.connect_timeout
         )));
     };
+    let movement_id = request.movement.id;
+    if let Some(live) = links.live {
+        live.apply(plant, movement_id);
+    }
     let mut state = match plant.begin(request.movement, timing.mode) {
         Ok(state) => state,
         Err(reason) => return Ok(MovementReply::Refused(reason)),
@@ -517,6 +581,27 @@ fn play(
             consecutive_misses = 0;
         }
         tick += 1;
+        if let Some(live) = links.live
+            && live.apply(plant, movement_id)
+        {
+            // The sample's command is applied first, so the log ends on a
+            // state the controller answered.
+            if let Some(Advance::Done { end_state, log }) =
+                plant.advance(command.as_ref(), round_trip_ns)
+            {
+                links.publish(end_state)?;
+                return Ok(MovementReply::Played(log));
+            }
+            return match plant.finish_early() {
+                Some((end_state, log)) => {
+                    links.publish(end_state)?;
+                    Ok(MovementReply::Played(log))
+                }
+                None => Ok(MovementReply::Refused(
+                    "internal: the plant lost its movement".to_owned(),
+                )),
+            };
+        }
         match plant.advance(command.as_ref(), round_trip_ns) {
             Some(Advance::Next(next)) => state = next,
             Some(Advance::Done { end_state, log }) => {

@@ -80,6 +80,9 @@ pub enum Advance {
 
 struct ActiveMovement {
     spec: MovementSpec,
+    /// The reference published with the current sample's state, which its
+    /// log record repeats.
+    reference: [f64; 3],
     sample: usize,
     samples: usize,
     q: [f64; NUM_JOINTS],
@@ -97,6 +100,7 @@ pub struct Plant {
     actuator: Actuator,
     next_sequence: u64,
     active: Option<ActiveMovement>,
+    live_reference: Option<[f64; 3]>,
 }
 
 impl Plant {
@@ -116,6 +120,7 @@ impl Plant {
             actuator,
             next_sequence: 0,
             active: None,
+            live_reference: None,
         })
     }
 
@@ -177,6 +182,7 @@ impl Plant {
         };
         self.active = Some(ActiveMovement {
             spec,
+            reference: [0.0; 3],
             sample: 0,
             samples,
             q,
@@ -187,6 +193,13 @@ impl Plant {
             log,
         });
         Ok(self.state(FLAG_MOVEMENT_START))
+    }
+
+    /// Replaces the movement's recorded reference with `reference` from the
+    /// next state on (`None`: the recorded one again). The live input of
+    /// `plant-node --live-input`; the caller validates it.
+    pub fn set_live_reference(&mut self, reference: Option<[f64; 3]>) {
+        self.live_reference = reference;
     }
 
     /// Whether a movement is in progress.
@@ -200,7 +213,8 @@ impl Plant {
         let sequence = self.next_sequence;
         self.next_sequence += 1;
         let ts = self.robot.sample_time;
-        let Some(m) = self.active.as_ref() else {
+        let live = self.live_reference;
+        let Some(m) = self.active.as_mut() else {
             return PlantState {
                 sequence,
                 time_s: 0.0,
@@ -216,12 +230,13 @@ impl Plant {
         } else {
             0
         };
+        m.reference = live.unwrap_or_else(|| m.spec.reference_velocity(m.sample, ts));
         PlantState {
             sequence,
             time_s: m.sample as f64 * ts,
             q: m.q,
             q_dot: m.q_dot,
-            reference_velocity: m.spec.reference_velocity(m.sample, ts),
+            reference_velocity: m.reference,
             movement_id: m.spec.id,
             flags: m.flags | collision | extra_flags,
         }
@@ -244,7 +259,7 @@ impl Plant {
             time_s: m.sample as f64 * ts,
             q: m.q,
             q_dot: m.q_dot,
-            reference_velocity: m.spec.reference_velocity(m.sample, ts),
+            reference_velocity: m.reference,
             ee_pose: ee_pose(&self.robot, &m.q).into(),
             min_clearance: m.clearance.min_clearance,
             min_centre_distance: m.clearance.min_centre_distance,
@@ -348,6 +363,24 @@ impl Plant {
             end_state,
             log: m.log,
         })
+    }
+
+    /// Ends the current movement before its last sample, as completed (the
+    /// user reached the goal, or asked to stop): the log so far and the end
+    /// state to publish.
+    pub fn finish_early(&mut self) -> Option<(PlantState, MovementLog)> {
+        let end_state = self.state(FLAG_MOVEMENT_END);
+        let mut m = self.active.take()?;
+        m.log.final_q = m.q;
+        m.log.final_min_clearance = m.clearance.min_clearance;
+        m.log.min_clearance = m.log.min_clearance.min(m.clearance.min_clearance);
+        // A collision seen on the way stays the outcome.
+        if m.clearance.is_collision() && matches!(m.log.outcome, MovementOutcome::Completed) {
+            m.log.outcome = MovementOutcome::Collision {
+                first_sample: m.sample as u32,
+            };
+        }
+        Some((end_state, m.log))
     }
 
     /// Ends the current movement early with `outcome` (a controller fault)

@@ -12,7 +12,8 @@ use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOp
 use iceoryx2::service::port_factory::{blackboard, publish_subscribe, request_response};
 
 use crate::messages::{
-    ConfigReply, ConfigRequest, JointCommand, MovementReplyByte, MovementRequestByte, PlantState,
+    ConfigReply, ConfigRequest, JointCommand, LiveInput, MovementReplyByte, MovementRequestByte,
+    PlantState,
 };
 
 /// The iceoryx2 service variant every process uses: inter-process, shared
@@ -23,6 +24,8 @@ pub type Ipc = ipc::Service;
 pub type StateService = publish_subscribe::PortFactory<Ipc, PlantState, ()>;
 /// Blackboard port factory of the joint command service (key type `u32`).
 pub type CommandBoard = blackboard::PortFactory<Ipc, u32>;
+/// Blackboard port factory of the live input service (key type `u32`).
+pub type LiveInputBoard = blackboard::PortFactory<Ipc, u32>;
 /// The blackboard key of the one [`JointCommand`] entry.
 pub const COMMAND_KEY: u32 = 0;
 /// Request-response port factory of the controller configuration service.
@@ -204,6 +207,12 @@ impl ServiceNames {
     /// `MovementRequest` → `MovementReply`.
     pub fn plant_movement(&self) -> String {
         format!("{}/plant/movement", self.prefix)
+    }
+
+    /// `<prefix>/live/input`: blackboard `u32 → LiveInput`, written by
+    /// `tuner live`, read by `plant-node --live-input`.
+    pub fn live_input(&self) -> String {
+        format!("{}/live/input", self.prefix)
     }
 
     /// Node name of `plant-node`.
@@ -583,6 +592,73 @@ pub fn open_command_board(
                 std::thread::sleep(Duration::from_millis(1));
             }
             Err(e) => return Err(failed(error_text(e))),
+        }
+    }
+}
+
+/// The live input board's one key.
+pub const LIVE_INPUT_KEY: u32 = 0;
+
+/// The live input board's layout as this build names it.
+pub const LIVE_INPUT_BOARD_TYPE: &str = "blackboard u32 -> LiveInput.v1";
+
+/// Creates the live input blackboard (one entry, [`LIVE_INPUT_KEY`], initially
+/// [`LiveInput::NONE`]): `tuner live` owns it for as long as it runs.
+pub fn create_live_input_board(
+    node: &Node<Ipc>,
+    names: &ServiceNames,
+) -> Result<LiveInputBoard, BridgeError> {
+    let name = names.live_input();
+    node.service_builder(&service_name(&name)?)
+        .blackboard_creator::<u32>()
+        .max_readers(4)
+        .max_nodes(MAX_NODES_PER_SERVICE)
+        .add::<LiveInput>(LIVE_INPUT_KEY, LiveInput::NONE)
+        .create()
+        .map_err(|e| BridgeError::Service {
+            service: name,
+            detail: error_text(e),
+        })
+}
+
+/// Opens the live input blackboard that `tuner live` created, waiting up to
+/// `timeout` for it to appear.
+pub fn open_live_input_board(
+    node: &Node<Ipc>,
+    names: &ServiceNames,
+    timeout: Duration,
+) -> Result<LiveInputBoard, BridgeError> {
+    let name = names.live_input();
+    let service = service_name(&name)?;
+    let start = std::time::Instant::now();
+    loop {
+        match node
+            .service_builder(&service)
+            .blackboard_opener::<u32>()
+            .max_readers(4)
+            .max_nodes(MAX_NODES_PER_SERVICE)
+            .open()
+        {
+            Ok(board) => return Ok(board),
+            Err(BlackboardOpenError::DoesNotExist) if start.elapsed() < timeout => {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            Err(BlackboardOpenError::IncompatibleKeys) => {
+                return Err(BridgeError::IncompatibleType {
+                    service: name,
+                    expected: LIVE_INPUT_BOARD_TYPE,
+                    detail: "IncompatibleKeys".to_owned(),
+                });
+            }
+            Err(e) => {
+                return Err(BridgeError::Service {
+                    service: name,
+                    detail: format!(
+                        "{} (the board is created by `tuner live`; waited {timeout:?})",
+                        error_text(e)
+                    ),
+                });
+            }
         }
     }
 }

@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use clap::{Parser, ValueEnum};
 use shm_bridge::ServiceNames;
+use shm_bridge::live::LiveInputSettings;
 use shm_bridge::movement::PacingMode;
 use shm_bridge::nodes::{IdleStrategy, PlantTiming, exit_with_parent, pin_to_cpu, run_plant_node};
 use shm_bridge::plant::{Actuator, Plant};
@@ -67,6 +68,13 @@ struct Args {
     /// How to wait for each command.
     #[arg(long, value_enum, default_value_t = Wait::Busy)]
     wait: Wait,
+    /// Take every movement's reference from the `<prefix>/live/input` board
+    /// that `tuner live` creates, instead of its segments (PROTOCOL.md §10).
+    #[arg(long)]
+    live_input: bool,
+    /// With --live-input: an input older than this counts as zero (ms).
+    #[arg(long, default_value_t = 250.0)]
+    live_staleness_ms: f64,
     /// Pin the process to this CPU.
     #[arg(long)]
     cpu: Option<usize>,
@@ -129,6 +137,14 @@ fn run(args: Args) -> Result<(), String> {
             Wait::Busy => IdleStrategy::BusyPoll,
             Wait::SpinSleep => IdleStrategy::SpinThenSleep,
             Wait::Yield => IdleStrategy::Yield,
+        },
+        live_input: if args.live_input {
+            Some(LiveInputSettings {
+                staleness: millis("live-staleness-ms", args.live_staleness_ms)?,
+                ..LiveInputSettings::for_joystick(robot.joystick)
+            })
+        } else {
+            None
         },
         ..PlantTiming::default()
     };
