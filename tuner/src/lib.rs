@@ -18,4 +18,5 @@ pub mod report;
 pub mod rollout;
 pub mod study;
 pub mod tuning;
+pub mod user_study;
 pub mod validation;

@@ -1,0 +1,52 @@
+//! The paper's user study (section IV-B) as files: the study plan (goals as
+//! start/target pairs, the seeded order of every participant's trials, the
+//! blinded A/B labels) and the record of each trial as `tuner live` writes
+//! it and `tuner live-report` reads it. The live session itself is
+//! `tuner live` (in the `tuner` program); the report is `tuner live-report`.
+//!
+//! # Folder layout
+//! ```text
+//! <study folder>/
+//!   study.json                      the plan and both controllers (StudyManifest)
+//!   trials/<participant>/<NN>-<goal slug>-<A|B>/
+//!     trial.json                    what the trial was and how it ended (TrialRecord)
+//!     log.csv                       every sample, the rollouts' columns
+//!     joystick.csv                  the user's input, t,vx,vy,omega: `tuner movements import` reads it
+//! ```
+
+mod plan;
+mod record;
+
+pub use plan::{
+    ControllerRole, DEFAULT_PLAN_TOML, Goal, StudyPlan, TrialSlot, load_plan, parse_plan,
+    participant_schedule, validate_participant_id,
+};
+pub use record::{
+    JOYSTICK_FILE, LOG_FILE, MANIFEST_FILE, RECORD_VERSION, StudyControllers, StudyManifest,
+    TRIAL_FILE, TRIALS_DIR, TrialOutcome, TrialRecord, read_manifest, read_trials, trial_dir,
+    write_joystick_csv, write_manifest, write_trial,
+};
+
+use std::path::PathBuf;
+
+/// Why a study plan or a study folder is unusable. Every message names the
+/// file and what is wrong with it.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    /// A file could not be read or written.
+    #[error("{}: {detail}", path.display())]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        detail: String,
+    },
+    /// A file is not what it should be.
+    #[error("{}: {problem}", path.display())]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        problem: String,
+    },
+}
