@@ -423,12 +423,13 @@ struct LiveLink {
 }
 
 impl LiveLink {
-    /// Sets the plant's reference from the board; true when the board asks
-    /// to end movement `movement_id`.
-    fn apply(&self, plant: &mut Plant, movement_id: u32) -> bool {
+    /// Puts the board's input into `state`, about to be published (read at
+    /// the last moment, so that it reaches the controller without waiting a
+    /// sample); true when the board asks to end movement `movement_id`.
+    fn apply(&self, plant: &mut Plant, state: &mut PlantState, movement_id: u32) -> bool {
         let input: LiveInput = *self.entry.get();
         let reference = live_reference(&input, &self.settings, monotonic_ns());
-        plant.set_live_reference(Some(reference.velocity()));
+        plant.refresh_reference(state, reference.velocity());
         input.stop == 1 && input.stop_movement_id == movement_id
     }
 }
@@ -513,9 +514,6 @@ fn play(
         )));
     };
     let movement_id = request.movement.id;
-    if let Some(live) = links.live {
-        live.apply(plant, movement_id);
-    }
     let mut state = match plant.begin(request.movement, timing.mode) {
         Ok(state) => state,
         Err(reason) => return Ok(MovementReply::Refused(reason)),
@@ -527,6 +525,20 @@ fn play(
     loop {
         if timing.mode == PacingMode::RealTime {
             sleep_until(start + ts * tick);
+        }
+        if let Some(live) = links.live
+            && live.apply(plant, &mut state, movement_id)
+        {
+            // Ends on the last state the controller answered.
+            return match plant.finish_early() {
+                Some((end_state, log)) => {
+                    links.publish(end_state)?;
+                    Ok(MovementReply::Played(log))
+                }
+                None => Ok(MovementReply::Refused(
+                    "internal: the plant lost its movement".to_owned(),
+                )),
+            };
         }
         links.publish(state)?;
         let sent = Instant::now();
@@ -581,27 +593,6 @@ fn play(
             consecutive_misses = 0;
         }
         tick += 1;
-        if let Some(live) = links.live
-            && live.apply(plant, movement_id)
-        {
-            // The sample's command is applied first, so the log ends on a
-            // state the controller answered.
-            if let Some(Advance::Done { end_state, log }) =
-                plant.advance(command.as_ref(), round_trip_ns)
-            {
-                links.publish(end_state)?;
-                return Ok(MovementReply::Played(log));
-            }
-            return match plant.finish_early() {
-                Some((end_state, log)) => {
-                    links.publish(end_state)?;
-                    Ok(MovementReply::Played(log))
-                }
-                None => Ok(MovementReply::Refused(
-                    "internal: the plant lost its movement".to_owned(),
-                )),
-            };
-        }
         match plant.advance(command.as_ref(), round_trip_ns) {
             Some(Advance::Next(next)) => state = next,
             Some(Advance::Done { end_state, log }) => {

@@ -195,11 +195,16 @@ impl Plant {
         Ok(self.state(FLAG_MOVEMENT_START))
     }
 
-    /// Replaces the movement's recorded reference with `reference` from the
-    /// next state on (`None`: the recorded one again). The live input of
-    /// `plant-node --live-input`; the caller validates it.
-    pub fn set_live_reference(&mut self, reference: Option<[f64; 3]>) {
-        self.live_reference = reference;
+    /// Replaces the reference of the current sample's state, not yet
+    /// published, and of the states after it: the live input read just
+    /// before publishing, so that it reaches the controller without waiting
+    /// a sample. Returns the state to publish.
+    pub fn refresh_reference(&mut self, state: &mut PlantState, reference: [f64; 3]) {
+        self.live_reference = Some(reference);
+        if let Some(m) = self.active.as_mut() {
+            m.reference = reference;
+            state.reference_velocity = reference;
+        }
     }
 
     /// Whether a movement is in progress.

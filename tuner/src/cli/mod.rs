@@ -4,6 +4,7 @@
 mod bo_bench;
 mod esdf;
 mod evaluate;
+mod live;
 mod metrics_data;
 mod movements;
 mod report;
@@ -48,6 +49,8 @@ pub enum Command {
     MetricsData(metrics_data::MetricsDataArgs),
     /// k seeds of tune + validate on held-out paper-style and human-like sets: does tuning help?
     Study(study::StudyArgs),
+    /// Drive the robot live in the browser (gamepad, keyboard, mouse), and run the user study.
+    Live(live::LiveArgs),
 }
 
 /// A failed subcommand: the message names the file and what is wrong.
@@ -68,6 +71,9 @@ pub enum CliError {
     /// `validate` or `report` failed.
     #[error(transparent)]
     Validate(#[from] tuner::validation::ValidationError),
+    /// `live` failed.
+    #[error(transparent)]
+    Live(#[from] tuner::live::LiveError),
 }
 
 /// Parses `args` (program name first), runs the subcommand and maps the
@@ -104,6 +110,7 @@ pub fn execute(cli: Cli, out: &mut dyn std::io::Write) -> Result<(), CliError> {
         Some(Command::Report(args)) => Ok(report::run(args, out)?),
         Some(Command::Study(args)) => study::run(args, out),
         Some(Command::MetricsData(args)) => Ok(metrics_data::run(args, out)?),
+        Some(Command::Live(args)) => Ok(live::run(args, out)?),
     }
 }
 

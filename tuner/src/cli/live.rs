@@ -1,0 +1,194 @@
+//! `tuner live`: shared control in the browser, and the user study.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use clap::Args;
+use tuner::live::server::{is_loopback, new_token, serve};
+use tuner::live::{LiveError, LiveOptions, StudySetup, session};
+use tuner::tuning::xi_from_config;
+use tuner::user_study::{
+    RECORD_VERSION, StudyControllers, StudyManifest, load_plan, read_manifest, write_manifest,
+};
+use tuner::validation::{load_tuning_run, parse_xi};
+
+/// Arguments of `tuner live`.
+#[derive(Debug, Args)]
+pub struct LiveArgs {
+    /// Address to serve the page on. Any non-loopback address needs the
+    /// access token, printed at start (or given with --token).
+    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8765")]
+    pub bind: SocketAddr,
+    /// Access token the page must present (default: none on loopback, a
+    /// fresh random one otherwise).
+    #[arg(long, value_name = "TOKEN")]
+    pub token: Option<String>,
+    /// Tuning run folder whose best ξ is the tuned controller.
+    #[arg(long, value_name = "DIR", conflicts_with = "params")]
+    pub from: Option<PathBuf>,
+    /// The tuned ξ as `Np=21,Nc=5,...` or seven values (default: the paper's
+    /// optimized ξ).
+    #[arg(long, value_name = "LIST", allow_hyphen_values = true)]
+    pub params: Option<String>,
+    /// The base ξ, in the same forms (default: the paper's baseline).
+    #[arg(long, value_name = "LIST", allow_hyphen_values = true)]
+    pub base: Option<String>,
+    /// Run the user study: every participant drives each goal with both
+    /// controllers, labelled A and B, in a seeded order; trials are saved
+    /// in --out.
+    #[arg(long)]
+    pub study: bool,
+    /// Study plan file (default: the embedded fixtures/study.toml).
+    #[arg(long, value_name = "FILE", requires = "study")]
+    pub plan: Option<PathBuf>,
+    /// Study folder (default: results/live-<UTC time>). An existing study
+    /// folder is continued: its plan and controllers must match.
+    #[arg(long, value_name = "DIR", requires = "study")]
+    pub out: Option<PathBuf>,
+    /// Robot fixture (default: the embedded fixtures/robot.toml).
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<PathBuf>,
+    /// Room fixture (default: the embedded fixtures/room.toml).
+    #[arg(long, value_name = "FILE")]
+    pub room: Option<PathBuf>,
+    /// Directory of the plant-node and controller-node programs.
+    #[arg(long, value_name = "DIR")]
+    pub node_dir: Option<PathBuf>,
+}
+
+fn input(detail: String) -> LiveError {
+    LiveError::Robot(detail)
+}
+
+/// Runs `tuner live` until SIGINT or SIGTERM.
+pub fn run(args: LiveArgs, out: &mut dyn std::io::Write) -> Result<(), LiveError> {
+    let label = |path: &Option<PathBuf>, embedded: &str| {
+        path.as_ref()
+            .map_or(embedded.to_owned(), |p| p.display().to_string())
+    };
+    let robot = match &args.robot {
+        Some(path) => fixtures::load_robot(path).map_err(|e| input(e.to_string()))?,
+        None => fixtures::default_robot(),
+    };
+    let room = match &args.room {
+        Some(path) => fixtures::load_room(path).map_err(|e| input(e.to_string()))?,
+        None => fixtures::default_room(),
+    };
+    fixtures::check_robot_fits_room(
+        &robot,
+        &room,
+        &label(&args.robot, "robot.toml (embedded)"),
+        &label(&args.room, "room.toml (embedded)"),
+    )
+    .map_err(|e| input(e.to_string()))?;
+    let baseline = xi_from_config(&shm_bridge::ControllerConfig::baseline());
+    let base = match &args.base {
+        Some(text) => parse_xi(text, &baseline, "--base").map_err(|e| input(e.to_string()))?,
+        None => baseline,
+    };
+    let (tuned, tuned_source) = match (&args.from, &args.params) {
+        (Some(dir), _) => {
+            let run = load_tuning_run(dir, &robot, &room).map_err(|e| input(e.to_string()))?;
+            (run.best_xi, format!("best feasible ξ of {}", dir.display()))
+        }
+        (None, Some(text)) => (
+            parse_xi(text, &base, "--params").map_err(|e| input(e.to_string()))?,
+            format!("--params {text}"),
+        ),
+        (None, None) => (
+            xi_from_config(&shm_bridge::ControllerConfig::paper_tuned()),
+            "the paper's optimized ξ".to_owned(),
+        ),
+    };
+    let controllers = StudyControllers {
+        base,
+        tuned,
+        tuned_source,
+    };
+    let study = if args.study {
+        let plan = load_plan(args.plan.as_deref(), &robot, &room)?;
+        let folder = args
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(format!("results/live-{}", tuner::utc_stamp())));
+        let manifest = StudyManifest {
+            version: RECORD_VERSION,
+            created_utc: tuner::utc_stamp(),
+            plan: plan.clone(),
+            controllers: controllers.clone(),
+            robot: label(&args.robot, "robot.toml (embedded)"),
+            room: label(&args.room, "room.toml (embedded)"),
+            sample_time_s: robot.model.sample_time,
+            sphere_radius_m: robot
+                .model
+                .spheres
+                .iter()
+                .map(|s| s.radius)
+                .fold(f64::INFINITY, f64::min),
+        };
+        if folder.join(tuner::user_study::MANIFEST_FILE).is_file() {
+            // Continuing a study: the same plan and controllers, or refused.
+            let existing = read_manifest(&folder)?;
+            if existing.plan != manifest.plan || existing.controllers != manifest.controllers {
+                return Err(input(format!(
+                    "{} holds a study with another plan or other controllers; give a new --out",
+                    folder.display()
+                )));
+            }
+        } else {
+            write_manifest(&folder, &manifest)?;
+        }
+        Some(StudySetup { plan, folder })
+    } else {
+        None
+    };
+    let token = match (&args.token, is_loopback(&args.bind)) {
+        (Some(token), _) => Some(token.clone()),
+        (None, true) => None,
+        (None, false) => Some(new_token()),
+    };
+    let options = LiveOptions {
+        bind: args.bind,
+        token: token.clone(),
+        robot,
+        room,
+        robot_path: args.robot.clone(),
+        room_path: args.room.clone(),
+        controllers,
+        study: study.clone(),
+        node_dir: args.node_dir.clone(),
+        log_dir: study.as_ref().map(|s| s.folder.join("nodes")),
+    };
+    let (handle, session_thread) = session::start(&options)?;
+    let stats = handle.stats.clone();
+    let shutdown = handle.shutdown.clone();
+    let served = serve(args.bind, token.clone(), base, handle, |addr| {
+        let query = token
+            .as_ref()
+            .map_or(String::new(), |t| format!("?token={t}"));
+        let _ = writeln!(out, "live: open http://{addr}/{query}");
+        if let Some(study) = &study {
+            let _ = writeln!(out, "live: trials are saved in {}", study.folder.display());
+        }
+        let _ = writeln!(out, "live: Ctrl-C ends the session");
+        let _ = out.flush();
+    });
+    shutdown.store(true, std::sync::atomic::Ordering::Relaxed);
+    let _ = session_thread.join();
+    if let Ok(stats) = stats.lock() {
+        let _ = writeln!(
+            out,
+            "live: {} samples, {} deadline misses, {} failed solves, input to command median {} ms, p99 {} ms",
+            stats.samples,
+            stats.deadline_misses,
+            stats.failed_solves,
+            stats
+                .latency_median_ms
+                .map_or("-".into(), |v| format!("{v:.1}")),
+            stats
+                .latency_p99_ms
+                .map_or("-".into(), |v| format!("{v:.1}")),
+        );
+    }
+    served
+}
