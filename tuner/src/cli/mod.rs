@@ -5,6 +5,7 @@ mod bo_bench;
 mod esdf;
 mod evaluate;
 mod live;
+mod live_report;
 mod metrics_data;
 mod movements;
 mod report;
@@ -45,6 +46,8 @@ pub enum Command {
     Validate(validate::ValidateArgs),
     /// Render a validation results folder's report again, without rerunning.
     Report(report::ReportArgs),
+    /// The user-study report of a `tuner live` study folder: Table IV, task and safety counts, Fig. 7.
+    LiveReport(live_report::LiveReportArgs),
     /// The data behind the metric thresholds, from rollout logs (docs/METRICS.md).
     MetricsData(metrics_data::MetricsDataArgs),
     /// k seeds of tune + validate on held-out paper-style and human-like sets: does tuning help?
@@ -108,6 +111,7 @@ pub fn execute(cli: Cli, out: &mut dyn std::io::Write) -> Result<(), CliError> {
         Some(Command::Movements(command)) => Ok(movements::run(command, out)?),
         Some(Command::Validate(args)) => Ok(validate::run(args, out)?),
         Some(Command::Report(args)) => Ok(report::run(args, out)?),
+        Some(Command::LiveReport(args)) => live_report::run(args, out),
         Some(Command::Study(args)) => study::run(args, out),
         Some(Command::MetricsData(args)) => Ok(metrics_data::run(args, out)?),
         Some(Command::Live(args)) => Ok(live::run(args, out)?),

@@ -16,6 +16,7 @@
 
 mod plan;
 mod record;
+pub mod report;
 
 pub use plan::{
     ControllerRole, DEFAULT_PLAN_TOML, Goal, StudyPlan, TrialSlot, load_plan, parse_plan,
