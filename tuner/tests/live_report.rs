@@ -401,6 +401,9 @@ fn the_numbers_match_an_independent_computation_from_the_files() {
             .filter(|&d| d < s.manifest.sphere_radius_m)
             .count();
         assert_eq!(c.radius_violation_samples, below);
+        // In-process rollouts have no transport: every round trip is 0.
+        assert_eq!(c.deadline_misses, 0);
+        assert_eq!(r.deadline_s, 0.8 * s.manifest.sample_time_s);
     }
 }
 
@@ -502,6 +505,11 @@ fn the_command_prints_a_summary_and_writes_to_out() {
         e.contains("--exclude P9: no trial of this participant"),
         "{e}"
     );
+    let e = failure(&tuner(
+        dir.path(),
+        &["live-report", "study", "--deadline-ms", "0"],
+    ));
+    assert!(e.contains("--deadline-ms 0 must be a positive"), "{e}");
 }
 
 /// Renders a damaged copy of the study; returns the error.

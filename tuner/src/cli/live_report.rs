@@ -37,6 +37,10 @@ pub struct LiveReportArgs {
     /// setup error.
     #[arg(long, value_name = "ID")]
     pub exclude: Vec<String>,
+    /// Round-trip deadline of the deadline misses (ms; default 0.8·Ts, the
+    /// real-time plant's default).
+    #[arg(long, value_name = "MS")]
+    pub deadline_ms: Option<f64>,
 }
 
 /// A study error as the CLI reports it (the same message: file, problem).
@@ -51,12 +55,20 @@ fn study_error(e: StudyError) -> CliError {
 /// Runs `tuner live-report`: renders the report, prints a short summary
 /// and where the report is.
 pub fn run(args: LiveReportArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    if let Some(ms) = args.deadline_ms {
+        if !(ms.is_finite() && ms > 0.0) {
+            return Err(CliError::Validate(ValidationError::Input(format!(
+                "--deadline-ms {ms} must be a positive number of milliseconds"
+            ))));
+        }
+    }
     let options = ReportOptions {
         out: args.out,
         robot: args.robot,
         room: args.room,
         metrics: args.metrics,
         exclude: args.exclude,
+        deadline_s: args.deadline_ms.map(|ms| ms * 1e-3),
     };
     let rendered = render(&args.folder, &options).map_err(study_error)?;
     let r = &rendered.report;

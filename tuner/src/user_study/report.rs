@@ -58,7 +58,14 @@ pub struct ReportOptions {
     pub metrics: MetricProfile,
     /// Participants left out of every number (e.g. for setup errors).
     pub exclude: Vec<String>,
+    /// The round-trip deadline of the deadline misses (s; default
+    /// [`DEFAULT_DEADLINE_SHARE`]·Ts).
+    pub deadline_s: Option<f64>,
 }
+
+/// The default deadline as a share of the sample time: the real-time
+/// plant's default, as in the validation.
+pub const DEFAULT_DEADLINE_SHARE: f64 = 0.8;
 
 /// One trial, read and checked.
 #[derive(Clone, Debug)]
@@ -524,6 +531,8 @@ pub struct LiveReport {
     pub metric_settings: MetricSettings,
     /// The sphere radius of the radius violations (m), from `study.json`.
     pub sphere_radius_m: f64,
+    /// The round-trip deadline of the deadline misses (s).
+    pub deadline_s: f64,
     /// Participants left out by `--exclude`.
     pub excluded: Vec<String>,
     /// Every participant in the numbers.
@@ -552,6 +561,9 @@ pub struct LiveReport {
 pub fn analyze(study: &LoadedStudy, options: &ReportOptions) -> (LiveReport, Vec<GoalPaths>) {
     let m = &study.manifest;
     let settings = MetricSettings::for_robot(&study.robot, options.metrics);
+    let deadline_s = options
+        .deadline_s
+        .unwrap_or(DEFAULT_DEADLINE_SHARE * m.sample_time_s);
     let trials: Vec<TrialSummary> = study
         .trials
         .iter()
@@ -565,7 +577,7 @@ pub fn analyze(study: &LoadedStudy, options: &ReportOptions) -> (LiveReport, Vec
             folder: relative(&study.folder, &t.dir),
             outcome: t.record.outcome.clone(),
             time_to_goal_s: t.record.time_to_goal_s,
-            log: summarize_log(&t.log, &settings, m.sphere_radius_m),
+            log: summarize_log(&t.log, &settings, m.sphere_radius_m, deadline_s),
             log_sha256: t.log_sha256.clone(),
         })
         .collect();
@@ -671,6 +683,7 @@ pub fn analyze(study: &LoadedStudy, options: &ReportOptions) -> (LiveReport, Vec
         },
         metric_settings: settings,
         sphere_radius_m: m.sphere_radius_m,
+        deadline_s,
         excluded: options.exclude.clone(),
         participants,
         table: table::metric_rows(&trials, &ids, None),

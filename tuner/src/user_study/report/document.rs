@@ -293,6 +293,16 @@ fn safety(r: &LiveReport) -> Block {
                 )
             },
         ),
+        row(
+            &format!(
+                "deadline misses (round trip > {} ms)",
+                num(r.deadline_s * 1e3)
+            ),
+            &|c| format!("{} ({:.2} %)", c.deadline_misses, c.deadline_miss_percent),
+        ),
+        row("longest solve (CPU time)", &|c| {
+            format!("{} ms", num(c.solve_max_s * 1e3))
+        }),
         row("controller status counts", &|c| {
             c.status_counts
                 .iter()
@@ -402,8 +412,9 @@ pub(super) fn document(r: &LiveReport, svgs: Vec<String>) -> Vec<Block> {
     doc.push(Block::Heading(2, "Task and safety".into()));
     doc.push(safety(r));
     doc.push(Block::Paragraph(format!(
-        "Over every sample of every trial with the controller. A failed solve is a status of SolverFailed, InvalidState, NotConfigured or no command (as in the validation); a budget fallback is BudgetFallback, the command the solver gives when its time budget runs out in the first QP. A collision is a sample with a sphere penetrating an obstacle (sphere-surface clearance < 0); a radius violation is a sample with a sphere centre closer than r_cs = {} m to an obstacle (the paper's sd ≥ r_cs). The time-to-goal interval takes the trials as independent.",
-        num(r.sphere_radius_m)
+        "Over every sample of every trial with the controller. A failed solve is a status of SolverFailed, InvalidState, NotConfigured or no command (as in the validation); a budget fallback is BudgetFallback, the command the solver gives when its time budget runs out in the first QP. A collision is a sample with a sphere penetrating an obstacle (sphere-surface clearance < 0); a radius violation is a sample with a sphere centre closer than r_cs = {} m to an obstacle (the paper's sd ≥ r_cs). A deadline miss is a sample whose plant → controller → plant round trip exceeded {} ms, what the real-time plant counts. The time-to-goal interval takes the trials as independent.",
+        num(r.sphere_radius_m),
+        num(r.deadline_s * 1e3)
     )));
 
     doc.push(Block::Heading(2, "Figures".into()));

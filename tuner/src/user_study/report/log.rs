@@ -31,10 +31,13 @@ pub struct TrialLog {
     pub solve_cpu_time: Vec<f64>,
     /// `status`: the controller's status code, `u32::MAX` without a command.
     pub status: Vec<u32>,
+    /// `round_trip_ns` in seconds: plant → controller → plant, 0 without a
+    /// command.
+    pub round_trip: Vec<f64>,
 }
 
 /// The columns read, in [`crate::rollout::CSV_COLUMNS`] names.
-const FLOAT_COLUMNS: [&str; 14] = [
+const FLOAT_COLUMNS: [&str; 15] = [
     "t",
     "q1",
     "q2",
@@ -49,6 +52,7 @@ const FLOAT_COLUMNS: [&str; 14] = [
     "min_centre_distance",
     "solve_cpu_time_ns",
     "status",
+    "round_trip_ns",
 ];
 
 fn invalid(path: &Path, problem: String) -> StudyError {
@@ -132,6 +136,7 @@ pub fn read_trial_log(path: &Path) -> Result<TrialLog, StudyError> {
         log.min_centre_distance.push(v[11]);
         log.solve_cpu_time.push(v[12] * 1e-9);
         log.status.push(status as u32);
+        log.round_trip.push(v[14] * 1e-9);
     }
     Ok(log)
 }
@@ -180,6 +185,11 @@ pub struct LogSummary {
     /// obstacle (`min_centre_distance < r_cs`): the validation's radius
     /// violations.
     pub radius_violation_samples: usize,
+    /// Samples with a command whose round trip exceeded the deadline: what
+    /// a real-time plant counts as a miss (the validation's definition).
+    pub deadline_misses: usize,
+    /// Longest solve, CPU time (s).
+    pub solve_max_s: f64,
     /// Path length of the isocentre in the plane (m).
     pub path_length_m: f64,
 }
@@ -187,8 +197,13 @@ pub struct LogSummary {
 /// Summarizes a trial's log: metrics on the validation's inputs (the
 /// applied joint velocities, the sphere-centre distance as `d_ob`'s
 /// clearance, the solve's CPU time as `t_C`) and the safety counts against
-/// `sphere_radius`.
-pub fn summarize_log(log: &TrialLog, settings: &MetricSettings, sphere_radius: f64) -> LogSummary {
+/// `sphere_radius` and the round-trip deadline `deadline_s`.
+pub fn summarize_log(
+    log: &TrialLog,
+    settings: &MetricSettings,
+    sphere_radius: f64,
+    deadline_s: f64,
+) -> LogSummary {
     let view = TrajectoryView {
         time: &log.time,
         ee_pose: &log.ee_pose,
@@ -220,6 +235,13 @@ pub fn summarize_log(log: &TrialLog, settings: &MetricSettings, sphere_radius: f
             .iter()
             .filter(|&&d| d < sphere_radius)
             .count(),
+        deadline_misses: log
+            .status
+            .iter()
+            .zip(&log.round_trip)
+            .filter(|&(&s, &r)| s != u32::MAX && r > deadline_s)
+            .count(),
+        solve_max_s: log.solve_cpu_time.iter().copied().fold(0.0, f64::max),
         path_length_m: log
             .ee_pose
             .windows(2)
@@ -264,12 +286,16 @@ mod tests {
         let log = read_trial_log(&write(dir.path(), &text)).unwrap();
         assert_eq!(log.time, [0.0, 0.05, 0.1, 0.15]);
         assert_eq!(log.first_q, Some([1.0, 2.0, 3.0]));
-        assert_eq!(log.solve_cpu_time[0], 2000.0 * 1e-9, "as the validation converts");
+        assert_eq!(
+            log.solve_cpu_time[0],
+            2000.0 * 1e-9,
+            "as the validation converts"
+        );
         let settings = MetricSettings::for_robot(
             &fixtures::default_robot(),
             crate::metrics::MetricProfile::Default,
         );
-        let s = summarize_log(&log, &settings, 0.4);
+        let s = summarize_log(&log, &settings, 0.4, 2.9e-6);
         assert_eq!(s.samples, 4);
         assert_eq!(s.failed_solves, 2, "SolverFailed and no command");
         assert_eq!(s.fallback_solves, 1);
@@ -280,6 +306,8 @@ mod tests {
         assert_eq!(s.status_counts["BudgetFallback"], 1);
         assert_eq!(s.status_counts["NoCommand"], 1);
         assert!((s.path_length_m - 0.015).abs() < 1e-12);
+        assert_eq!(s.deadline_misses, 3, "3 µs round trips with a command");
+        assert_eq!(s.solve_max_s, 2000.0 * 1e-9);
     }
 
     #[test]

@@ -178,6 +178,12 @@ pub struct ControllerSummary {
     pub failed_or_fallback_percent: f64,
     /// Samples per status name.
     pub status_counts: BTreeMap<String, usize>,
+    /// Samples whose round trip exceeded the deadline.
+    pub deadline_misses: usize,
+    /// `100 · deadline_misses / samples`.
+    pub deadline_miss_percent: f64,
+    /// Longest solve, CPU time (s).
+    pub solve_max_s: f64,
     /// Smallest sphere-surface clearance over every sample (m).
     pub min_clearance: f64,
     /// The trial (its folder) with that clearance.
@@ -252,6 +258,9 @@ pub fn controller_summary(
         fallback_solve_percent: percent(fallback, samples),
         failed_or_fallback_percent: percent(failed + fallback, samples),
         status_counts,
+        deadline_misses: sum(&|t| t.log.deadline_misses),
+        deadline_miss_percent: percent(sum(&|t| t.log.deadline_misses), samples),
+        solve_max_s: mine.iter().map(|t| t.log.solve_max_s).fold(0.0, f64::max),
         min_clearance: closest.map_or(f64::NAN, |t| t.log.min_clearance),
         min_clearance_trial: closest.map(|t| t.folder.clone()),
         trial_min_clearance: summarize(&minima).ok(),
