@@ -192,12 +192,17 @@ async fn stats(State(app): State<App>, Query(access): Query<Access>) -> Response
 async fn socket(
     State(app): State<App>,
     Query(access): Query<Access>,
-    upgrade: WebSocketUpgrade,
+    upgrade: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Response {
+    // The token first: without it, not even whether this is a WebSocket
+    // request is answered.
     if !app.allowed(&access) {
         return forbidden();
     }
-    upgrade.on_upgrade(move |socket| page_session(app, socket))
+    match upgrade {
+        Ok(upgrade) => upgrade.on_upgrade(move |socket| page_session(app, socket)),
+        Err(rejection) => rejection.into_response(),
+    }
 }
 
 /// What a page may send.

@@ -108,6 +108,7 @@ pub struct Telemetry {
     movement_id: u32,
     time_s: f64,
     q: [f64; 3],
+    q_dot: [f64; 3],
     ee: [f64; 3],
     /// The user's reference the plant is playing.
     reference: [f64; 3],
@@ -938,6 +939,7 @@ impl Session {
             movement_id: state.map_or(0, |s| s.movement_id),
             time_s: state.map_or(0.0, |s| s.time_s),
             q,
+            q_dot,
             ee: [pose[0], pose[1], pose[2]],
             reference: state.map_or([0.0; 3], |s| s.reference_velocity),
             ee_velocity: [v[0], v[1], v[2]],
