@@ -94,7 +94,7 @@ fuzz_target!(|data: &[u8]| {
         if cursor.is_empty() {
             break;
         }
-        if cursor.u8() % 4 == 0 {
+        if cursor.u8().is_multiple_of(4) {
             let request = cursor.config_request();
             let valid = ControllerConfig::from(&request).validate().is_ok();
             let in_movement = core.in_movement();
