@@ -77,6 +77,14 @@ pub const TRAILER_LEN: usize = 4;
 /// caller treats it as a collision.
 pub const INVALID_QUERY_DISTANCE: f64 = -1.0e6;
 
+/// Smallest voxel edge a table may have (m). Far below any real table, and
+/// far enough above zero that the Hessian's `1/h²` of metre-sized values
+/// stays finite (the fuzzer found tables of `h ≈ 1e-308` whose Hessian
+/// overflowed while their gradient did not).
+pub const MIN_VOXEL_SIZE: f64 = 1e-6;
+/// Largest voxel edge a table may have (m).
+pub const MAX_VOXEL_SIZE: f64 = 1e3;
+
 /// Distance beyond the outermost voxel centres, in voxels, up to which a
 /// query counts as on the face (the rounding of `(p − origin)/h`).
 pub(crate) const FACE_TOLERANCE: f64 = 1e-9;
@@ -164,7 +172,8 @@ pub enum EsdfError {
     },
     /// A dimension is zero, or the voxel count overflows.
     BadDimensions,
-    /// The origin is not finite or the voxel size is not positive and finite.
+    /// The origin is not finite, or the voxel size is not within
+    /// [`MIN_VOXEL_SIZE`] ..= [`MAX_VOXEL_SIZE`].
     BadGeometry,
     /// The stored checksum does not match the content: the file is corrupt.
     BadChecksum {
@@ -209,7 +218,8 @@ impl core::fmt::Display for EsdfError {
             EsdfError::BadDimensions => write!(f, "ESDF dims must be non-zero"),
             EsdfError::BadGeometry => write!(
                 f,
-                "ESDF origin must be finite and voxel size positive and finite"
+                "ESDF origin must be finite and voxel size within {MIN_VOXEL_SIZE} ..= \
+                 {MAX_VOXEL_SIZE} m"
             ),
             EsdfError::BadChecksum { stored, computed } => write!(
                 f,
@@ -277,8 +287,7 @@ pub fn parse_header(bytes: &[u8]) -> Result<EsdfHeader, EsdfError> {
         return Err(EsdfError::BadDimensions);
     }
     let geometry_ok = header.origin.iter().all(|o| o.is_finite())
-        && header.voxel_size.is_finite()
-        && header.voxel_size > 0.0;
+        && (MIN_VOXEL_SIZE..=MAX_VOXEL_SIZE).contains(&header.voxel_size);
     if !geometry_ok {
         return Err(EsdfError::BadGeometry);
     }
@@ -682,6 +691,19 @@ mod tests {
 
     fn plane(c: Vector3<f64>) -> f32 {
         (0.3 * c.x - 0.5 * c.y + 0.2 * c.z + 0.05) as f32
+    }
+
+    #[test]
+    fn implausible_voxel_sizes_are_refused() {
+        for h in [f64::MIN_POSITIVE, 1e-9, 2e3, 0.0, -0.1] {
+            let header = EsdfHeader {
+                voxel_size: h,
+                ..HEADER
+            };
+            let mut bytes = [0u8; LEN];
+            bytes[..HEADER_LEN].copy_from_slice(&header.encode());
+            assert_eq!(parse_header(&bytes), Err(EsdfError::BadGeometry), "{h}");
+        }
     }
 
     #[test]
