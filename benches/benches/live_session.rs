@@ -1,8 +1,10 @@
 //! Real-time figures of `tuner live`: the real program with its real nodes
 //! at the robot's Ts, driven over its WebSocket as a page drives it, for
-//! `LIVE_MINUTES` minutes (default 10). The input changes every 1.5 s
-//! (right, rest, left, rest, up, rest, down, rest, turns) with a heartbeat
-//! every 20 ms, like the page's. Prints the samples played, the deadline
+//! `LIVE_MINUTES` minutes (default 10). The input steps through right,
+//! rest, left, rest, up, rest, down, rest and turns, holding each for a
+//! seeded random 1-2 s (so that changes fall at every phase of the plant's
+//! 50 ms tick, as a person's do), with a heartbeat every 20 ms, like the
+//! page's. Prints the samples played, the deadline
 //! misses, the failed solves and the latency from an input change reaching
 //! the server to the command that answers the first state carrying it.
 //!
@@ -82,12 +84,25 @@ async fn main() {
         [0.0, 0.0, 0.3],
         [0.0, 0.0, -0.3],
     ];
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let start = Instant::now();
     let duration = Duration::from_secs_f64(minutes * 60.0);
     let mut heartbeat = tokio::time::interval(Duration::from_millis(20));
+    let mut step = 0;
+    let mut next_change = start + Duration::from_secs_f64(rng.random_range(1.0..2.0));
     while start.elapsed() < duration {
-        heartbeat.tick().await;
-        let step = (start.elapsed().as_secs_f64() / 1.5) as usize % pattern.len();
+        // Between heartbeats, so that a change is sent when it is due.
+        let now = Instant::now();
+        if now >= next_change {
+            step = (step + 1) % pattern.len();
+            next_change = now + Duration::from_secs_f64(rng.random_range(1.0..2.0));
+        } else {
+            tokio::select! {
+                _ = heartbeat.tick() => {}
+                () = tokio::time::sleep_until(next_change.into()) => continue,
+            }
+        }
         let [vx, vy, omega] = pattern[step];
         sink.send(send(
             serde_json::json!({"type": "input", "vx": vx, "vy": vy, "omega": omega}),

@@ -2,7 +2,8 @@
 //! driven through `chromedriver`) opens the page the program serves, drives
 //! the robot with real key presses, and runs two trials of a study. The
 //! test checks that the robot moved the way the keys asked, that each trial's
-//! files were written and that its joystick trace imports as a movement set.
+//! files were written, that its joystick trace imports as a movement set,
+//! and that `tuner live-report` of the two trials renders.
 //!
 //! `.ci/run` installs Chromium and ChromeDriver; without them the test fails
 //! under CI (`CI` set) and is skipped elsewhere, saying so. With
@@ -343,6 +344,35 @@ async fn a_browser_drives_the_robot_and_records_two_trials() {
         .unwrap();
     assert!(fps > 5.0, "{fps} frames/s");
     screenshot(&client, "live-study.png").await;
+
+    // The study report of the two trials renders in the same browser.
+    let status = Command::new(env!("CARGO_BIN_EXE_tuner"))
+        .arg("live-report")
+        .arg(&folder)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let report = folder.join("report.html");
+    client
+        .goto(&format!("file://{}", report.display()))
+        .await
+        .unwrap();
+    let body = client
+        .find(Locator::Css("body"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        body.contains("Table IV"),
+        "{}",
+        &body[..body.len().min(400)]
+    );
+    let figures = client.find_all(Locator::Css("svg, img")).await.unwrap();
+    assert!(!figures.is_empty(), "the report shows Fig. 7");
+    screenshot(&client, "live-report.png").await;
     client.close().await.unwrap();
 
     // Both trials' files: the record, the log, the joystick trace.

@@ -176,6 +176,11 @@ fn study() -> &'static Study {
                     samples: log.samples.len(),
                     started_utc: "20270101T000000Z".into(),
                     movement_outcome: format!("{:?}", log.outcome),
+                    final_q: Some(log.final_q),
+                    final_min_clearance: Some(log.final_min_clearance),
+                    deadline_misses: Some(log.deadline_misses),
+                    rejected_commands: Some(log.rejected_commands),
+                    clamped_commands: Some(log.clamped_commands),
                 };
                 trials.push(Trial {
                     goal: slot.goal,

@@ -9,11 +9,15 @@
 //!
 //! - [`session`]: the robot and its session (input board, state monitor,
 //!   controller switching, trials, latency and deadline figures);
+//! - `robot`: the thread that owns the node processes;
+//! - `views`: what the page is sent;
 //! - [`server`]: the HTTP page and the WebSocket, access control;
 //! - `page/`: the page itself, embedded in the binary (no network needed).
 
+mod robot;
 pub mod server;
 pub mod session;
+mod views;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -87,8 +91,11 @@ pub struct SessionStats {
     pub samples: usize,
     /// Samples whose command missed the plant's real-time deadline.
     pub deadline_misses: usize,
-    /// Samples the controller answered with a failed or fallback status.
+    /// Samples the controller answered with a failed solve (the
+    /// validation's definition, `tuner::objective::is_failed_solve`).
     pub failed_solves: usize,
+    /// Samples answered with the time budget's fallback command.
+    pub fallback_solves: usize,
     /// Input changes whose answering command was observed.
     pub latency_samples: usize,
     /// Median latency from an input reaching the server to the command

@@ -10,15 +10,12 @@
 //!   watches every state (telemetry for the pages, goal detection, latency
 //!   and deadline figures) and decides what the robot plays next.
 
-use std::path::PathBuf;
 use std::sync::mpsc::{self, Receiver, Sender, TryRecvError};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use controller::kinematics::{SphereKinematics, ee_pose, ee_pose_jacobian};
-use serde::Serialize;
-use shm_bridge::driver::{Driver, DriverOptions};
 use shm_bridge::messages::{
     CommandStatus, FLAG_HELD_COMMAND, FLAG_MOVEMENT_END, JointCommand, LiveInput, PlantState,
     monotonic_ns,
@@ -27,8 +24,10 @@ use shm_bridge::services::{
     COMMAND_KEY, LIVE_INPUT_KEY, create_live_input_board, create_node, open_command_board,
     open_state_service,
 };
-use shm_bridge::{ControllerConfig, MovementLog, MovementSpec, Segment, ServiceNames};
+use shm_bridge::{MovementLog, MovementSpec, Segment, ServiceNames};
 
+use super::robot::{RobotCommand, RobotEvent, spawn_robot};
+use super::views::{Event, SphereView, StatusView, Telemetry, TrialView, scene_json, status_name};
 use super::{LiveError, LiveOptions, SessionStats, StudySetup};
 use crate::tuning::config_from_xi;
 use crate::user_study::{
@@ -84,78 +83,6 @@ pub enum UiCommand {
     FrameRate(f64),
 }
 
-/// What the session tells the pages, as JSON text messages.
-#[derive(Clone, Debug, Serialize)]
-#[serde(tag = "type", rename_all = "snake_case")]
-enum Event<'a> {
-    State(&'a Telemetry),
-    Status(&'a StatusView),
-    Notice { level: &'static str, text: String },
-}
-
-/// One sphere as the page draws it.
-#[derive(Clone, Debug, Serialize)]
-struct SphereView {
-    centre: [f64; 3],
-    radius: f64,
-    /// Exact clearance of the sphere's surface (m).
-    clearance: f64,
-}
-
-/// One sample as the page shows it.
-#[derive(Clone, Debug, Serialize)]
-pub struct Telemetry {
-    movement_id: u32,
-    time_s: f64,
-    q: [f64; 3],
-    q_dot: [f64; 3],
-    ee: [f64; 3],
-    /// The user's reference the plant is playing.
-    reference: [f64; 3],
-    /// The end effector's realized velocity, J(q)·q̇.
-    ee_velocity: [f64; 3],
-    spheres: Vec<SphereView>,
-    min_clearance: f64,
-    /// The controller's answer to the latest state it answered.
-    status: &'static str,
-    solve_ms: f64,
-    sqp_iterations: u32,
-    moving: bool,
-}
-
-/// The session's mode as the page shows it; never names the controller
-/// behind a trial's label.
-#[derive(Clone, Debug, Default, Serialize)]
-pub struct StatusView {
-    /// `idle`, `drive` or `trial`.
-    mode: &'static str,
-    /// The controller shown: `base`, `tuned`, `custom`, or the trial's label.
-    controller: String,
-    /// The participant, in a study.
-    participant: Option<String>,
-    /// Trials done and in all, for the participant.
-    trials_done: usize,
-    /// Trials in the participant's schedule.
-    trials_total: usize,
-    /// The running or next trial: its index, goal and label.
-    trial: Option<TrialView>,
-    /// Whether this session runs a study.
-    study: bool,
-    /// The outcome of the last trial, e.g. "reached in 12.3 s".
-    last_result: Option<String>,
-}
-
-/// A trial as the page shows it.
-#[derive(Clone, Debug, Serialize)]
-struct TrialView {
-    index: usize,
-    goal: String,
-    target: [f64; 2],
-    radius: f64,
-    label: String,
-    running: bool,
-}
-
 /// Shared with the server: the session's channels and figures.
 #[derive(Clone)]
 pub struct SessionHandle {
@@ -171,21 +98,6 @@ pub struct SessionHandle {
     pub scene: Arc<String>,
     /// Set to end the session.
     pub shutdown: Arc<std::sync::atomic::AtomicBool>,
-}
-
-enum RobotCommand {
-    Play {
-        movement: MovementSpec,
-        config: ControllerConfig,
-    },
-}
-
-enum RobotEvent {
-    Ready,
-    Finished {
-        movement_id: u32,
-        result: Result<MovementLog, String>,
-    },
 }
 
 /// Starts the robot and the session; returns the handle and the session
@@ -224,66 +136,6 @@ pub fn start(options: &LiveOptions) -> Result<(SessionHandle, JoinHandle<()>), L
         Ok(Err(e)) => Err(e),
         Err(_) => Err(LiveError::Robot("the session thread ended at start".into())),
     }
-}
-
-/// The scene every page draws: room, spheres, limits, goals.
-fn scene_json(options: &LiveOptions) -> String {
-    #[derive(Serialize)]
-    struct Obstacle<'a> {
-        name: &'a str,
-        min: [f64; 3],
-        max: [f64; 3],
-    }
-    #[derive(Serialize)]
-    struct Goal<'a> {
-        name: &'a str,
-        target: [f64; 2],
-        radius: f64,
-    }
-    #[derive(Serialize)]
-    struct Scene<'a> {
-        r#type: &'static str,
-        room_min: [f64; 3],
-        room_max: [f64; 3],
-        obstacles: Vec<Obstacle<'a>>,
-        sample_time_s: f64,
-        linear_speed_max: f64,
-        angular_speed_max: f64,
-        goals: Vec<Goal<'a>>,
-        study: bool,
-        stall_ms: u128,
-    }
-    let room = &options.room;
-    let scene = Scene {
-        r#type: "scene",
-        room_min: room.bounds.min,
-        room_max: room.bounds.max,
-        obstacles: room
-            .obstacles
-            .iter()
-            .map(|o| Obstacle {
-                name: &o.name,
-                min: o.aabb.min,
-                max: o.aabb.max,
-            })
-            .collect(),
-        sample_time_s: options.robot.model.sample_time,
-        linear_speed_max: options.robot.joystick.linear_speed_max,
-        angular_speed_max: options.robot.joystick.angular_speed_max,
-        goals: options
-            .study
-            .iter()
-            .flat_map(|s| &s.plan.goals)
-            .map(|g| Goal {
-                name: &g.name,
-                target: g.target,
-                radius: g.radius,
-            })
-            .collect(),
-        study: options.study.is_some(),
-        stall_ms: INPUT_STALL.as_millis(),
-    };
-    serde_json::to_string(&scene).unwrap_or_default()
 }
 
 /// What the robot is doing.
@@ -746,6 +598,11 @@ impl Session {
             samples: log.samples.len(),
             started_utc: trial.started_utc,
             movement_outcome: format!("{:?}", log.outcome),
+            final_q: Some(log.final_q),
+            final_min_clearance: Some(log.final_min_clearance),
+            deadline_misses: Some(log.deadline_misses),
+            rejected_commands: Some(log.rejected_commands),
+            clamped_commands: Some(log.clamped_commands),
         };
         let dir = write_trial(&study.folder, &study.plan, trial.slot.goal, &record, log)?;
         let result = match outcome {
@@ -835,12 +692,15 @@ impl Session {
             return;
         }
         self.last_command = command;
-        let failed = !matches!(
-            CommandStatus::from_code(command.status),
-            Some(CommandStatus::Converged | CommandStatus::IterationLimit)
-        );
-        if let Ok(mut stats) = self.handle.stats.lock() {
-            stats.failed_solves += usize::from(failed && command.sequence != u64::MAX);
+        // The validation's definitions, so the page and the study report agree.
+        let failed = crate::objective::is_failed_solve(command.status);
+        let fallback =
+            CommandStatus::from_code(command.status) == Some(CommandStatus::BudgetFallback);
+        if let Ok(mut stats) = self.handle.stats.lock()
+            && command.sequence != u64::MAX
+        {
+            stats.failed_solves += usize::from(failed);
+            stats.fallback_solves += usize::from(fallback);
         }
         if let Some((sequence, received)) = self.awaiting_command
             && command.sequence >= sequence
@@ -1014,20 +874,6 @@ impl Session {
     }
 }
 
-fn status_name(code: u32) -> &'static str {
-    match CommandStatus::from_code(code) {
-        Some(CommandStatus::Converged) => "converged",
-        Some(CommandStatus::IterationLimit) => "iteration limit",
-        Some(CommandStatus::SolverFailed) => "solver failed",
-        Some(CommandStatus::InvalidState) => "invalid state",
-        Some(CommandStatus::NotConfigured) => "not configured",
-        Some(CommandStatus::TimeBudget) => "time budget",
-        Some(CommandStatus::LineSearchFailure) => "line search failure",
-        Some(CommandStatus::BudgetFallback) => "budget fallback",
-        None => "unknown",
-    }
-}
-
 /// The indices of `participant`'s recorded trials.
 fn done_trials(study: &StudySetup, participant: &str) -> Vec<usize> {
     read_trials(&study.folder)
@@ -1053,95 +899,4 @@ fn open_reader(
         _reader: reader,
         _board: board,
     })
-}
-
-fn spawn_robot(
-    options: &LiveOptions,
-    names: &ServiceNames,
-    commands: Receiver<RobotCommand>,
-    events: Sender<RobotEvent>,
-) -> Result<JoinHandle<()>, LiveError> {
-    let binary =
-        |name| crate::rollout::node_binary(name, options.node_dir.as_deref()).map_err(bridge);
-    let mut driver_options = DriverOptions::new(binary("plant-node")?, binary("controller-node")?);
-    driver_options.names = names.clone();
-    if let Some(dir) = &options.log_dir {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| LiveError::Robot(format!("{}: {e}", dir.display())))?;
-    }
-    driver_options.log_dir = options.log_dir.clone();
-    let mut fixture_args = Vec::new();
-    if let Some(robot) = &options.robot_path {
-        fixture_args.extend(["--robot".to_owned(), robot.display().to_string()]);
-    }
-    let mut plant_args: Vec<String> = [
-        "--live-input",
-        "--mode",
-        "real-time",
-        "--wait",
-        "spin-sleep",
-    ]
-    .map(String::from)
-    .to_vec();
-    plant_args.extend(fixture_args.iter().cloned());
-    if let Some(room) = &options.room_path {
-        plant_args.extend(["--room".to_owned(), room.display().to_string()]);
-    }
-    driver_options.plant_args = plant_args;
-    let mut controller_args = vec!["--idle".to_owned(), "spin-sleep".to_owned()];
-    controller_args.extend(fixture_args);
-    if let Some(esdf) = live_esdf(options)? {
-        controller_args.extend(["--esdf".to_owned(), esdf.display().to_string()]);
-    }
-    driver_options.controller_args = controller_args;
-    std::thread::Builder::new()
-        .name("live-robot".into())
-        .spawn(move || {
-            let mut driver = match Driver::spawn(driver_options) {
-                Ok(driver) => driver,
-                Err(e) => {
-                    let _ = events.send(RobotEvent::Finished {
-                        movement_id: 0,
-                        result: Err(e.to_string()),
-                    });
-                    return;
-                }
-            };
-            let _ = events.send(RobotEvent::Ready);
-            while let Ok(RobotCommand::Play { movement, config }) = commands.recv() {
-                let movement_id = movement.id;
-                let result = driver
-                    .configure(&config)
-                    .and_then(|()| driver.run_movement(&movement))
-                    .map_err(|e| e.to_string());
-                if events
-                    .send(RobotEvent::Finished {
-                        movement_id,
-                        result,
-                    })
-                    .is_err()
-                {
-                    return;
-                }
-            }
-        })
-        .map_err(bridge)
-}
-
-/// The ESDF table for a room file (built into the log folder or a temporary
-/// folder), or `None` for the embedded room and its embedded table.
-fn live_esdf(options: &LiveOptions) -> Result<Option<PathBuf>, LiveError> {
-    if options.room_path.is_none() {
-        return Ok(None);
-    }
-    let built = fixtures::esdf_build::build_room_esdf(&options.room).map_err(bridge)?;
-    let bytes = built.table_bytes().map_err(bridge)?;
-    let dir = options
-        .log_dir
-        .clone()
-        .unwrap_or_else(|| std::env::temp_dir().join(format!("tuner-live-{}", std::process::id())));
-    std::fs::create_dir_all(&dir).map_err(bridge)?;
-    let path = dir.join("room.esdf");
-    fixtures::esdf_build::write_table_atomic(&path, &bytes).map_err(bridge)?;
-    Ok(Some(path))
 }

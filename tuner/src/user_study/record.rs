@@ -102,6 +102,21 @@ pub struct TrialRecord {
     pub started_utc: String,
     /// The plant's outcome of the movement (`Completed`, `Collision`, ...).
     pub movement_outcome: String,
+    /// Joint positions after the last sample.
+    #[serde(default)]
+    pub final_q: Option<[f64; 3]>,
+    /// Exact clearance of the final configuration (m).
+    #[serde(default)]
+    pub final_min_clearance: Option<f64>,
+    /// Samples whose command missed the plant's deadline, as the plant counted them.
+    #[serde(default)]
+    pub deadline_misses: Option<u32>,
+    /// Commands the plant refused as non-finite.
+    #[serde(default)]
+    pub rejected_commands: Option<u32>,
+    /// Commands the plant clamped to the velocity limits.
+    #[serde(default)]
+    pub clamped_commands: Option<u32>,
 }
 
 /// `trials/<participant>/<NN>-<goal slug>-<label>` of `folder`.

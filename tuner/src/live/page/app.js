@@ -317,6 +317,7 @@ async function pollStats() {
     const response = await fetch("/api/stats" + query);
     const s = await response.json();
     $("misses").textContent = s.deadline_misses + " of " + s.samples + " samples";
+    $("failed").textContent = s.failed_solves + ", " + s.fallback_solves;
     $("latency").textContent = s.latency_median_ms == null ? "-"
       : s.latency_median_ms.toFixed(1) + " ms, " + s.latency_p99_ms.toFixed(1) + " ms (n = " + s.latency_samples + ")";
   } catch (e) { /* the server is restarting; the socket says so */ }
