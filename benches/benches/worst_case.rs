@@ -512,10 +512,10 @@ fn replay_for_profile(
             continue;
         }
         workspace.reset();
-        if let Some(previous) = i.checked_sub(1).map(|j| &measured[j]) {
-            if previous.sample.movement == m.sample.movement {
-                let _ = solve(problem, &previous.sample.input, settings, workspace);
-            }
+        if let Some(previous) = i.checked_sub(1).map(|j| &measured[j])
+            && previous.sample.movement == m.sample.movement
+        {
+            let _ = solve(problem, &previous.sample.input, settings, workspace);
         }
         let report = profiled_solve(problem, &m.sample.input, settings, workspace);
         if let Some(r) = std::hint::black_box(report) {
@@ -547,10 +547,10 @@ fn compare_with_clarabel(
         // The warm start of the real loop: the built-in solution of the
         // sample before, when it belongs to the same movement.
         workspace.forget_warm_start();
-        if let Some(previous) = i.checked_sub(1).map(|j| &measured[j]) {
-            if previous.sample.movement == m.sample.movement {
-                let _ = solve(problem, &previous.sample.input, settings, workspace);
-            }
+        if let Some(previous) = i.checked_sub(1).map(|j| &measured[j])
+            && previous.sample.movement == m.sample.movement
+        {
+            let _ = solve(problem, &previous.sample.input, settings, workspace);
         }
         let started = Instant::now();
         let result = solve_with(

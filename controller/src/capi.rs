@@ -453,7 +453,7 @@ unsafe fn workspace_ref<'w>(ws: *mut core::ffi::c_void) -> Result<&'w mut CWorks
     if ws.is_null() {
         return Err(MPC_ERROR_NULL_POINTER);
     }
-    if (ws as usize) % MPC_WORKSPACE_ALIGN != 0 {
+    if !(ws as usize).is_multiple_of(MPC_WORKSPACE_ALIGN) {
         return Err(MPC_ERROR_WORKSPACE_MISALIGNED);
     }
     let ws = ws.cast::<CWorkspace>();
@@ -499,7 +499,7 @@ pub unsafe extern "C" fn mpc_init(
     if workspace_size < MPC_WORKSPACE_SIZE {
         return MPC_ERROR_WORKSPACE_TOO_SMALL;
     }
-    if (workspace as usize) % MPC_WORKSPACE_ALIGN != 0 {
+    if !(workspace as usize).is_multiple_of(MPC_WORKSPACE_ALIGN) {
         return MPC_ERROR_WORKSPACE_MISALIGNED;
     }
     let ws = workspace.cast::<CWorkspace>();

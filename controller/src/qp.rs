@@ -939,7 +939,7 @@ impl<const N: usize> QpWorkspace<N> {
         let n = self.variables;
         self.factors_current = false;
         self.factor_kind = FactorKind::Semiseparable;
-        self.cholesky_current = n % 3 == 0
+        self.cholesky_current = n.is_multiple_of(3)
             && semiseparable::factor(
                 &matrix_flat(&self.hessian)[..n * n],
                 matrix_flat_mut(&mut self.scratch.cholesky),
@@ -1845,10 +1845,10 @@ impl Solver<'_, '_> {
             } else {
                 None
             };
-            if let Some((exit, step)) = blocking {
-                if best.is_none_or(|(_, _, best_step)| step < best_step) {
-                    best = Some((p, exit, step));
-                }
+            if let Some((exit, step)) = blocking
+                && best.is_none_or(|(_, _, best_step)| step < best_step)
+            {
+                best = Some((p, exit, step));
             }
         }
         best
@@ -2023,10 +2023,10 @@ impl Solver<'_, '_> {
                 } else {
                     None
                 };
-                if let Some((exit, step)) = blocking {
-                    if best.is_none_or(|(_, _, best_step)| step < best_step) {
-                        best = Some((Some(p), exit, step));
-                    }
+                if let Some((exit, step)) = blocking
+                    && best.is_none_or(|(_, _, best_step)| step < best_step)
+                {
+                    best = Some((Some(p), exit, step));
                 }
             }
             let Some((blocker, exit, step)) = best else {

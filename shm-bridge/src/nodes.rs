@@ -199,7 +199,7 @@ pub fn run_controller_node<C: SampleController>(
                     let hostile = [[f64::NAN, 1e9, -1e9], [1e9, f64::INFINITY, 0.0]];
                     command.u = hostile[(sent % 2) as usize];
                 }
-                Fault::LateEvery(n) if n > 0 && (sent + 1) % n == 0 => {
+                Fault::LateEvery(n) if n > 0 && (sent + 1).is_multiple_of(n) => {
                     std::thread::sleep(Duration::from_millis(60));
                 }
                 Fault::AbortAfter(_)
@@ -244,7 +244,7 @@ pub fn run_controller_node<C: SampleController>(
             continue;
         }
         idle_polls = idle_polls.wrapping_add(1);
-        if idle_polls % 4096 == 0 && termination_requested(&node) {
+        if idle_polls.is_multiple_of(4096) && termination_requested(&node) {
             return Ok(());
         }
         if pause(idle, idle_since.elapsed()) && termination_requested(&node) {

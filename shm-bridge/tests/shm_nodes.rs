@@ -366,13 +366,12 @@ fn a_dead_node_with_an_unfinished_service_tag_is_removed_at_start() {
     let controller_folder = || {
         let mut folder = None;
         Node::<shm_bridge::services::Ipc>::list(config, |state| {
-            if let NodeState::Alive(v) = &state {
-                if v.details()
+            if let NodeState::Alive(v) = &state
+                && v.details()
                     .as_ref()
                     .is_some_and(|d| d.name().as_str() == names.controller_node())
-                {
-                    folder = Some(nodes_dir.join(v.id().value().to_string()));
-                }
+            {
+                folder = Some(nodes_dir.join(v.id().value().to_string()));
             }
             CallbackProgression::Continue
         })

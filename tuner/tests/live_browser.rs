@@ -7,7 +7,7 @@
 //!
 //! `.ci/run` installs Chromium and ChromeDriver; without them the test fails
 //! under CI (`CI` set) and is skipped elsewhere, saying so. With
-//! `LIVE_SCREENSHOTS=DIR` it saves the page's screenshots there (the ones in
+//! `LIVE_SCREENSHOTS=DIR` (an absolute path) it saves the page's screenshots there (the ones in
 //! docs/LIVE.md).
 
 use std::io::{BufRead, BufReader};
@@ -180,7 +180,7 @@ async fn a_browser_drives_the_robot_and_records_two_trials() {
                 "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
                 "--no-first-run", "--disable-background-networking",
                 "--disable-component-update", "--disable-sync",
-                "--window-size=1400,1000",
+                "--window-size=1400,1350",
                 format!("--user-data-dir={}", profile.display()),
             ],
         }),

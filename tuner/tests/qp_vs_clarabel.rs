@@ -108,10 +108,10 @@ fn compare(
         ours.solution().iter().all(|v| v.is_finite()),
         "{label}: non-finite x"
     );
-    if report.status == QpStatus::Optimal {
-        if let Err(message) = check_kkt(ours, 1e-8) {
-            panic!("{label}: built-in solution fails KKT: {message}");
-        }
+    if report.status == QpStatus::Optimal
+        && let Err(message) = check_kkt(ours, 1e-8)
+    {
+        panic!("{label}: built-in solution fails KKT: {message}");
     }
     if report.status == QpStatus::Optimal && reference_report.status == QpStatus::IterationLimit {
         let relaxed = ClarabelQp::default().solve(reference, &cold());

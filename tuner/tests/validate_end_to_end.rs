@@ -37,10 +37,10 @@ fn fixture() -> &'static Fixture {
         // concurrent run of this test keeps its own.
         for entry in std::fs::read_dir(tmp).into_iter().flatten().flatten() {
             let name = entry.file_name().to_string_lossy().into_owned();
-            if let Some(pid) = name.strip_prefix("validate-e2e-") {
-                if !Path::new("/proc").join(pid).exists() {
-                    let _ = std::fs::remove_dir_all(entry.path());
-                }
+            if let Some(pid) = name.strip_prefix("validate-e2e-")
+                && !Path::new("/proc").join(pid).exists()
+            {
+                let _ = std::fs::remove_dir_all(entry.path());
             }
         }
         let root = tmp.join(format!("validate-e2e-{}", std::process::id()));

@@ -936,10 +936,8 @@ pub(crate) fn evaluate<const N: usize>(
         let frames = LinkFrames::on_rail(robot, rail, &[q.x, q.y, q.z]);
         if k >= 1 {
             // Barrier and position limits on q_k, k = 1..N_p.
-            if derivatives {
-                if let Some(slot) = stages.stage_frames.get_mut(k - 1) {
-                    *slot = frames;
-                }
+            if derivatives && let Some(slot) = stages.stage_frames.get_mut(k - 1) {
+                *slot = frames;
             }
             let gradient = barrier_stage(
                 setup,
@@ -1282,11 +1280,11 @@ pub(crate) fn build_qp<const N: usize>(
     for k in 1..=setup.np {
         // Inputs 0..=last enter q_k (k ≥ 1), each with a nonzero count.
         let last = (k - 1).min(nc - 1);
-        if k < nc {
-            if let Some(uj) = u.get(k - 1) {
-                for i in 0..3 {
-                    prefix[i] += uj[i];
-                }
+        if k < nc
+            && let Some(uj) = u.get(k - 1)
+        {
+            for i in 0..3 {
+                prefix[i] += uj[i];
             }
         }
         for i in 0..3 {
@@ -1351,15 +1349,15 @@ pub(crate) fn build_qp<const N: usize>(
                 if let Some(x) = row.get_mut(offset(3 * k + i)) {
                     *x = 1.0;
                 }
-                if k >= 1 {
-                    if let Some(x) = row.get_mut(offset(3 * (k - 1) + i)) {
-                        *x = -2.0;
-                    }
+                if k >= 1
+                    && let Some(x) = row.get_mut(offset(3 * (k - 1) + i))
+                {
+                    *x = -2.0;
                 }
-                if k >= 2 {
-                    if let Some(x) = row.get_mut(offset(3 * (k - 2) + i)) {
-                        *x = 1.0;
-                    }
+                if k >= 2
+                    && let Some(x) = row.get_mut(offset(3 * (k - 2) + i))
+                {
+                    *x = 1.0;
                 }
             }
             let jerk = at(k) - 2.0 * minus1 + minus2;

@@ -310,11 +310,11 @@ pub(crate) fn lbfgs_minimize(
                 .zip(&direction)
                 .map(|(a, b)| a + step * b)
                 .collect();
-            if let Some((f_trial, g_trial)) = f(&trial) {
-                if f_trial <= fx + 1e-4 * step * slope {
-                    accepted = Some((trial, f_trial, g_trial));
-                    break;
-                }
+            if let Some((f_trial, g_trial)) = f(&trial)
+                && f_trial <= fx + 1e-4 * step * slope
+            {
+                accepted = Some((trial, f_trial, g_trial));
+                break;
             }
             step *= 0.5;
         }
@@ -379,10 +379,10 @@ pub fn fit_hyperparameters(
     let mut best: Option<(Vec<f64>, f64)> = None;
     for start in &starts {
         let z0 = to_free(&start.to_vec(), &bounds);
-        if let Some((z, value)) = lbfgs_minimize(&mut objective, &z0, budget.iterations) {
-            if best.as_ref().is_none_or(|(_, b)| value < *b) {
-                best = Some((z, value));
-            }
+        if let Some((z, value)) = lbfgs_minimize(&mut objective, &z0, budget.iterations)
+            && best.as_ref().is_none_or(|(_, b)| value < *b)
+        {
+            best = Some((z, value));
         }
     }
     // Fall back to the prior mode when every start failed to factorize:

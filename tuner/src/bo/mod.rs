@@ -733,10 +733,10 @@ impl Optimizer {
         let d = self.space.dim();
         for _ in 0..ATTEMPTS {
             let u: Vec<f64> = (0..d).map(|_| rng.random::<f64>()).collect();
-            if let Some(c) = self.feasible_canonical(&u) {
-                if !self.is_duplicate(&c, observed) {
-                    return Ok(c);
-                }
+            if let Some(c) = self.feasible_canonical(&u)
+                && !self.is_duplicate(&c, observed)
+            {
+                return Ok(c);
             }
         }
         Err(BoError::NoUntriedCandidate { attempts: ATTEMPTS })

@@ -55,12 +55,12 @@ fn study_error(e: StudyError) -> CliError {
 /// Runs `tuner live-report`: renders the report, prints a short summary
 /// and where the report is.
 pub fn run(args: LiveReportArgs, out: &mut dyn Write) -> Result<(), CliError> {
-    if let Some(ms) = args.deadline_ms {
-        if !(ms.is_finite() && ms > 0.0) {
-            return Err(CliError::Validate(ValidationError::Input(format!(
-                "--deadline-ms {ms} must be a positive number of milliseconds"
-            ))));
-        }
+    if let Some(ms) = args.deadline_ms
+        && !(ms.is_finite() && ms > 0.0)
+    {
+        return Err(CliError::Validate(ValidationError::Input(format!(
+            "--deadline-ms {ms} must be a positive number of milliseconds"
+        ))));
     }
     let options = ReportOptions {
         out: args.out,

@@ -203,12 +203,12 @@ pub fn run(mut args: ValidateArgs, out: &mut dyn Write) -> Result<(), Validation
             ));
         }
     };
-    if let Some(run) = &tuning_run {
-        if run.training_sha256 == tuner::validation::movement_set_sha256(&setup.movements) {
-            eprintln!(
-                "warning: the movement set is the tuning run's training set; the report will say it is not held out"
-            );
-        }
+    if let Some(run) = &tuning_run
+        && run.training_sha256 == tuner::validation::movement_set_sha256(&setup.movements)
+    {
+        eprintln!(
+            "warning: the movement set is the tuning run's training set; the report will say it is not held out"
+        );
     }
     let scoring = match &tuning_run {
         Some(run) => run.history.header.scoring,

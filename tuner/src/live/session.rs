@@ -423,7 +423,9 @@ impl Session {
         self.last_input = Some(received);
         if velocity != self.velocity {
             self.velocity = velocity;
-            self.pending_change = Some((velocity, received));
+            // Timed only while the robot plays a movement: an input given
+            // at rest waits for the next movement, not for the controller.
+            self.pending_change = self.running_movement().map(|_| (velocity, received));
             self.last_write = None;
         }
     }
@@ -463,6 +465,8 @@ impl Session {
     }
 
     fn play_next(&mut self) {
+        self.pending_change = None;
+        self.awaiting_command = None;
         match std::mem::replace(&mut self.next, Next::Nothing) {
             Next::Nothing => self.mode = Mode::Idle,
             Next::Drive(controller) => {

@@ -711,14 +711,14 @@ pub fn import_joystick_csv(
                 row.omega
             )));
         }
-        if let Some(previous) = rows.last().map(|r: &JoystickRow| r.t) {
-            if row.t <= previous {
-                return Err(invalid(format!(
-                    "line {}: t = {} does not increase (previous {previous})",
-                    i + 2,
-                    row.t
-                )));
-            }
+        if let Some(previous) = rows.last().map(|r: &JoystickRow| r.t)
+            && row.t <= previous
+        {
+            return Err(invalid(format!(
+                "line {}: t = {} does not increase (previous {previous})",
+                i + 2,
+                row.t
+            )));
         }
         rows.push(row);
     }

@@ -585,14 +585,14 @@ fn document(r: &ValidationReport, figures: Vec<Figure>) -> Vec<Block> {
         xi_row("base", &r.base.params.xi, &r.base.params.source),
         xi_row("tuned", &r.tuned.params.xi, &r.tuned.params.source),
     ];
-    if let Some(run) = &r.tuning_run {
-        if run.initial_xi != r.base.params.xi {
-            rows.push(xi_row(
-                "run's initial",
-                &run.initial_xi,
-                "the tuning run's initial ξ",
-            ));
-        }
+    if let Some(run) = &r.tuning_run
+        && run.initial_xi != r.base.params.xi
+    {
+        rows.push(xi_row(
+            "run's initial",
+            &run.initial_xi,
+            "the tuning run's initial ξ",
+        ));
     }
     doc.push(Block::Table { header, rows });
     doc.push(Block::Paragraph(

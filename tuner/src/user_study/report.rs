@@ -326,19 +326,19 @@ fn check_participants(
                 ),
             ));
         }
-        if let Some(other) = labels.insert((&r.participant, &r.label), t) {
-            if other.record.role != r.role {
-                return Err(invalid(
-                    &json,
-                    format!(
-                        "label {} stands for the {} ξ here but for the {} ξ in {} of the same participant",
-                        r.label,
-                        r.role.name(),
-                        other.record.role.name(),
-                        relative(folder, &other.dir)
-                    ),
-                ));
-            }
+        if let Some(other) = labels.insert((&r.participant, &r.label), t)
+            && other.record.role != r.role
+        {
+            return Err(invalid(
+                &json,
+                format!(
+                    "label {} stands for the {} ξ here but for the {} ξ in {} of the same participant",
+                    r.label,
+                    r.role.name(),
+                    other.record.role.name(),
+                    relative(folder, &other.dir)
+                ),
+            ));
         }
         let schedule = super::participant_schedule(&manifest.plan, &r.participant);
         let slot = schedule.get(r.index);

@@ -114,17 +114,17 @@ pub fn read_trial_log(path: &Path) -> Result<TrialLog, StudyError> {
                 ),
             ));
         }
-        if let Some(&last) = log.time.last() {
-            if v[0] <= last {
-                return Err(invalid(
-                    path,
-                    format!(
-                        "row {}: t = {} does not follow the previous row's t = {last}",
-                        k + 1,
-                        v[0]
-                    ),
-                ));
-            }
+        if let Some(&last) = log.time.last()
+            && v[0] <= last
+        {
+            return Err(invalid(
+                path,
+                format!(
+                    "row {}: t = {} does not follow the previous row's t = {last}",
+                    k + 1,
+                    v[0]
+                ),
+            ));
         }
         if log.first_q.is_none() {
             log.first_q = Some([v[1], v[2], v[3]]);
