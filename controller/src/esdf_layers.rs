@@ -7,7 +7,7 @@
 //! a fixed height `z` it equals the 2D B-spline of the layer
 //! `L(x, y) = Σ_c w_c(z)·V(x, y, c)`: a query then reads 9 values instead
 //! of 27 and skips the z sums. The ESDF queries were 36 % of a solve's
-//! instructions at the baseline ξ (`benches/README.md`).
+//! instructions at the baseline ξ (benches/README.md at 24daa1d).
 //!
 //! The layers cost `nx·ny` `f32` per distinct height (5 heights on the
 //! default robot and room: 384 kB), which an embedded target may not have,

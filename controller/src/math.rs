@@ -141,7 +141,7 @@ const fn alternating_factorials<const LEN: usize>(first: usize) -> [f64; LEN] {
 /// check it over the joint angles' range and beyond). The link frames take
 /// three of these per stage, about 160 per solve at the baseline ξ, and
 /// `libm`'s `sin` and `cos` each reduce the argument separately: 2.4 % of a
-/// typical solve's instructions (callgrind, `benches/README.md`).
+/// typical solve's instructions (callgrind, benches/README.md at 24daa1d).
 ///
 /// Method: `x = k·π/2 + y` with `k` the nearest integer to `2x/π` and
 /// `|y| ≤ π/4` (three-part Cody-Waite), Taylor polynomials of `sin y` and

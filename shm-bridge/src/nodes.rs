@@ -128,12 +128,14 @@ fn termination_requested(node: &Node<Ipc>) -> bool {
 ///
 /// All ports are created before the loop; the loop itself receives, solves
 /// and sends, and allocates nothing (the binary checks this with
-/// [`CountingAllocator`] and prints the count per movement on stderr).
+/// [`CountingAllocator`]: a movement whose hot path allocated is reported on
+/// stderr, every movement with `report_every_movement`).
 pub fn run_controller_node<C: SampleController>(
     names: &ServiceNames,
     core: &mut ControllerCore<C>,
     idle: IdleStrategy,
     fault: Fault,
+    report_every_movement: bool,
 ) -> Result<(), BridgeError> {
     let node = create_node(&names.controller_node(), true)?;
     let states = open_state_service(&node, names)?;
@@ -182,11 +184,15 @@ pub fn run_controller_node<C: SampleController>(
             let state: PlantState = *sample;
             drop(sample);
             let Some(mut command) = core.handle_state(&state) else {
-                eprintln!(
-                    "controller-node: movement {} ended: {movement_samples} samples, \
-                     {movement_allocations} heap allocations in the hot path",
-                    state.movement_id
-                );
+                // Quiet by default: one line per movement would bury the
+                // tuner's output; an allocation is a defect worth a line.
+                if report_every_movement || movement_allocations > 0 {
+                    eprintln!(
+                        "controller-node: movement {} ended: {movement_samples} samples, \
+                         {movement_allocations} heap allocations in the hot path",
+                        state.movement_id
+                    );
+                }
                 movement_allocations = 0;
                 movement_samples = 0;
                 continue;

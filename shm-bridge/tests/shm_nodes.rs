@@ -281,7 +281,7 @@ fn invalid_movement_is_refused_with_reason() {
 #[test]
 fn controller_hot_loop_allocates_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let mut options = options(&[], &[]);
+    let mut options = options(&["--report-allocations"], &[]);
     options.log_dir = Some(dir.path().to_path_buf());
     let mut driver = Driver::spawn(options).unwrap();
     for id in 0..3 {

@@ -320,10 +320,11 @@ pub fn compute(
 
     // Left-point rule: interval [t_g, t_{g+1}) is near an obstacle when
     // sample g is.
+    // A fold from +0: `Sum` of no floats is −0, which reports would print.
     let near: f64 = (0..n - 1)
         .filter(|&g| view.min_clearance[g] <= settings.safe_distance)
         .map(|g| view.time[g + 1] - view.time[g])
-        .sum();
+        .fold(0.0, |a, b| a + b);
     let time_near_obstacles = 100.0 * near / duration;
 
     let step = |g: usize| {
@@ -448,6 +449,7 @@ mod tests {
         assert_eq!(m.curvature_change, 0.0);
         assert_eq!(m.velocity_smoothness, 0.0);
         assert_eq!(m.time_near_obstacles, 0.0);
+        assert!(m.time_near_obstacles.is_sign_positive());
         assert_eq!(m.obstacle_proximity, 1.0);
         assert!((m.computation_time - 2e-5).abs() < 1e-18);
     }

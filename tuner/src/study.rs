@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::report::blocks::{Block, Figure, to_html, to_markdown};
-use crate::report::num;
+use crate::report::{num, opt};
 use crate::validation::{OBJECTIVE_ROW, ValidationError, ValidationReport};
 
 /// Version of the `study.json` layout.
@@ -296,16 +296,8 @@ fn mm(v: Option<f64>) -> String {
     v.map_or("-".into(), |m| format!("{:.1}", 1e3 * m))
 }
 
-fn opt(v: Option<f64>) -> String {
-    v.map_or("-".into(), num)
-}
-
 fn p_text(p: Option<f64>) -> String {
-    match p {
-        Some(p) if p < 1e-4 => "< 0.0001".into(),
-        Some(p) => format!("{p:.4}"),
-        None => "-".into(),
-    }
+    p.map_or("-".into(), crate::report::p_value)
 }
 
 /// The spread figure: J improvement and the share of movements improved,

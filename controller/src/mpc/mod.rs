@@ -86,8 +86,8 @@
 //! 10: with 10 the damping of some cold starts oscillated between two
 //! values a decade apart, one too short, one too long; 426 → 433 of 500
 //! random baseline instances converged, before the linear end-effector rows
-//! removed the cause.) On the closed-loop probe of the speed work in
-//! session 1 (4 movements × 200 samples on the test room, baseline ξ,
+//! removed the cause.) On an early closed-loop probe (2026-12-14:
+//! 4 movements × 200 samples on the test room, baseline ξ,
 //! factor 10 and the Gauss-Newton barrier model) it cut SQP
 //! iterations from 7378 to 5332 and QP iterations from 55651 to 27443, and
 //! the 0.8 % of samples at the iteration cap to none.
@@ -135,7 +135,7 @@
 //! iterate: shifted, its error sat at the end of the control horizon and a
 //! typical solve needed a second QP; unshifted, the closed loop at the
 //! baseline ξ takes 1.62 instead of 2.35 SQP iterations per solve and the
-//! median solve is one QP (`benches/README.md`).
+//! median solve is one QP (benches/README.md at 24daa1d).
 //!
 //! # Constraints
 //! - velocity `|u_k| ≤ v_max`: variable bounds, hard;

@@ -277,7 +277,7 @@ fn build_qp<const N: usize>(
 /// benchmark; and where the barrier's curvature is negative, its
 /// projection makes the model too curved and the steps too short (a linear
 /// rate of 0.76 over 20 full steps, traced at the tuned ξ). On 12
-/// closed-loop movements (callgrind, `benches/README.md`) the exact
+/// closed-loop movements (callgrind, benches/README.md at 24daa1d) the exact
 /// tracking Hessian took the baseline ξ from 4.00 to 2.81 SQP iterations
 /// per solve (with the damping carried over); the exact barrier then took
 /// it to 2.56 and the tuned ξ from 2.88 to 2.51, −1 % and −7 %

@@ -31,7 +31,7 @@
 //!
 //! Why: at the baseline ξ (n = 39) the dense factorization and the
 //! substitutions were 8.5 % and 5 % of a typical closed-loop solve's
-//! instructions (callgrind, `benches/README.md`).
+//! instructions (callgrind, benches/README.md at 24daa1d).
 
 // The 3 × 3 loops index several blocks at once.
 #![allow(clippy::needless_range_loop)]

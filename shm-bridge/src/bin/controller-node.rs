@@ -65,6 +65,11 @@ struct Args {
     /// How to wait for the next state.
     #[arg(long, value_enum, default_value_t = Idle::Busy)]
     idle: Idle,
+    /// Print every movement's sample count and hot-path heap allocations on
+    /// stderr (by default only a movement whose hot path allocated is
+    /// reported).
+    #[arg(long)]
+    report_allocations: bool,
     /// Pin the process to this CPU.
     #[arg(long)]
     cpu: Option<usize>,
@@ -162,11 +167,13 @@ fn run(args: Args) -> Result<(), String> {
             };
             let mpc = MpcController::new(robot.model, esdf, layers, settings)?;
             let mut core = ControllerCore::new(mpc);
-            run_controller_node(&names, &mut core, idle, fault).map_err(|e| e.to_string())
+            run_controller_node(&names, &mut core, idle, fault, args.report_allocations)
+                .map_err(|e| e.to_string())
         }
         Kind::ResolvedRate => {
             let mut core = ControllerCore::new(ResolvedRate::new(robot.model));
-            run_controller_node(&names, &mut core, idle, fault).map_err(|e| e.to_string())
+            run_controller_node(&names, &mut core, idle, fault, args.report_allocations)
+                .map_err(|e| e.to_string())
         }
     }
 }

@@ -16,6 +16,7 @@ use tuner::rollout::{Rollout, RolloutOptions, write_logs};
 use tuner::tuning::{
     PARAM_NAMES, TuneError, evaluate_config, param_index, validate_xi, xi_from_config,
 };
+use tuner::validation::{METRIC_LEGEND, METRIC_UNITS};
 
 /// Fixtures, movement set and node options shared by `tune` and `evaluate`.
 #[derive(Clone, Debug, Args)]
@@ -414,17 +415,24 @@ pub fn write_table(out: &mut dyn Write, report: &EvaluateReport) -> std::io::Res
         let values = metric_row(m);
         writeln!(
             out,
-            "{:<6} {:>12} {:>12} {:>10}",
-            "metric", "mean", "scale", "w*cost"
+            "{:<6} {:<44} {:>10} {:>10} {:>8}",
+            "metric", "(unit)", "mean", "scale", "w*cost"
         )?;
         for h in 0..6 {
             let cost = a
                 .weighted_costs
-                .map_or("-".to_owned(), |c| format!("{:.4}", c[h]));
+                .map_or("-".to_owned(), |c| tuner::report::num(c[h]));
+            // t_C in ms, as in the reports.
+            let factor = if h == 5 { 1e3 } else { 1.0 };
+            let unit = if h == 5 { "ms" } else { METRIC_UNITS[h] };
             writeln!(
                 out,
-                "{:<6} {:>12.5e} {:>12.5e} {:>10}",
-                METRIC_NAMES[h], values[h], report.scales.values[h], cost
+                "{:<6} {:<44} {:>10} {:>10} {:>8}",
+                METRIC_NAMES[h],
+                format!("{} ({unit})", METRIC_LEGEND[h]),
+                tuner::report::num(values[h] * factor),
+                tuner::report::num(report.scales.values[h] * factor),
+                cost
             )?;
         }
     }

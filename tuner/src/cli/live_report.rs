@@ -102,7 +102,7 @@ pub fn run(args: LiveReportArgs, out: &mut dyn Write) -> Result<(), CliError> {
     }
     for row in &r.table {
         let p = row.paired.map_or("not testable".to_owned(), |t| {
-            format!("p = {:.4}", t.p_one_tailed)
+            tuner::report::p_clause(t.p_one_tailed)
         });
         let mean = |s: &Option<tuner::validation::stats::SampleSummary>| {
             s.map_or("-".to_owned(), |s| num(s.mean))

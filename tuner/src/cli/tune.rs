@@ -387,14 +387,7 @@ fn report(out: &mut dyn Write, dir: &std::path::Path, r: &TuneResult) -> std::io
         "evaluations: {} ({} feasible); wall {:.1} s (rollouts {:.1} s, proposals {:.1} s)",
         r.evaluations, r.feasible_evaluations, r.wall_s, r.rollout_s, r.proposal_s
     )?;
-    let fmt = |xi: &[f64; 7]| {
-        PARAM_NAMES
-            .iter()
-            .zip(xi)
-            .map(|(n, v)| format!("{n}={v:.4}"))
-            .collect::<Vec<_>>()
-            .join(" ")
-    };
+    let fmt = |xi: &[f64; 7]| tuner::tuning::xi_text(xi, " ");
     writeln!(
         out,
         "initial: {}  J = {}",

@@ -344,11 +344,13 @@ pub fn num(v: f64) -> String {
     format!("{v:.digits$}")
 }
 
-fn opt(v: Option<f64>) -> String {
+/// [`num`] of a value, or `-` for none.
+pub(crate) fn opt(v: Option<f64>) -> String {
     v.map_or("-".into(), num)
 }
 
-fn p_value(p: f64) -> String {
+/// A p-value for a table cell: four decimals, or `< 0.0001`.
+pub(crate) fn p_value(p: f64) -> String {
     if p < 1e-4 {
         "< 0.0001".into()
     } else {
@@ -356,8 +358,18 @@ fn p_value(p: f64) -> String {
     }
 }
 
+/// A p-value in running text: `p = 0.0123`, or `p < 0.0001` (never
+/// `p = < 0.0001`).
+pub fn p_clause(p: f64) -> String {
+    if p < 1e-4 {
+        "p < 0.0001".into()
+    } else {
+        format!("p = {p:.4}")
+    }
+}
+
 /// Display factor and unit of a comparison row (t_C in ms).
-fn display_unit(row: &MetricComparison) -> (f64, String) {
+pub(crate) fn display_unit(row: &MetricComparison) -> (f64, String) {
     if row.name == "t_C" {
         (1e3, "ms".into())
     } else {
@@ -378,10 +390,10 @@ fn mean_ci(s: &Option<SampleSummary>, factor: f64) -> String {
 fn test_cell(t: &Option<TestResult>, note: &Option<String>) -> String {
     match t {
         Some(t) => format!(
-            "t = {:.3}, df = {:.1}, p = {}",
+            "t = {:.3}, df = {:.1}, {}",
             t.t,
             t.df,
-            p_value(t.p_one_tailed)
+            p_clause(t.p_one_tailed)
         ),
         None => match note {
             Some(n) if n.contains("no variance") => "no variance".into(),

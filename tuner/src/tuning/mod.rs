@@ -143,6 +143,26 @@ pub fn param_index(name: &str) -> Result<usize, TuneError> {
         })
 }
 
+/// ξ as `Np=25 Nc=13 Qx=1 ...`, in the form `--params` reads (with `sep`
+/// between pairs): the horizons as the integers the controller uses, the
+/// weights in their shortest exact form.
+pub fn xi_text(xi: &[f64; 7], sep: &str) -> String {
+    PARAM_NAMES
+        .iter()
+        .zip(xi)
+        .enumerate()
+        .map(|(i, (name, v))| {
+            if i < 2 {
+                format!("{name}={}", v.round())
+            } else {
+                // Positive zero, so that −0 never shows.
+                format!("{name}={}", if *v == 0.0 { 0.0 } else { *v })
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(sep)
+}
+
 /// ξ as the controller configuration (α stays at its default).
 pub fn config_from_xi(xi: &[f64; 7]) -> ControllerConfig {
     let mut config = ControllerConfig::baseline();

@@ -61,6 +61,17 @@ pub const DEFAULT_MOVEMENT_COUNT: usize = 50;
 /// validation never replays the movements the tuner saw.
 pub const DEFAULT_MOVEMENT_SEED: u64 = 1001;
 
+/// What each metric measures, in a few words ([`METRIC_NAMES`] order;
+/// the definitions are in docs/METRICS.md).
+pub const METRIC_LEGEND: [&str; 6] = [
+    "obstacle proximity: closest approach",
+    "time near obstacles: share within d_safe",
+    "path smoothness: second differences per length",
+    "curvature change of the path",
+    "velocity smoothness: acceleration sign flips",
+    "computation time: mean solve CPU time",
+];
+
 /// Units of the metrics as stored (SI, [`METRIC_NAMES`] order).
 pub const METRIC_UNITS: [&str; 6] = ["m", "%", "m", "rad/m²", "1/sample", "s"];
 

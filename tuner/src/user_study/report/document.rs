@@ -4,7 +4,7 @@
 use super::table::ControllerSummary;
 use super::{LiveReport, REPORT_JSON, TrialSummary};
 use crate::report::blocks::{Block, Figure};
-use crate::report::num;
+use crate::report::{display_unit, num, opt, p_clause};
 use crate::user_study::{ControllerRole, TrialOutcome};
 use crate::validation::MetricComparison;
 use crate::validation::stats::{ALPHA, SampleSummary, TestResult};
@@ -12,27 +12,6 @@ use crate::validation::stats::{ALPHA, SampleSummary, TestResult};
 /// Below this many participants the report warns that the tests have little
 /// power and the intervals are wide.
 const FEW_PARTICIPANTS: usize = 10;
-
-fn opt(v: Option<f64>) -> String {
-    v.map_or("-".into(), num)
-}
-
-fn p_value(p: f64) -> String {
-    if p < 1e-4 {
-        "< 0.0001".into()
-    } else {
-        format!("{p:.4}")
-    }
-}
-
-/// Display factor and unit (t_C in ms).
-fn display_unit(row: &MetricComparison) -> (f64, String) {
-    if row.name == "t_C" {
-        (1e3, "ms".into())
-    } else {
-        (1.0, row.unit.clone())
-    }
-}
 
 fn mean_ci(s: &Option<SampleSummary>, factor: f64) -> String {
     match s {
@@ -60,10 +39,10 @@ fn mean_ci_unit(s: &Option<SampleSummary>, unit: &str) -> String {
 fn paired_cell(row: &MetricComparison) -> String {
     match (&row.paired, &row.paired_note) {
         (Some(t), _) => format!(
-            "t = {:.3}, df = {:.0}, p = {} (n = {})",
+            "t = {:.3}, df = {:.0}, {} (n = {})",
             t.t,
             t.df,
-            p_value(t.p_one_tailed),
+            p_clause(t.p_one_tailed),
             row.pairs
         ),
         (None, Some(n)) if n.contains("no variance") => {
