@@ -277,13 +277,7 @@ pub fn create_node(name: &str, handle_signals: bool) -> Result<Node<Ipc>, Bridge
         node: name.to_owned(),
         detail,
     };
-    // iceoryx2 warns on stderr about the missing optional config file; only
-    // errors matter here. IOX2_LOG_LEVEL still overrides.
-    set_log_level_from_env_or(LogLevel::Error);
-    let prefix = iceoryx2::config::Config::global_config()
-        .global
-        .prefix
-        .to_string();
+    let prefix = global_config().global.prefix.to_string();
     remove_interrupted_segments(
         std::path::Path::new(SHM_DIR),
         &prefix,
@@ -795,6 +789,16 @@ pub enum Liveness {
     Missing,
 }
 
+/// iceoryx2's global configuration, with its log level set first: iceoryx2
+/// warns on stderr about the missing optional config file the first time
+/// the configuration is read, and only its errors matter to a user here.
+/// `IOX2_LOG_LEVEL` still overrides.
+pub fn global_config() -> &'static Config {
+    static QUIET: std::sync::Once = std::sync::Once::new();
+    QUIET.call_once(|| set_log_level_from_env_or(LogLevel::Error));
+    Config::global_config()
+}
+
 /// Whether a node named `name` is alive, from iceoryx2's node registry.
 /// Lists a directory: call it off the hot path (after a timeout), not per
 /// sample. It does not remove dead nodes: many processes cleaning the same
@@ -804,7 +808,7 @@ pub enum Liveness {
 pub fn node_liveness(name: &str) -> Liveness {
     let mut alive = false;
     let mut dead = false;
-    let listed = Node::<Ipc>::list(Config::global_config(), |state| {
+    let listed = Node::<Ipc>::list(global_config(), |state| {
         match state {
             NodeState::Alive(view) => {
                 if view

@@ -415,7 +415,7 @@ pub fn write_table(out: &mut dyn Write, report: &EvaluateReport) -> std::io::Res
         let values = metric_row(m);
         writeln!(
             out,
-            "{:<6} {:<44} {:>10} {:>10} {:>8}",
+            "{:<6} {:<56} {:>10} {:>10} {:>8}",
             "metric", "(unit)", "mean", "scale", "w*cost"
         )?;
         for h in 0..6 {
@@ -427,7 +427,7 @@ pub fn write_table(out: &mut dyn Write, report: &EvaluateReport) -> std::io::Res
             let unit = if h == 5 { "ms" } else { METRIC_UNITS[h] };
             writeln!(
                 out,
-                "{:<6} {:<44} {:>10} {:>10} {:>8}",
+                "{:<6} {:<56} {:>10} {:>10} {:>8}",
                 METRIC_NAMES[h],
                 format!("{} ({unit})", METRIC_LEGEND[h]),
                 tuner::report::num(values[h] * factor),
