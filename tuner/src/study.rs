@@ -504,7 +504,18 @@ fn document(report: &StudyReport, figure: Figure) -> Vec<Block> {
             vec![
                 s.seed.to_string(),
                 s.tuned_xi.map_or("-".into(), |xi| {
-                    xi.iter().map(|v| num(*v)).collect::<Vec<_>>().join(", ")
+                    xi.iter()
+                        .enumerate()
+                        // The horizons are integers; the weights four digits.
+                        .map(|(i, v)| {
+                            if i < 2 {
+                                format!("{}", v.round())
+                            } else {
+                                num(*v)
+                            }
+                        })
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 }),
                 s.chosen_index.map_or("-".into(), |i| i.to_string()),
                 format!(
