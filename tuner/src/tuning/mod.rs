@@ -145,7 +145,7 @@ pub fn param_index(name: &str) -> Result<usize, TuneError> {
 
 /// ξ as `Np=25 Nc=13 Qx=1 ...`, in the form `--params` reads (with `sep`
 /// between pairs): the horizons as the integers the controller uses, the
-/// weights in their shortest exact form.
+/// weights to four significant digits (`result.json` has them exactly).
 pub fn xi_text(xi: &[f64; 7], sep: &str) -> String {
     PARAM_NAMES
         .iter()
@@ -155,8 +155,14 @@ pub fn xi_text(xi: &[f64; 7], sep: &str) -> String {
             if i < 2 {
                 format!("{name}={}", v.round())
             } else {
-                // Positive zero, so that −0 never shows.
-                format!("{name}={}", if *v == 0.0 { 0.0 } else { *v })
+                let text = crate::report::num(*v);
+                // 1.000 reads as 1: trailing zeros of a fixed-point number go.
+                let text = if text.contains('.') && !text.contains('e') {
+                    text.trim_end_matches('0').trim_end_matches('.').to_owned()
+                } else {
+                    text
+                };
+                format!("{name}={text}")
             }
         })
         .collect::<Vec<_>>()
@@ -801,6 +807,19 @@ pub fn summarize_run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn xi_prints_integers_as_integers_and_weights_plainly() {
+        let xi = [25.0, 13.0, 1.0, 0.62117, 5.9981, 7.3219, 20.138];
+        assert_eq!(
+            xi_text(&xi, " "),
+            "Np=25 Nc=13 Qx=1 Qy=0.6212 Qtheta=5.998 c1=7.322 c2=20.14"
+        );
+        assert_eq!(
+            xi_text(&[9.4, 5.0, 0.1, 1.0, 1.0, 5.0, 50.0], ","),
+            "Np=9,Nc=5,Qx=0.1,Qy=1,Qtheta=1,c1=5,c2=50"
+        );
+    }
 
     #[test]
     fn default_space_holds_the_paper_sets() {
