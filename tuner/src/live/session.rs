@@ -367,7 +367,7 @@ impl Session {
                 if self.options.study.is_none() {
                     self.notice(
                         "error",
-                        "this session runs no study (start it with --study)".into(),
+                        "this live session runs no study (start it with --study)".into(),
                     );
                 } else if matches!(self.mode, Mode::Trial(_)) {
                     self.notice("error", "a trial is running".into());

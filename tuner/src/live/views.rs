@@ -62,7 +62,7 @@ pub struct StatusView {
     pub(super) trials_total: usize,
     /// The running or next trial: its index, goal and label.
     pub(super) trial: Option<TrialView>,
-    /// Whether this session runs a study.
+    /// Whether the live session runs a study.
     pub(super) study: bool,
     /// The outcome of the last trial, e.g. "reached in 12.3 s".
     pub(super) last_result: Option<String>,

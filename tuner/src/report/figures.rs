@@ -35,14 +35,14 @@ pub struct PathTrace {
 }
 
 /// Pixels per metre and the plotting range for a top view.
-struct View {
-    x: std::ops::Range<f64>,
-    y: std::ops::Range<f64>,
+pub(crate) struct View {
+    pub(crate) x: std::ops::Range<f64>,
+    pub(crate) y: std::ops::Range<f64>,
 }
 
 impl View {
     /// The room, widened to hold `extra` points, with a small margin.
-    fn new(room: &RoomInfo, extra: impl Iterator<Item = (f64, f64)>) -> View {
+    pub(crate) fn new(room: &RoomInfo, extra: impl Iterator<Item = (f64, f64)>) -> View {
         let (mut x0, mut x1, mut y0, mut y1) = (room.min[0], room.max[0], room.min[1], room.max[1]);
         for (x, y) in extra.filter(|(x, y)| x.is_finite() && y.is_finite()) {
             x0 = x0.min(x);
@@ -59,29 +59,32 @@ impl View {
 
     /// Panel height for a panel `width` pixels wide so that a metre is as
     /// long across as up (equal aspect), given the label areas.
-    fn panel_height(&self, width: u32) -> u32 {
+    pub(crate) fn panel_height(&self, width: u32) -> u32 {
         let plot_w = f64::from(width.saturating_sub(LABEL_Y + 2 * MARGIN));
         let per_m = plot_w / (self.x.end - self.x.start);
         (per_m * (self.y.end - self.y.start)).round() as u32 + CAPTION + LABEL_X + 2 * MARGIN
     }
 }
 
-const MARGIN: u32 = 8;
-const LABEL_Y: u32 = 44;
-const LABEL_X: u32 = 36;
-const CAPTION: u32 = 28;
+pub(crate) const MARGIN: u32 = 8;
+pub(crate) const LABEL_Y: u32 = 44;
+pub(crate) const LABEL_X: u32 = 36;
+pub(crate) const CAPTION: u32 = 28;
 
-type Chart<'a, 'b> = ChartContext<
+/// A top view's chart, to draw series on.
+pub(crate) type Chart<'a, 'b> = ChartContext<
     'a,
     SVGBackend<'b>,
     Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
 >;
 
-fn error(e: impl std::fmt::Display) -> String {
+pub(crate) fn error(e: impl std::fmt::Display) -> String {
     format!("drawing an SVG figure: {e}")
 }
 
-fn top_view<'a, 'b>(
+/// A top view of `room` on `area`: axes in metres, the room's outline and
+/// every obstacle as a labelled translucent box; series go on top.
+pub(crate) fn top_view<'a, 'b>(
     area: &'a DrawingArea<SVGBackend<'b>, Shift>,
     view: &View,
     room: &RoomInfo,

@@ -13,6 +13,7 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use crate::report::figures::{View, error, top_view};
 use crate::validation::RoomInfo;
 
 const BASE_COLOUR: RGBColor = RGBColor(31, 119, 180);
@@ -21,12 +22,7 @@ const TUNED_COLOUR: RGBColor = RGBColor(230, 110, 20);
 const NOT_REACHED_COLOUR: RGBColor = RGBColor(150, 30, 30);
 const START_COLOUR: RGBColor = RGBColor(90, 190, 230);
 const GOAL_COLOUR: RGBColor = RGBColor(220, 0, 0);
-const OBSTACLE_FILL: RGBColor = RGBColor(40, 40, 40);
 
-const MARGIN: u32 = 8;
-const LABEL_Y: u32 = 44;
-const LABEL_X: u32 = 36;
-const CAPTION: u32 = 28;
 const PANEL_WIDTH: u32 = 520;
 
 /// One trial's isocentre path.
@@ -64,39 +60,6 @@ pub struct GoalPaths {
     pub tuned: Vec<TrialPath>,
 }
 
-struct View {
-    x: std::ops::Range<f64>,
-    y: std::ops::Range<f64>,
-}
-
-impl View {
-    fn new(room: &RoomInfo, extra: impl Iterator<Item = (f64, f64)>) -> View {
-        let (mut x0, mut x1, mut y0, mut y1) = (room.min[0], room.max[0], room.min[1], room.max[1]);
-        for (x, y) in extra.filter(|(x, y)| x.is_finite() && y.is_finite()) {
-            x0 = x0.min(x);
-            x1 = x1.max(x);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
-        }
-        let margin = 0.03 * (x1 - x0).max(y1 - y0);
-        View {
-            x: x0 - margin..x1 + margin,
-            y: y0 - margin..y1 + margin,
-        }
-    }
-
-    /// Panel height for equal aspect at `width` pixels.
-    fn panel_height(&self, width: u32) -> u32 {
-        let plot_w = f64::from(width.saturating_sub(LABEL_Y + 2 * MARGIN));
-        let per_m = plot_w / (self.x.end - self.x.start);
-        (per_m * (self.y.end - self.y.start)).round() as u32 + CAPTION + LABEL_X + 2 * MARGIN
-    }
-}
-
-fn error(e: impl std::fmt::Display) -> String {
-    format!("drawing an SVG figure: {e}")
-}
-
 /// The goal region as a polygon of `n` points.
 fn disc(centre: (f64, f64), radius: f64, n: usize) -> Vec<(f64, f64)> {
     (0..n)
@@ -116,52 +79,7 @@ fn panel(
     colour: RGBColor,
     title: &str,
 ) -> Result<(), String> {
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, ("sans-serif", 16))
-        .margin(MARGIN)
-        .x_label_area_size(LABEL_X)
-        .y_label_area_size(LABEL_Y)
-        .build_cartesian_2d(view.x.clone(), view.y.clone())
-        .map_err(error)?;
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_desc("x (m)")
-        .y_desc("y (m)")
-        .draw()
-        .map_err(error)?;
-    chart
-        .draw_series(std::iter::once(Rectangle::new(
-            [(room.min[0], room.min[1]), (room.max[0], room.max[1])],
-            BLACK.stroke_width(1),
-        )))
-        .map_err(error)?;
-    chart
-        .draw_series(room.obstacles.iter().map(|o| {
-            Rectangle::new(
-                [(o.min[0], o.min[1]), (o.max[0], o.max[1])],
-                OBSTACLE_FILL.mix(0.45).filled(),
-            )
-        }))
-        .map_err(error)?;
-    chart
-        .draw_series(room.obstacles.iter().map(|o| {
-            let tall = o.max[1] - o.min[1] > o.max[0] - o.min[0];
-            let font = ("sans-serif", 10).into_font().color(&WHITE);
-            let font = if tall {
-                font.transform(FontTransform::Rotate90)
-            } else {
-                font
-            };
-            let pad = 0.04;
-            let at = if tall {
-                (o.max[0] - pad, o.max[1] - pad)
-            } else {
-                (o.min[0] + pad, o.max[1] - pad)
-            };
-            Text::new(o.name.clone(), at, font)
-        }))
-        .map_err(error)?;
+    let mut chart = top_view(area, view, room, title)?;
     chart
         .draw_series(std::iter::once(Polygon::new(
             disc(goal.target, goal.radius, 48),
