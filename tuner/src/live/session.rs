@@ -347,6 +347,7 @@ impl Session {
             UiCommand::FrameRate(fps) => {
                 if fps.is_finite() && fps > 0.0 && fps < 1000.0 {
                     self.fps.push(fps);
+                    self.update_latency_stats();
                 }
             }
             UiCommand::Drive(controller) => {
@@ -716,6 +717,7 @@ impl Session {
         }
     }
 
+    /// Recomputes the latency and frame-rate figures of [`SessionStats`].
     fn update_latency_stats(&self) {
         let mut sorted = self.latencies_ms.clone();
         sorted.sort_by(f64::total_cmp);
@@ -764,9 +766,6 @@ impl Session {
             stop_movement_id: self.stop_movement.unwrap_or(0),
         });
         self.last_write = Some(now);
-        if self.fps.len() % 16 == 1 {
-            self.update_latency_stats();
-        }
         if let Ok(mut stats) = self.handle.stats.lock() {
             stats.uptime_s = self.started.elapsed().as_secs_f64();
         }
