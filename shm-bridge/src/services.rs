@@ -453,22 +453,59 @@ fn repair_interrupted_creations(node: &Node<Ipc>, age: Duration) -> usize {
         }
         CallbackProgression::Continue
     });
+    let service_tag = global.node.service_tag_suffix.to_string();
+    let port_tag = global.node.port_tag_suffix.to_string();
+    let details = global.node.static_config_suffix.to_string();
     for id in dead {
         let folder = std::path::Path::new(&nodes_dir).join(id);
-        for suffix in [
-            &global.node.service_tag_suffix,
-            &global.node.port_tag_suffix,
-        ] {
-            repaired += repair_interrupted_static_files(
-                &folder,
-                &prefix,
-                &suffix.to_string(),
-                age,
-                Repair::Finish,
-            );
+        for suffix in [&service_tag, &port_tag] {
+            repaired +=
+                repair_interrupted_static_files(&folder, &prefix, suffix, age, Repair::Finish);
         }
+        repaired += remove_orphaned_port_tags(&folder, &details, &service_tag, &port_tag, age);
     }
     repaired
+}
+
+/// Removes the port tags left in a dead node's folder that iceoryx2's cleanup
+/// has otherwise finished: no details and no service tag remain, so every
+/// service has been told the node is gone, but a port whose resources were
+/// already removed (two cleaners racing on one node) fails to be removed
+/// again, its tag stays, and the node can never be removed. Only tags older
+/// than `age`, so that a cleanup in progress is left alone.
+fn remove_orphaned_port_tags(
+    folder: &std::path::Path,
+    details: &str,
+    service_tag: &str,
+    port_tag: &str,
+    age: Duration,
+) -> usize {
+    let Ok(entries) = std::fs::read_dir(folder) else {
+        return 0;
+    };
+    let names: Vec<(std::path::PathBuf, String)> = entries
+        .flatten()
+        .map(|e| (e.path(), e.file_name().to_string_lossy().into_owned()))
+        .collect();
+    if names
+        .iter()
+        .any(|(_, n)| n.ends_with(details) || n.ends_with(service_tag))
+    {
+        return 0;
+    }
+    let now = SystemTime::now();
+    names
+        .iter()
+        .filter(|(path, name)| {
+            name.ends_with(port_tag)
+                && std::fs::metadata(path)
+                    .ok()
+                    .and_then(|m| m.modified().ok())
+                    .and_then(|m| now.duration_since(m).ok())
+                    .is_some_and(|d| d >= age)
+                && std::fs::remove_file(path).is_ok()
+        })
+        .count()
 }
 
 /// Set by the driver in the environment of the nodes it starts: the run has

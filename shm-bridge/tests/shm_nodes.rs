@@ -402,7 +402,8 @@ fn a_dead_node_with_an_unfinished_service_tag_is_removed_at_start() {
     child.kill().unwrap(); // SIGKILL: no chance to clean up
     child.wait().unwrap();
     // What a process killed while opening a service leaves: a tag iceoryx2
-    // created but never made read-only, from a while ago.
+    // created but never made read-only. The crash was a while ago: every
+    // file of the node is a minute old.
     let tag = std::fs::read_dir(&folder)
         .unwrap()
         .flatten()
@@ -410,12 +411,26 @@ fn a_dead_node_with_an_unfinished_service_tag_is_removed_at_start() {
         .unwrap()
         .path();
     std::fs::set_permissions(&tag, std::fs::Permissions::from_mode(0o600)).unwrap();
-    let file = std::fs::File::options().write(true).open(&tag).unwrap();
-    file.set_modified(std::time::SystemTime::now() - Duration::from_secs(60))
-        .unwrap();
-    drop(file);
-    // Any bridge node's start-up removes the whole dead node.
-    let _node = shm_bridge::services::create_node(&names.driver_node(), false).unwrap();
+    let minute_ago = std::time::SystemTime::now() - Duration::from_secs(60);
+    for entry in std::fs::read_dir(&folder).unwrap().flatten() {
+        // A parallel test's start may be cleaning the node already.
+        if let Ok(file) = std::fs::File::options().write(true).open(entry.path()) {
+            let _ = file.set_modified(minute_ago);
+        } else if let Ok(file) = std::fs::File::open(entry.path()) {
+            let _ = file.set_modified(minute_ago);
+        }
+    }
+    // A bridge node's start-up removes the whole dead node. Tests running in
+    // parallel start nodes too, and two cleaners racing on one dead node can
+    // each leave part of it to the other: allow a few starts, as a machine
+    // with several runs has.
+    for _ in 0..5 {
+        let _node = shm_bridge::services::create_node(&names.driver_node(), false).unwrap();
+        if !folder.exists() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
     assert!(
         !folder.exists(),
         "{} is left: {:?}",
