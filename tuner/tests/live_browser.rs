@@ -138,6 +138,16 @@ async fn isocentre(client: &Client) -> [f64; 2] {
     ]
 }
 
+async fn click(client: &Client, id: &str) {
+    client
+        .find(Locator::Id(id))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+}
+
 async fn key(client: &Client, action: KeyAction) {
     let actions = KeyActions::new("keyboard".into()).then(action);
     client.perform_actions(actions).await.unwrap();
@@ -210,13 +220,7 @@ async fn a_browser_drives_the_robot_and_records_two_trials() {
 
     // Free driving with the base ξ: two seconds of the right arrow move the
     // isocentre along +x, and hardly along y.
-    client
-        .find(Locator::Id("drive-base"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&client, "drive-base").await;
     wait_for(&client, "mode", "drive", Duration::from_secs(5)).await;
     wait_for(&client, "controller", "base", Duration::from_secs(5)).await;
     tokio::time::sleep(Duration::from_millis(300)).await;
@@ -248,23 +252,11 @@ async fn a_browser_drives_the_robot_and_records_two_trials() {
     .await;
 
     // The study: a participant, then the first trial, driven to its goal.
-    client
-        .find(Locator::Id("stop"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&client, "stop").await;
     wait_for(&client, "mode", "idle", Duration::from_secs(5)).await;
     let participant = client.find(Locator::Id("participant")).await.unwrap();
     participant.send_keys("P01").await.unwrap();
-    client
-        .find(Locator::Id("set-participant"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&client, "set-participant").await;
     wait_for(
         &client,
         "progress",
@@ -272,13 +264,7 @@ async fn a_browser_drives_the_robot_and_records_two_trials() {
         Duration::from_secs(5),
     )
     .await;
-    client
-        .find(Locator::Id("start-trial"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&client, "start-trial").await;
     wait_for(&client, "mode", "trial", Duration::from_secs(5)).await;
     let label = text(&client, "trial-label").await;
     assert!(
@@ -309,13 +295,7 @@ async fn a_browser_drives_the_robot_and_records_two_trials() {
     .await;
 
     // The second trial, left alone, ends at the time limit.
-    client
-        .find(Locator::Id("start-trial"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&client, "start-trial").await;
     wait_for(&client, "mode", "trial", Duration::from_secs(5)).await;
     wait_for(&client, "mode", "idle", Duration::from_secs(12)).await;
     wait_for(
