@@ -9,6 +9,7 @@
 
 pub mod bo;
 pub mod calibration;
+pub mod cluster;
 pub mod human_input;
 pub mod live;
 pub mod metrics;

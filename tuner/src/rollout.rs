@@ -71,6 +71,12 @@ pub struct RolloutOptions {
     /// again on the restarted node before its log counts (see
     /// [`DEFAULT_REPLAYS`]).
     pub replays: u32,
+    /// Play on the workers of a NATS cluster instead of local node pairs
+    /// (`--cluster`; `docs/DISTRIBUTED.md`). `workers`, `pin`,
+    /// `controller_idle` and the node log directory are then the workers'
+    /// business; the fixtures and node programs named here must match
+    /// theirs.
+    pub cluster: Option<crate::cluster::ClusterOptions>,
 }
 
 /// Default [`RolloutOptions::replays`]: a controller killed from outside
@@ -91,6 +97,7 @@ impl Default for RolloutOptions {
             extra_controller_args: Vec::new(),
             controller_idle: "auto".to_owned(),
             replays: DEFAULT_REPLAYS,
+            cluster: None,
         }
     }
 }
@@ -131,6 +138,9 @@ pub enum RolloutError {
     /// A worker thread stopped without an answer.
     #[error("worker {0} stopped unexpectedly")]
     WorkerLost(usize),
+    /// A distributed rollout failed.
+    #[error(transparent)]
+    Cluster(#[from] crate::cluster::ClusterError),
     /// Writing a log file failed.
     #[error("{path}: {detail}")]
     Log {
@@ -306,6 +316,7 @@ struct WorkerThread {
 
 /// A pool of node pairs that plays movement sets.
 pub struct Rollout {
+    cluster: Option<crate::cluster::client::ClusterRollout>,
     local: Option<Worker>,
     threads: Vec<WorkerThread>,
     replays: u32,
@@ -316,6 +327,17 @@ impl Rollout {
     /// Starts the node pairs. Fails naming the node that is missing or did
     /// not come up.
     pub fn spawn(options: &RolloutOptions) -> Result<Rollout, RolloutError> {
+        if let Some(cluster) = &options.cluster {
+            return Ok(Rollout {
+                cluster: Some(crate::cluster::client::ClusterRollout::connect(
+                    options, cluster,
+                )?),
+                local: None,
+                threads: Vec::new(),
+                replays: options.replays,
+                last_replays: Vec::new(),
+            });
+        }
         if options.workers == 0 || options.workers > 64 {
             return Err(RolloutError::InvalidOption {
                 name: "workers",
@@ -324,6 +346,7 @@ impl Rollout {
         }
         if options.workers == 1 {
             return Ok(Rollout {
+                cluster: None,
                 local: Some(Worker::spawn(options, 0)?),
                 threads: Vec::new(),
                 replays: options.replays,
@@ -384,6 +407,7 @@ impl Rollout {
             ready?;
         }
         Ok(Rollout {
+            cluster: None,
             local: None,
             threads,
             replays: options.replays,
@@ -394,12 +418,18 @@ impl Rollout {
     /// How many times each movement of the last [`Rollout::run`] was
     /// replayed after its controller process died, in the movements' order.
     pub fn last_replays(&self) -> &[u32] {
-        &self.last_replays
+        match &self.cluster {
+            Some(cluster) => cluster.last_replays(),
+            None => &self.last_replays,
+        }
     }
 
-    /// Number of node pairs.
+    /// Number of node pairs (on a cluster: of the compatible workers when
+    /// last looked at).
     pub fn workers(&self) -> usize {
-        if self.local.is_some() {
+        if let Some(cluster) = &self.cluster {
+            cluster.pairs()
+        } else if self.local.is_some() {
             1
         } else {
             self.threads.len()
@@ -413,6 +443,9 @@ impl Rollout {
         config: &ControllerConfig,
         movements: &Arc<Vec<MovementSpec>>,
     ) -> Result<Vec<MovementLog>, RolloutError> {
+        if let Some(cluster) = self.cluster.as_mut() {
+            return Ok(cluster.run(config, movements)?);
+        }
         if let Some(worker) = self.local.as_mut() {
             worker.configure(config)?;
             let played: Vec<(MovementLog, u32)> = movements

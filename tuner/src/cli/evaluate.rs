@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use clap::Args;
 use serde::Serialize;
+use tuner::cluster::ClusterOptions;
 use tuner::metrics::Metrics;
 use tuner::movements::MovementError;
 use tuner::objective::{
@@ -71,6 +72,87 @@ pub struct NodeArgs {
     /// next to this program, or MPC_SHM_BIN_DIR).
     #[arg(long, value_name = "DIR")]
     pub node_dir: Option<PathBuf>,
+    /// Play the rollouts on the workers (`tuner worker`) of this NATS
+    /// JetStream server instead of local node pairs, e.g.
+    /// `nats://127.0.0.1:4222`; a server on another machine needs
+    /// credentials (docs/DISTRIBUTED.md).
+    #[arg(long, value_name = "URL")]
+    pub cluster: Option<String>,
+    /// NATS credentials file (JWT and NKey seed) for --cluster.
+    #[arg(long, value_name = "FILE", requires = "cluster")]
+    pub cluster_creds: Option<PathBuf>,
+    /// How long to wait for a worker with this build and these fixtures
+    /// (s; default 60).
+    #[arg(long, value_name = "S", requires = "cluster")]
+    pub cluster_wait: Option<f64>,
+    /// Movements per job on the cluster (default: about four jobs per
+    /// node pair).
+    #[arg(long, value_name = "N", requires = "cluster")]
+    pub cluster_batch: Option<usize>,
+}
+
+impl NodeArgs {
+    /// The cluster options, checked (`None` without --cluster).
+    pub fn cluster_options(&self) -> Result<Option<ClusterOptions>, TuneError> {
+        let Some(url) = &self.cluster else {
+            return Ok(None);
+        };
+        let mut options = ClusterOptions::new(url);
+        options.creds = self.cluster_creds.clone();
+        if let Some(wait) = self.cluster_wait {
+            if !(wait.is_finite() && (0.0..=86_400.0).contains(&wait)) {
+                return Err(TuneError::Setting {
+                    name: "--cluster-wait",
+                    reason: format!("{wait} is outside 0..=86400 s"),
+                });
+            }
+            options.wait = std::time::Duration::from_secs_f64(wait);
+        }
+        if let Some(batch) = self.cluster_batch {
+            if batch == 0 {
+                return Err(TuneError::Setting {
+                    name: "--cluster-batch",
+                    reason: "must be at least 1 movement".into(),
+                });
+            }
+            options.batch = Some(batch);
+        }
+        tuner::cluster::check_url(&options).map_err(|e| TuneError::Setting {
+            name: "--cluster",
+            reason: e.to_string(),
+        })?;
+        Ok(Some(options))
+    }
+
+    /// These options as command-line words (for the commands `tuner study`
+    /// runs).
+    pub fn words(&self) -> Vec<String> {
+        let mut words = Vec::new();
+        let mut push = |flag: &str, value: Option<String>| {
+            if let Some(value) = value {
+                words.extend([flag.to_owned(), value]);
+            }
+        };
+        push("--workers", self.workers.map(|w| w.to_string()));
+        push(
+            "--node-dir",
+            self.node_dir.as_ref().map(|d| d.display().to_string()),
+        );
+        push("--cluster", self.cluster.clone());
+        push(
+            "--cluster-creds",
+            self.cluster_creds.as_ref().map(|d| d.display().to_string()),
+        );
+        push("--cluster-wait", self.cluster_wait.map(|w| w.to_string()));
+        push("--cluster-batch", self.cluster_batch.map(|b| b.to_string()));
+        if self.controller_idle != "auto" {
+            push("--controller-idle", Some(self.controller_idle.clone()));
+        }
+        if self.no_pin {
+            words.push("--no-pin".to_owned());
+        }
+        words
+    }
 }
 
 /// The loaded fixtures and movements.
@@ -125,10 +207,35 @@ pub fn load_setup(args: &SetupArgs, esdf_dir: &Path) -> Result<Setup, TuneError>
             problem: "the set has no movements".into(),
         }));
     }
-    let esdf = match &args.room {
-        Some(path) => {
+    let rollout = rollout_options(
+        args.robot.as_deref(),
+        args.room.as_deref().map(|path| (path, &room)),
+        &args.nodes,
+        esdf_dir,
+    )?;
+    Ok(Setup {
+        robot,
+        movements,
+        rollout,
+    })
+}
+
+/// The rollout options of the fixtures and node options: a room file's
+/// ESDF table is built into `esdf_dir`.
+pub fn rollout_options(
+    robot: Option<&Path>,
+    room: Option<(&Path, &fixtures::RoomSpec)>,
+    nodes: &NodeArgs,
+    esdf_dir: &Path,
+) -> Result<RolloutOptions, TuneError> {
+    let file_error = |path: &Path, e: &dyn std::fmt::Display| TuneError::File {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    };
+    let esdf = match room {
+        Some((path, room)) => {
             let built =
-                fixtures::esdf_build::build_room_esdf(&room).map_err(|e| file_error(path, &e))?;
+                fixtures::esdf_build::build_room_esdf(room).map_err(|e| file_error(path, &e))?;
             let bytes = built.table_bytes().map_err(|e| file_error(path, &e))?;
             std::fs::create_dir_all(esdf_dir).map_err(|e| file_error(esdf_dir, &e))?;
             let table = esdf_dir.join("room.esdf");
@@ -138,23 +245,18 @@ pub fn load_setup(args: &SetupArgs, esdf_dir: &Path) -> Result<Setup, TuneError>
         }
         None => None,
     };
-    let rollout = RolloutOptions {
-        robot: args.robot.clone(),
-        room: args.room.clone(),
+    Ok(RolloutOptions {
+        robot: robot.map(Path::to_path_buf),
+        room: room.map(|(path, _)| path.to_path_buf()),
         esdf,
-        workers: args
-            .nodes
+        workers: nodes
             .workers
             .unwrap_or_else(tuner::rollout::default_workers),
-        pin: !args.nodes.no_pin,
-        binary_dir: args.nodes.node_dir.clone(),
-        controller_idle: args.nodes.controller_idle.clone(),
+        pin: !nodes.no_pin,
+        binary_dir: nodes.node_dir.clone(),
+        controller_idle: nodes.controller_idle.clone(),
+        cluster: nodes.cluster_options()?,
         ..RolloutOptions::default()
-    };
-    Ok(Setup {
-        robot,
-        movements,
-        rollout,
     })
 }
 

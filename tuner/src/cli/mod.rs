@@ -12,6 +12,7 @@ mod report;
 mod study;
 mod tune;
 mod validate;
+mod worker;
 
 use std::ffi::OsString;
 use std::process::ExitCode;
@@ -54,6 +55,8 @@ pub enum Command {
     Study(study::StudyArgs),
     /// Drive the robot live in the browser (gamepad, keyboard, mouse), and run the user study.
     Live(live::LiveArgs),
+    /// Join a NATS JetStream cluster and play the rollouts that `--cluster` commands send.
+    Worker(worker::WorkerArgs),
 }
 
 /// A failed subcommand: the message names the file and what is wrong.
@@ -115,6 +118,7 @@ pub fn execute(cli: Cli, out: &mut dyn std::io::Write) -> Result<(), CliError> {
         Some(Command::Study(args)) => study::run(args, out),
         Some(Command::MetricsData(args)) => Ok(metrics_data::run(args, out)?),
         Some(Command::Live(args)) => Ok(live::run(args, out)?),
+        Some(Command::Worker(args)) => worker::run(args),
     }
 }
 

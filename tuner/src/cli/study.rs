@@ -43,12 +43,10 @@ pub struct StudyArgs {
     /// Movements per style of each selection set (default: `tune`'s).
     #[arg(long, value_name = "N")]
     pub selection_count: Option<usize>,
-    /// Parallel node pairs (default: one per CPU).
-    #[arg(long, value_name = "N")]
-    pub workers: Option<usize>,
-    /// Directory of the node programs (default: next to this program).
-    #[arg(long, value_name = "DIR")]
-    pub node_dir: Option<PathBuf>,
+    /// How the node programs run, locally or on a cluster; passed to every
+    /// `tune` and `validate` the study runs.
+    #[command(flatten)]
+    pub nodes: super::evaluate::NodeArgs,
     /// Output folder (default: results/study-<UTC timestamp>); an existing
     /// seed's finished runs are reused, so an interrupted study continues.
     #[arg(long, value_name = "DIR")]
@@ -86,13 +84,9 @@ pub fn run(args: StudyArgs, out: &mut dyn Write) -> Result<(), CliError> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("results/study-{}", super::tune::utc_stamp())));
-    let mut nodes = Vec::new();
-    if let Some(w) = args.workers {
-        nodes.extend(["--workers".to_owned(), w.to_string()]);
-    }
-    if let Some(d) = &args.node_dir {
-        nodes.extend(["--node-dir".to_owned(), d.display().to_string()]);
-    }
+    // Checked once here rather than in each inner command.
+    args.nodes.cluster_options()?;
+    let nodes = args.nodes.words();
     let targets = Targets::default();
     let mut seeds = Vec::new();
     for k in 0..args.seeds {

@@ -648,7 +648,7 @@ pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResul
     let mut rollout_s = 0.0;
     let mut proposal_s = 0.0;
     if lines.len() < total {
-        let mut rollout = Rollout::spawn(&config.rollout)?;
+        let mut rollout = Rollout::spawn(&cluster_scoped(&config.rollout, &history_file))?;
         let rollouts_dir = config.out.join("rollouts");
         while lines.len() < total {
             let index = lines.len();
@@ -754,6 +754,30 @@ pub fn run(config: &TuneConfig, progress: &mut dyn Progress) -> Result<TuneResul
     let text = serde_json::to_string_pretty(&result).map_err(|e| file_error(&result_path, e))?;
     std::fs::write(&result_path, text + "\n").map_err(|e| file_error(&result_path, e))?;
     Ok(result)
+}
+
+/// The rollout options with, on a cluster, the run's own result scope: a
+/// hash of the run folder, its history's header line and the history
+/// file's identity (inode), so that a resumed run finds the results stored
+/// for it while it was down, and a new run in a recreated folder does not.
+fn cluster_scoped(options: &RolloutOptions, history_file: &Path) -> RolloutOptions {
+    let mut options = options.clone();
+    if let Some(cluster) = options.cluster.as_mut() {
+        use std::os::unix::fs::MetadataExt;
+        let folder = history_file
+            .parent()
+            .and_then(|p| p.canonicalize().ok())
+            .unwrap_or_default();
+        let header = std::fs::read_to_string(history_file)
+            .ok()
+            .and_then(|text| text.lines().next().map(str::to_owned))
+            .unwrap_or_default();
+        let inode = std::fs::metadata(history_file).map_or(0, |m| m.ino());
+        let identity = format!("{}|{inode}|{header}", folder.display());
+        cluster.scope =
+            Some(crate::validation::repro::sha256_hex(identity.as_bytes())[..16].to_owned());
+    }
+    options
 }
 
 fn fixtures_room(config: &TuneConfig) -> Result<fixtures::RoomSpec, TuneError> {
