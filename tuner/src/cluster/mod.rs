@@ -389,6 +389,33 @@ pub fn check_url(options: &ClusterOptions) -> Result<(), ClusterError> {
     Ok(())
 }
 
+/// The environment variable that holds the password of a URL with a user
+/// and no password (`nats://tuner@lab:4222`), so that it is not seen in
+/// the process list.
+pub const PASSWORD_VARIABLE: &str = "TUNER_CLUSTER_PASSWORD";
+
+/// The URL without its user information, and the user and password in it.
+#[allow(clippy::type_complexity)]
+fn split_credentials(url: &str) -> (String, Option<(String, Option<String>)>) {
+    let Some((scheme, rest)) = url.split_once("://") else {
+        return (url.to_owned(), None);
+    };
+    let (authority, path) = match rest.find('/') {
+        Some(i) => rest.split_at(i),
+        None => (rest, ""),
+    };
+    match authority.rsplit_once('@') {
+        Some((userinfo, host)) => {
+            let (user, password) = match userinfo.split_once(':') {
+                Some((user, password)) => (user.to_owned(), Some(password.to_owned())),
+                None => (userinfo.to_owned(), None),
+            };
+            (format!("{scheme}://{host}{path}"), Some((user, password)))
+        }
+        None => (url.to_owned(), None),
+    }
+}
+
 /// The URL without its password, for messages.
 pub fn redact(url: &str) -> String {
     match (url.split_once("://"), url.rsplit_once('@')) {
@@ -417,7 +444,7 @@ pub(crate) async fn connect(
         url: redact(&options.url),
         detail,
     };
-    let connect_options = match &options.creds {
+    let mut connect_options = match &options.creds {
         Some(path) => async_nats::ConnectOptions::with_credentials_file(path)
             .await
             .map_err(|e| ClusterError::File {
@@ -426,10 +453,24 @@ pub(crate) async fn connect(
             })?,
         None => async_nats::ConnectOptions::new(),
     };
+    // The client does not read credentials from the URL itself.
+    let (url, user) = split_credentials(&options.url);
+    if let Some((user, password)) = user {
+        let password = match password {
+            Some(password) => password,
+            None => std::env::var(PASSWORD_VARIABLE).map_err(|_| ClusterError::Options {
+                url: redact(&options.url),
+                reason: format!(
+                    "user {user} has no password: put it in the URL or in {PASSWORD_VARIABLE}"
+                ),
+            })?,
+        };
+        connect_options = connect_options.user_and_password(user, password);
+    }
     let client = connect_options
         .name(name)
         .connection_timeout(Duration::from_secs(5))
-        .connect(options.url.as_str())
+        .connect(url.as_str())
         .await
         .map_err(|e| engine(e.to_string()))?;
     let js = jetstream::new(client);
@@ -556,6 +597,28 @@ mod tests {
                 .to_string();
             assert!(e.contains(word), "{url}: {e}");
         }
+    }
+
+    #[test]
+    fn credentials_are_taken_out_of_the_url() {
+        assert_eq!(
+            split_credentials("nats://tuner:pw@lab:4222"),
+            (
+                "nats://lab:4222".to_owned(),
+                Some(("tuner".to_owned(), Some("pw".to_owned())))
+            )
+        );
+        assert_eq!(
+            split_credentials("tls://tuner@lab:4222"),
+            (
+                "tls://lab:4222".to_owned(),
+                Some(("tuner".to_owned(), None))
+            )
+        );
+        assert_eq!(
+            split_credentials("nats://127.0.0.1:4222"),
+            ("nats://127.0.0.1:4222".to_owned(), None)
+        );
     }
 
     #[test]

@@ -233,6 +233,16 @@ async fn serve_pair(
         }
         let (results_tx, mut results_rx) = tokio::sync::mpsc::unbounded_channel();
         let wanted = job.items.len();
+        let delivered = message.info().map_or(1, |info| info.delivered);
+        eprintln!(
+            "worker {name}: pair {index} playing {wanted} movement(s) of scope {}{}",
+            job.scope,
+            if delivered > 1 {
+                format!(" (delivery {delivered})")
+            } else {
+                String::new()
+            }
+        );
         let items = job
             .items
             .iter()
