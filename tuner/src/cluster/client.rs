@@ -238,7 +238,10 @@ impl ClusterRollout {
             let consumer = results
                 .create_consumer(pull::OrderedConfig {
                     filter_subject: format!("mpc.result.{scope}.>"),
-                    deliver_policy: DeliverPolicy::New,
+                    // All of the scope's stored results (the previous
+                    // run's are purged above): a consumer that is
+                    // recreated after a gap starts over, not after it.
+                    deliver_policy: DeliverPolicy::All,
                     ..Default::default()
                 })
                 .await
@@ -248,21 +251,7 @@ impl ClusterRollout {
                 .await
                 .map_err(|e| engine(&url, format!("result consumer: {e}")))
         })?;
-        let stored = self.runtime.block_on(async {
-            let lookups = keys.iter().map(|key| {
-                let results = &results;
-                let subject = result_subject(&scope, key);
-                async move { results.get_last_raw_message_by_subject(&subject).await.ok() }
-            });
-            futures_util::future::join_all(lookups).await
-        });
-        for message in stored.into_iter().flatten() {
-            if let Ok(result) = decode::<MovementResult>(&message.payload, "result")
-                && let Some(&i) = position.get(result.key.as_str())
-            {
-                found[i] = Some(result);
-            }
-        }
+        lookup(&self.runtime, &results, &scope, &keys, &position, &mut found);
         let picked_up = found.iter().filter(|r| r.is_some()).count();
         if picked_up > 0 {
             eprintln!(
@@ -303,7 +292,16 @@ impl ClusterRollout {
                 Ok(Some(Err(e))) => return Err(engine(&url, format!("results: {e}"))),
                 Ok(None) => return Err(engine(&url, "the result subscription ended".into())),
                 Err(_) => {
-                    // No result for a while: is anyone there to play them?
+                    // No result for a while: look in the store itself, in
+                    // case a notification was lost, and see whether anyone
+                    // is there to play the rest.
+                    lookup(&self.runtime, &results, &scope, &keys, &position, &mut found);
+                    let now = found.iter().filter(|r| r.is_some()).count();
+                    if now > received {
+                        received = now;
+                        last_progress = Instant::now();
+                        continue;
+                    }
                     self.pairs = self.wait_for_workers(received, wanted)?;
                     if last_progress.elapsed() >= REPUBLISH_AFTER {
                         attempt += 1;
@@ -388,6 +386,37 @@ impl ClusterRollout {
             }
             Ok(())
         })
+    }
+}
+
+/// Fills `found` with the results stored under the keys still missing.
+fn lookup(
+    runtime: &tokio::runtime::Runtime,
+    results: &jetstream::stream::Stream,
+    scope: &str,
+    keys: &[String],
+    position: &HashMap<&str, usize>,
+    found: &mut [Option<MovementResult>],
+) {
+    let missing: Vec<&String> = keys
+        .iter()
+        .zip(found.iter())
+        .filter(|(_, r)| r.is_none())
+        .map(|(k, _)| k)
+        .collect();
+    let stored = runtime.block_on(async {
+        let lookups = missing.iter().map(|key| {
+            let subject = result_subject(scope, key);
+            async move { results.get_last_raw_message_by_subject(&subject).await.ok() }
+        });
+        futures_util::future::join_all(lookups).await
+    });
+    for message in stored.into_iter().flatten() {
+        if let Ok(result) = decode::<MovementResult>(&message.payload, "result")
+            && let Some(&i) = position.get(result.key.as_str())
+        {
+            found[i] = Some(result);
+        }
     }
 }
 
