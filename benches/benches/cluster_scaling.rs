@@ -228,38 +228,35 @@ fn main() {
         cluster1 / cluster2
     );
 
-    // Engine overhead: movements of one sample, one per job.
-    let tiny = movements(100, 0.05, 3);
-    let mut local = Rollout::spawn(&RolloutOptions::default()).unwrap();
-    let (tiny_local, _, _) = timed(reps, || {
-        local.run(&config, &tiny).unwrap();
-    });
-    let single = Arc::new(tiny[..1].to_vec());
-    let (single_local, _, _) = timed(20, || {
-        local.run(&config, &single).unwrap();
-    });
-    drop(local);
+    // Engine overhead: `tuner evaluate` of 100 short movements (0.2 s, 4
+    // samples), one per job, on one worker against the same played locally
+    // by one pair; the difference per job. And the same with all 100 in one
+    // job: the difference is the fixed cost of an evaluation.
+    let evaluate = |extra: &[&str]| {
+        let mut command = Command::new(&tuner);
+        command
+            .args(["evaluate", "--movement-count", "50", "--human-count", "50"])
+            .args(["--movement-duration", "0.2", "--movement-seed", "3"])
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null());
+        move || assert!(command.status().unwrap().success(), "tuner evaluate failed")
+    };
+    let (tiny_local, _, _) = timed(reps, evaluate(&["--workers", "1"]));
     let guard = worker("w-overhead", false);
     std::thread::sleep(Duration::from_millis(1500));
-    let mut pool = Rollout::spawn(&cluster_options(&url, Some(1))).unwrap();
-    let (tiny_cluster, _, _) = timed(reps, || {
-        pool.run(&config, &tiny).unwrap();
-    });
-    let (single_cluster, lo, hi) = timed(20, || {
-        pool.run(&config, &single).unwrap();
-    });
-    drop(pool);
+    let (tiny_jobs, _, _) = timed(reps, evaluate(&["--cluster", &url, "--cluster-batch", "1"]));
+    let (tiny_one_job, lo, hi) = timed(
+        reps,
+        evaluate(&["--cluster", &url, "--cluster-batch", "100"]),
+    );
     drop(guard);
-    let per_job = (tiny_cluster - tiny_local) / tiny.len() as f64;
-    let per_evaluation = single_cluster - single_local - per_job;
+    let per_job = (tiny_jobs - tiny_one_job) / 99.0;
+    let per_evaluation = tiny_one_job - tiny_local - per_job - connect;
     println!(
-        "engine overhead: {:.2} ms per job (100 one-sample jobs: {tiny_cluster:.3} s against {tiny_local:.3} s locally), {:.1} ms per evaluation (one-movement evaluations: {:.1} ms, range {:.1}-{:.1}, against {:.1} ms locally)",
+        "engine overhead: {:.2} ms per job (100 short movements in 100 jobs: {tiny_jobs:.2} s, in one job: {tiny_one_job:.2} s ({lo:.2}-{hi:.2}), locally: {tiny_local:.2} s), {:.0} ms per evaluation beyond the {connect:.2} s of connecting",
         per_job * 1e3,
         per_evaluation * 1e3,
-        single_cluster * 1e3,
-        lo * 1e3,
-        hi * 1e3,
-        single_local * 1e3
     );
 
     // A default tuning run on two workers: its serial part.

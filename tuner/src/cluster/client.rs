@@ -21,7 +21,7 @@ use crate::validation::repro::sha256_hex;
 /// How long the tuner waits without a new result before it publishes the
 /// missing movements again (a job the engine gave up on after
 /// [`super::MAX_DELIVER`] deliveries).
-const REPUBLISH_AFTER: Duration = Duration::from_secs(120);
+const REPUBLISH_AFTER: Duration = Duration::from_secs(30);
 /// How often the tuner looks at the registry while it waits.
 const POLL: Duration = Duration::from_secs(2);
 
@@ -251,7 +251,14 @@ impl ClusterRollout {
                 .await
                 .map_err(|e| engine(&url, format!("result consumer: {e}")))
         })?;
-        lookup(&self.runtime, &results, &scope, &keys, &position, &mut found);
+        lookup(
+            &self.runtime,
+            &results,
+            &scope,
+            &keys,
+            &position,
+            &mut found,
+        );
         let picked_up = found.iter().filter(|r| r.is_some()).count();
         if picked_up > 0 {
             eprintln!(
@@ -295,7 +302,14 @@ impl ClusterRollout {
                     // No result for a while: look in the store itself, in
                     // case a notification was lost, and see whether anyone
                     // is there to play the rest.
-                    lookup(&self.runtime, &results, &scope, &keys, &position, &mut found);
+                    lookup(
+                        &self.runtime,
+                        &results,
+                        &scope,
+                        &keys,
+                        &position,
+                        &mut found,
+                    );
                     let now = found.iter().filter(|r| r.is_some()).count();
                     if now > received {
                         received = now;
