@@ -19,7 +19,7 @@ pub struct WorkerArgs {
     /// Node pairs this worker runs at once (default: one per CPU).
     #[arg(long, value_name = "N")]
     pub pairs: Option<usize>,
-    /// The worker's name in the registry and in messages (default:
+    /// The worker's name in its answers and in messages (default:
     /// host-pid).
     #[arg(long, value_name = "NAME")]
     pub name: Option<String>,
@@ -100,7 +100,7 @@ pub fn run(args: WorkerArgs) -> Result<(), CliError> {
 }
 
 /// Sets `stop` on SIGINT or SIGTERM: the pairs finish the job they are
-/// playing, the worker leaves the registry and exits.
+/// playing, and the worker exits (and so stops answering).
 fn watch_signals(stop: Arc<AtomicBool>) {
     std::thread::spawn(move || {
         let Ok(runtime) = tokio::runtime::Builder::new_current_thread()

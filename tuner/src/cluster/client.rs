@@ -11,8 +11,8 @@ use futures_util::StreamExt;
 use shm_bridge::{ControllerConfig, MovementLog, MovementSpec};
 
 use super::{
-    ClusterError, ClusterOptions, Fingerprint, Job, JobItem, MovementResult, Refusal, decode,
-    encode, redact, refusal_subject, registered_workers, result_subject, work_consumer,
+    ClusterError, ClusterOptions, Fingerprint, Job, JobItem, MovementResult, Refusal,
+    answering_workers, decode, encode, redact, refusal_subject, result_subject, work_consumer,
     work_subject,
 };
 use crate::rollout::RolloutOptions;
@@ -22,7 +22,7 @@ use crate::validation::repro::sha256_hex;
 /// missing movements again (a job the engine gave up on after
 /// [`super::MAX_DELIVER`] deliveries).
 const REPUBLISH_AFTER: Duration = Duration::from_secs(30);
-/// How often the tuner looks at the registry while it waits.
+/// How often the tuner asks who is there while it waits.
 const POLL: Duration = Duration::from_secs(2);
 
 /// A rollout pool on the cluster: [`ClusterRollout::run`] publishes a
@@ -49,8 +49,8 @@ pub struct ClusterRollout {
 
 impl ClusterRollout {
     /// Connects, checks that a worker with this build and these fixtures is
-    /// registered (waiting up to [`ClusterOptions::wait`]), and reports the
-    /// registered workers that differ on stderr.
+    /// answering (waiting up to [`ClusterOptions::wait`]), and reports the
+    /// answering workers that differ on stderr.
     pub fn connect(
         rollout: &RolloutOptions,
         options: &ClusterOptions,
@@ -123,10 +123,10 @@ impl ClusterRollout {
         &self.last_workers
     }
 
-    /// The registered workers, split into compatible pairs and the
+    /// The answering workers, split into compatible pairs and the
     /// description of the others.
     fn look(&self) -> (usize, Vec<String>) {
-        let workers = self.runtime.block_on(registered_workers(&self.js.client()));
+        let workers = self.runtime.block_on(answering_workers(&self.js.client()));
         let mut pairs = 0;
         let mut others = Vec::new();
         for w in workers {
@@ -145,7 +145,7 @@ impl ClusterRollout {
         (pairs, others)
     }
 
-    /// Waits until a compatible worker is registered; returns their pairs.
+    /// Waits until a compatible worker answers; returns their pairs.
     fn wait_for_workers(&self, received: usize, wanted: usize) -> Result<usize, ClusterError> {
         let start = Instant::now();
         let mut reported = false;
@@ -169,9 +169,9 @@ impl ClusterRollout {
                         String::new()
                     },
                     others: if others.is_empty() {
-                        "; no worker is registered: start `tuner worker --cluster URL` with the same fixtures".into()
+                        "; no worker answered: start `tuner worker --cluster URL` with the same fixtures".into()
                     } else {
-                        format!("; registered but different: {}", others.join("; "))
+                        format!("; answering but different: {}", others.join("; "))
                     },
                 });
             }

@@ -8,7 +8,7 @@
 //! ([`worker::run_worker`]) plays each job on its own node pairs, as
 //! [`crate::rollout`] does locally.
 //!
-//! # Subjects, streams and the registry
+//! # Subjects, streams and discovery
 //! - `mpc.work.<fingerprint>` in stream [`WORK_STREAM`] (work-queue
 //!   retention): jobs, each taken by one worker of that fingerprint through
 //!   the durable consumer `workers-<fingerprint>`, acknowledged when its
@@ -114,7 +114,7 @@ pub enum ClusterError {
         /// What failed.
         detail: String,
     },
-    /// No registered worker has this build and these fixtures.
+    /// No answering worker has this build and these fixtures.
     #[error(
         "no worker with this build and fixtures answered within {waited_s:.0} s{progress}{others}"
     )]
@@ -123,7 +123,7 @@ pub enum ClusterError {
         waited_s: f64,
         /// How far the run had come, e.g. ` (12 of 80 results in)`.
         progress: String,
-        /// The registered workers that differ, and how.
+        /// The answering workers that differ, and how.
         others: String,
     },
     /// A worker refused a job.
@@ -529,7 +529,7 @@ pub(crate) async fn work_consumer(
 /// Asks every worker who it is: a request on [`DISCOVERY_SUBJECT`]
 /// gathered for [`DISCOVERY_WINDOW`]. A worker that stopped answers no
 /// longer, so nothing has to expire.
-pub(crate) async fn registered_workers(client: &async_nats::Client) -> Vec<WorkerInfo> {
+pub(crate) async fn answering_workers(client: &async_nats::Client) -> Vec<WorkerInfo> {
     let inbox = client.new_inbox();
     let mut out = Vec::new();
     let Ok(mut replies) = client.subscribe(inbox.clone()).await else {

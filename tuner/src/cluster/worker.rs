@@ -37,7 +37,7 @@ pub struct WorkerConfig {
     pub rollout: RolloutOptions,
     /// Node pairs.
     pub pairs: usize,
-    /// The worker's name in the registry and in the results.
+    /// The worker's name in its answers and in the results.
     pub name: String,
 }
 
@@ -296,7 +296,7 @@ async fn serve_pair(
     Ok(())
 }
 
-/// This machine's host name (for the registry).
+/// This machine's host name (for its answers).
 fn hostname() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|s| s.trim().to_owned())
