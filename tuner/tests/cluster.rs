@@ -15,7 +15,7 @@
 
 mod tune_support;
 
-use std::io::{BufRead, BufReader, Read};
+use std::io::{BufRead, BufReader};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -64,17 +64,15 @@ impl Process {
             .spawn()
             .unwrap();
         let stderr = Arc::new(Mutex::new(String::new()));
-        let mut pipe = child.stderr.take().unwrap();
+        let pipe = child.stderr.take().unwrap();
         let sink = Arc::clone(&stderr);
         std::thread::spawn(move || {
-            let mut reader = BufReader::new(&mut pipe);
+            let mut reader = BufReader::new(pipe);
             let mut line = String::new();
             while reader.read_line(&mut line).unwrap_or(0) > 0 {
                 sink.lock().unwrap().push_str(&line);
                 line.clear();
             }
-            let mut rest = String::new();
-            let _ = pipe.read_to_string(&mut rest);
         });
         Process { child, stderr }
     }
@@ -150,15 +148,18 @@ fn start_server(server: &Path, store: &Path) -> Server {
     }
 }
 
+/// A worker of one pair, with this build's node programs unless `extra`
+/// names others.
 fn worker(url: &str, name: &str, extra: &[&str]) -> Process {
-    let process = Process::start(
-        Command::new(env!("CARGO_BIN_EXE_tuner"))
-            .args(["worker", "--cluster", url, "--pairs", "1", "--no-pin"])
-            .args(["--name", name])
-            .arg("--node-dir")
-            .arg(node_dir())
-            .args(extra),
-    );
+    let mut command = Command::new(env!("CARGO_BIN_EXE_tuner"));
+    command
+        .args(["worker", "--cluster", url, "--pairs", "1", "--no-pin"])
+        .args(["--name", name])
+        .args(extra);
+    if !extra.contains(&"--node-dir") {
+        command.arg("--node-dir").arg(node_dir());
+    }
+    let process = Process::start(&mut command);
     process.wait_for_stderr("waiting for jobs", Duration::from_secs(30));
     process
 }
@@ -314,19 +315,7 @@ fn workers_with_other_fixtures_or_another_build_get_no_work_and_are_named() {
     let room_arg = room.display().to_string();
     let _other_room = worker(&server.url, "other-room", &["--room", &room_arg]);
     let build_arg = other_build.display().to_string();
-    let other_build_worker = Process::start(
-        Command::new(env!("CARGO_BIN_EXE_tuner"))
-            .args([
-                "worker",
-                "--cluster",
-                &server.url,
-                "--pairs",
-                "1",
-                "--no-pin",
-            ])
-            .args(["--name", "other-build", "--node-dir", &build_arg]),
-    );
-    other_build_worker.wait_for_stderr("waiting for jobs", Duration::from_secs(30));
+    let _other_build = worker(&server.url, "other-build", &["--node-dir", &build_arg]);
 
     let evaluate = |wait: &str| {
         Command::new(env!("CARGO_BIN_EXE_tuner"))

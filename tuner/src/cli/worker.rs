@@ -66,10 +66,11 @@ pub fn run(args: WorkerArgs) -> Result<(), CliError> {
         })?;
     }
     let name = args.name.clone().unwrap_or_else(|| {
-        let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
-            .map(|s| s.trim().to_owned())
-            .unwrap_or_else(|_| "worker".into());
-        format!("{host}-{}", std::process::id())
+        format!(
+            "{}-{}",
+            tuner::cluster::worker::hostname(),
+            std::process::id()
+        )
     });
     let work_dir = args.work_dir.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("tuner-worker-{}", std::process::id()))

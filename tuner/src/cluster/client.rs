@@ -43,7 +43,6 @@ pub struct ClusterRollout {
     /// (the caller has recorded them by then).
     to_purge: Vec<String>,
     last_replays: Vec<u32>,
-    last_workers: Vec<String>,
     pairs: usize,
 }
 
@@ -101,7 +100,6 @@ impl ClusterRollout {
             occurrences: HashMap::new(),
             to_purge: Vec::new(),
             last_replays: Vec::new(),
-            last_workers: Vec::new(),
             pairs: 0,
         };
         pool.pairs = pool.wait_for_workers(0, 0)?;
@@ -116,11 +114,6 @@ impl ClusterRollout {
     /// How many times each movement of the last run was replayed.
     pub fn last_replays(&self) -> &[u32] {
         &self.last_replays
-    }
-
-    /// Which worker played each movement of the last run.
-    pub fn last_workers(&self) -> &[String] {
-        &self.last_workers
     }
 
     /// The answering workers, split into compatible pairs and the
@@ -227,13 +220,13 @@ impl ClusterRollout {
             .map(|(i, k)| (k.as_str(), i))
             .collect();
         let mut found: Vec<Option<MovementResult>> = vec![None; wanted];
-        let scope = self.scope.clone();
-        let results = self.results.clone();
+        let scope = &self.scope;
+        let results = &self.results;
         // Subscribe before looking up, so that nothing stored in between
         // is missed; a result seen twice counts once.
         let mut live = self.runtime.block_on(async {
             for key in &purge {
-                let _ = results.purge().filter(result_subject(&scope, key)).await;
+                let _ = results.purge().filter(result_subject(scope, key)).await;
             }
             let consumer = results
                 .create_consumer(pull::OrderedConfig {
@@ -251,15 +244,7 @@ impl ClusterRollout {
                 .await
                 .map_err(|e| engine(&url, format!("result consumer: {e}")))
         })?;
-        lookup(
-            &self.runtime,
-            &results,
-            &scope,
-            &keys,
-            &position,
-            &mut found,
-        );
-        let picked_up = found.iter().filter(|r| r.is_some()).count();
+        let picked_up = self.lookup(&keys, &position, &mut found);
         if picked_up > 0 {
             eprintln!(
                 "cluster: picked up {picked_up} of {wanted} results stored before this start"
@@ -275,7 +260,7 @@ impl ClusterRollout {
                 .block_on(async { tokio::time::timeout(POLL, live.next()).await });
             match next {
                 Ok(Some(Ok(message))) => {
-                    if message.subject.as_str() == refusal_subject(&scope) {
+                    if message.subject.as_str() == refusal_subject(&self.scope) {
                         let refusal: Refusal =
                             decode(&message.payload, "refusal").map_err(ClusterError::Rollout)?;
                         return Err(ClusterError::Refused {
@@ -302,15 +287,7 @@ impl ClusterRollout {
                     // No result for a while: look in the store itself, in
                     // case a notification was lost, and see whether anyone
                     // is there to play the rest.
-                    lookup(
-                        &self.runtime,
-                        &results,
-                        &scope,
-                        &keys,
-                        &position,
-                        &mut found,
-                    );
-                    let now = found.iter().filter(|r| r.is_some()).count();
+                    let now = self.lookup(&keys, &position, &mut found);
                     if now > received {
                         received = now;
                         last_progress = Instant::now();
@@ -332,9 +309,44 @@ impl ClusterRollout {
         }
         let found: Vec<MovementResult> = found.into_iter().flatten().collect();
         self.last_replays = found.iter().map(|r| r.replays).collect();
-        self.last_workers = found.iter().map(|r| r.worker.clone()).collect();
         self.to_purge = keys;
         Ok(found.into_iter().map(|r| r.log).collect())
+    }
+
+    /// Fills `found` with the results stored under the keys still missing;
+    /// returns how many are found now.
+    fn lookup(
+        &self,
+        keys: &[String],
+        position: &HashMap<&str, usize>,
+        found: &mut [Option<MovementResult>],
+    ) -> usize {
+        let missing: Vec<&String> = keys
+            .iter()
+            .zip(found.iter())
+            .filter(|(_, r)| r.is_none())
+            .map(|(k, _)| k)
+            .collect();
+        let stored = self.runtime.block_on(async {
+            let lookups = missing.iter().map(|key| {
+                let subject = result_subject(&self.scope, key);
+                async move {
+                    self.results
+                        .get_last_raw_message_by_subject(&subject)
+                        .await
+                        .ok()
+                }
+            });
+            futures_util::future::join_all(lookups).await
+        });
+        for message in stored.into_iter().flatten() {
+            if let Ok(result) = decode::<MovementResult>(&message.payload, "result")
+                && let Some(&i) = position.get(result.key.as_str())
+            {
+                found[i] = Some(result);
+            }
+        }
+        found.iter().filter(|r| r.is_some()).count()
     }
 
     /// Publishes the movements without a result, in jobs of
@@ -400,37 +412,6 @@ impl ClusterRollout {
             }
             Ok(())
         })
-    }
-}
-
-/// Fills `found` with the results stored under the keys still missing.
-fn lookup(
-    runtime: &tokio::runtime::Runtime,
-    results: &jetstream::stream::Stream,
-    scope: &str,
-    keys: &[String],
-    position: &HashMap<&str, usize>,
-    found: &mut [Option<MovementResult>],
-) {
-    let missing: Vec<&String> = keys
-        .iter()
-        .zip(found.iter())
-        .filter(|(_, r)| r.is_none())
-        .map(|(k, _)| k)
-        .collect();
-    let stored = runtime.block_on(async {
-        let lookups = missing.iter().map(|key| {
-            let subject = result_subject(scope, key);
-            async move { results.get_last_raw_message_by_subject(&subject).await.ok() }
-        });
-        futures_util::future::join_all(lookups).await
-    });
-    for message in stored.into_iter().flatten() {
-        if let Ok(result) = decode::<MovementResult>(&message.payload, "result")
-            && let Some(&i) = position.get(result.key.as_str())
-        {
-            found[i] = Some(result);
-        }
     }
 }
 

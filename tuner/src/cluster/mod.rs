@@ -343,7 +343,6 @@ pub(crate) fn decode<'a, T: Deserialize<'a>>(bytes: &'a [u8], what: &str) -> Res
 
 /// Whether a host name is this machine.
 fn is_loopback(host: &str) -> bool {
-    let host = host.trim_start_matches('[').trim_end_matches(']');
     host == "localhost"
         || host
             .parse::<std::net::IpAddr>()
@@ -357,30 +356,36 @@ pub fn check_url(options: &ClusterOptions) -> Result<(), ClusterError> {
         url: redact(&options.url),
         reason,
     };
-    let (scheme, rest) = options
+    let (scheme, _) = options
         .url
         .split_once("://")
         .ok_or_else(|| bad("expected nats://host:port or tls://host:port".into()))?;
     if !matches!(scheme, "nats" | "tls") {
         return Err(bad(format!("unknown scheme {scheme:?}; use nats or tls")));
     }
-    let authority = rest.split('/').next().unwrap_or_default();
-    let (userinfo, hostport) = match authority.rsplit_once('@') {
-        Some((user, host)) => (Some(user), host),
-        None => (None, authority),
+    let (bare, user) = split_credentials(&options.url);
+    let hostport = bare
+        .split_once("://")
+        .map_or("", |(_, rest)| rest.split('/').next().unwrap_or_default());
+    // An IPv6 literal is bracketed: `[::1]:4222`.
+    let (host, port) = match hostport.strip_prefix('[') {
+        Some(rest) => match rest.split_once(']') {
+            Some((host, tail)) => (host, tail.strip_prefix(':')),
+            None => return Err(bad("an unclosed [ in the host".into())),
+        },
+        None => match hostport.split_once(':') {
+            Some((host, port)) => (host, Some(port)),
+            None => (hostport, None),
+        },
     };
-    let host = match hostport.rsplit_once(':') {
-        Some((host, port)) if !host.ends_with(']') || hostport.starts_with('[') => {
-            port.parse::<u16>()
-                .map_err(|_| bad(format!("port {port:?} is not a number")))?;
-            host
-        }
-        _ => hostport,
-    };
+    if let Some(port) = port {
+        port.parse::<u16>()
+            .map_err(|_| bad(format!("port {port:?} is not a number")))?;
+    }
     if host.is_empty() {
         return Err(bad("no host".into()));
     }
-    if !is_loopback(host) && userinfo.is_none() && options.creds.is_none() {
+    if !is_loopback(host) && user.is_none() && options.creds.is_none() {
         return Err(bad(format!(
             "{host} is not this machine: give credentials (user:password@ in the URL, or \
              --cluster-creds FILE); see docs/DISTRIBUTED.md, section Access"
@@ -418,12 +423,9 @@ fn split_credentials(url: &str) -> (String, Option<(String, Option<String>)>) {
 
 /// The URL without its password, for messages.
 pub fn redact(url: &str) -> String {
-    match (url.split_once("://"), url.rsplit_once('@')) {
-        (Some((scheme, rest)), Some((_, host))) => {
-            let user = rest.split(['@', ':']).next().unwrap_or_default();
-            format!("{scheme}://{user}:***@{host}")
-        }
-        _ => url.to_owned(),
+    match split_credentials(url) {
+        (bare, Some((user, _))) => bare.replacen("://", &format!("://{user}:***@"), 1),
+        (bare, None) => bare,
     }
 }
 
@@ -575,6 +577,7 @@ mod tests {
             "nats://127.0.0.1:4222",
             "nats://localhost:4222",
             "nats://[::1]:4222",
+            "nats://[::1]",
             "nats://user:pw@lab-server:4222",
         ] {
             check_url(&ClusterOptions::new(url)).unwrap();
@@ -591,6 +594,7 @@ mod tests {
             ("127.0.0.1:4222", "nats://"),
             ("nats://127.0.0.1:port", "port"),
             ("nats://:4222", "host"),
+            ("nats://[::1:4222", "unclosed"),
         ] {
             let e = check_url(&ClusterOptions::new(url))
                 .unwrap_err()

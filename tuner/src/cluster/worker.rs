@@ -189,8 +189,12 @@ async fn serve_pair(
     fingerprint: Fingerprint,
     stop: Arc<AtomicBool>,
 ) -> Result<(), ClusterError> {
-    let fail =
-        |detail: String| ClusterError::Rollout(format!("worker {name} pair {index}: {detail}"));
+    let fail = |detail: String| {
+        // Said at once: the other pairs go on, and the worker reports the
+        // error only when it stops.
+        eprintln!("worker {name}: pair {index} stopped: {detail}");
+        ClusterError::Rollout(format!("worker {name} pair {index}: {detail}"))
+    };
     while !stop.load(Ordering::Relaxed) {
         let batch = consumer
             .fetch()
@@ -296,8 +300,8 @@ async fn serve_pair(
     Ok(())
 }
 
-/// This machine's host name (for its answers).
-fn hostname() -> String {
+/// This machine's host name (for its answers and its default name).
+pub fn hostname() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|s| s.trim().to_owned())
         .ok()
