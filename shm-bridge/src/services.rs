@@ -19,7 +19,8 @@ mod tests;
 pub use cleanup::{STALE_DETAIL_ENV, STALE_WARNED_ENV, stale_warning_line};
 pub use error::BridgeError;
 pub use node::{
-    Liveness, claim_node_name, create_node, global_config, node_liveness, wait_for_node,
+    Liveness, claim_node_name, create_node, global_config, hold_termination_signals, node_liveness,
+    wait_for_node,
 };
 pub use ports::{CommandBoard, ConfigService, Ipc, LiveInputBoard, MovementService, StateService};
 

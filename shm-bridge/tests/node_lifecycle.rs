@@ -1,7 +1,8 @@
 //! Who owns a run prefix and how the node programs end: one plant and one
 //! controller per prefix (a second one is refused, naming the prefix's
 //! node and its owner), SIGTERM ends a plant promptly and cleanly in the
-//! middle of a movement and while it waits for the live board, an idle
+//! middle of a movement, while it waits for the live board and while it
+//! starts (as does the controller), an idle
 //! controller sleeps instead of spinning, and the controller refuses
 //! corrupt states (a non-finite time, a sequence that goes backwards).
 //! Real `plant-node` and `controller-node` processes over iceoryx2 shared
@@ -242,6 +243,67 @@ fn sigterm_ends_a_plant_waiting_for_the_live_board_cleanly() {
         String::from_utf8_lossy(&output.stderr)
     );
     assert_eq!(node_liveness(&names.plant_node()), Liveness::Missing);
+}
+
+/// Whether `pid` holds SIGTERM blocked (`SigBlk` in `/proc/<pid>/status`):
+/// the node program's first act, so from then on a SIGTERM cannot meet the
+/// default action.
+fn holds_sigterm(pid: u32) -> bool {
+    let Ok(status) = std::fs::read_to_string(format!("/proc/{pid}/status")) else {
+        return false;
+    };
+    status
+        .lines()
+        .find_map(|line| line.strip_prefix("SigBlk:"))
+        .and_then(|mask| u64::from_str_radix(mask.trim(), 16).ok())
+        .is_some_and(|mask| mask & (1 << (libc::SIGTERM - 1)) != 0)
+}
+
+#[test]
+fn sigterm_during_start_up_ends_a_node_cleanly_instead_of_killing_it() {
+    use std::os::unix::process::ExitStatusExt;
+    // From the moment `main` runs to the first look for a signal, a node
+    // was killed by a SIGTERM with its registry entry half-written. Each
+    // delay lands at another point of the start-up, including before the
+    // node exists at all.
+    for (binary, name) in [(PLANT, "plant-node"), (CONTROLLER, "controller-node")] {
+        for delay_ms in [0, 1, 3, 10, 30, 100] {
+            let names = ServiceNames::unique();
+            let child = spawn(binary, names.prefix(), &[]);
+            let start = Instant::now();
+            while !holds_sigterm(child.id()) {
+                assert!(
+                    start.elapsed() < Duration::from_secs(10),
+                    "{name} never held SIGTERM while it started"
+                );
+                std::thread::sleep(Duration::from_micros(200));
+            }
+            std::thread::sleep(Duration::from_millis(delay_ms));
+            terminate(child.id());
+            let output = exited(child, Duration::from_secs(10), name);
+            let stderr = String::from_utf8_lossy(&output.stderr);
+            assert_eq!(
+                output.status.signal(),
+                None,
+                "{name} was killed by a SIGTERM {delay_ms} ms into its start-up: {stderr}"
+            );
+            assert!(
+                output.status.success(),
+                "{name}, SIGTERM {delay_ms} ms into its start-up: {:?} {stderr}",
+                output.status
+            );
+            let node = if name == "plant-node" {
+                names.plant_node()
+            } else {
+                names.controller_node()
+            };
+            assert_eq!(
+                node_liveness(&node),
+                Liveness::Missing,
+                "{name}, SIGTERM {delay_ms} ms into its start-up, left its node behind"
+            );
+        }
+    }
 }
 
 /// The scheduler state of a process (`R` running, `S` sleeping, ...), from

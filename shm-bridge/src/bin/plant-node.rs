@@ -155,6 +155,9 @@ fn run(args: Args) -> Result<(), String> {
 }
 
 fn main() -> ExitCode {
+    // Before anything else: a SIGTERM during start-up must end the node
+    // cleanly, not kill it half-registered.
+    shm_bridge::services::hold_termination_signals();
     log_to_stderr();
     match run(Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,

@@ -16,13 +16,45 @@ use iceoryx2::prelude::*;
 use super::error::{BridgeError, error_text};
 use super::ports::Ipc;
 
+/// The termination signals a node program catches.
+fn termination_signals() -> libc::sigset_t {
+    // SAFETY: sigemptyset and sigaddset only write the set we own, with
+    // valid signal numbers.
+    unsafe {
+        let mut set: libc::sigset_t = core::mem::zeroed();
+        libc::sigemptyset(&mut set);
+        libc::sigaddset(&mut set, libc::SIGTERM);
+        libc::sigaddset(&mut set, libc::SIGINT);
+        set
+    }
+}
+
+/// Holds SIGTERM and SIGINT pending in the calling thread until
+/// [`create_node`] with `handle_signals` has iceoryx2's handler in place.
+///
+/// A node program calls this first thing in `main`: a termination request
+/// that arrives while it loads its fixtures and tables would otherwise meet
+/// the default action and kill it mid-start, leaving registry files behind.
+/// Held, the request is delivered to the handler as soon as there is one,
+/// and the node ends cleanly. A program that exits before creating its node
+/// simply exits.
+pub fn hold_termination_signals() {
+    let set = termination_signals();
+    // SAFETY: pthread_sigmask reads the set we pass and has no other
+    // preconditions; a null old set is allowed.
+    unsafe {
+        libc::pthread_sigmask(libc::SIG_BLOCK, &set, core::ptr::null_mut());
+    }
+}
+
 /// Creates a node named `name` and removes the resources of every dead node
 /// (crashed runs), so that stale files never pile up; what cannot be removed
 /// is named in a logged warning (`tracing`).
 ///
 /// With `handle_signals`, iceoryx2 catches SIGINT and SIGTERM so the node
 /// programs can leave their loop and remove their resources; a library (the
-/// driver) leaves signals to its host program.
+/// driver) leaves signals to its host program. Signals held by
+/// [`hold_termination_signals`] are released once the handler is in place.
 pub fn create_node(name: &str, handle_signals: bool) -> Result<Node<Ipc>, BridgeError> {
     let node_error = |detail: String| BridgeError::Node {
         node: name.to_owned(),
@@ -44,6 +76,9 @@ pub fn create_node(name: &str, handle_signals: bool) -> Result<Node<Ipc>, Bridge
         })
         .create::<Ipc>()
         .map_err(|e| node_error(error_text(e)))?;
+    if handle_signals {
+        release_termination_signals(&node);
+    }
     let mut state = node.try_cleanup_dead_nodes();
     if state.failed_cleanups > 0 {
         // Another process may be removing the same dead node right now
@@ -73,6 +108,20 @@ pub fn create_node(name: &str, handle_signals: bool) -> Result<Node<Ipc>, Bridge
         );
     }
     Ok(node)
+}
+
+/// Installs iceoryx2's handler (it is registered at the first look for a
+/// signal, not when the node is created), then lets any held termination
+/// request through to it, where the node's next look finds it.
+fn release_termination_signals(node: &Node<Ipc>) {
+    // Nothing can be pending for the handler yet: the signals are still
+    // held, so this look only installs it.
+    let _ = node.wait(Duration::ZERO);
+    let set = termination_signals();
+    // SAFETY: as in `hold_termination_signals`.
+    unsafe {
+        libc::pthread_sigmask(libc::SIG_UNBLOCK, &set, core::ptr::null_mut());
+    }
 }
 
 /// Refuses to be a second live node named like `node`: one plant and one
