@@ -7,8 +7,9 @@
 //! folder and node directory aside) on the code before the tuner was split
 //! into crates (commit 26c15b2). A change that is meant to change the
 //! results (a new parameter, another default) records it again:
-//! `cargo build -p tuner -p shm-bridge --bins`, then run `target/debug/tuner
-//! tune` with these arguments and `--out DIR --node-dir target/debug`, and
+//! `cargo build --release -p tuner -p shm-bridge --bins`, then run
+//! `target/release/tuner tune` with these arguments and `--out DIR
+//! --node-dir target/release`, and
 //! copy `history.jsonl`, `movements.toml`, `selection.json`,
 //! `selection.toml` and `result.json` here, and stdout without its `run
 //! folder:` and `result:` lines and the wall times of its `evaluations:`
