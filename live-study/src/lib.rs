@@ -50,12 +50,26 @@ pub struct LiveOptions {
     pub room_path: Option<PathBuf>,
     /// The base and tuned ξ.
     pub controllers: StudyControllers,
+    /// The points of a multi-objective run's front (`tuner live --front`)
+    /// that free driving can switch among; empty without a front.
+    pub front: Vec<FrontChoice>,
     /// The study, when trials are run.
     pub study: Option<StudySetup>,
     /// Directory of the node programs.
     pub node_dir: Option<PathBuf>,
     /// Where the nodes' stderr goes (`plant-node.log`, `controller-node.log`).
     pub log_dir: Option<PathBuf>,
+}
+
+/// One point of a Pareto front, as free driving offers it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrontChoice {
+    /// Its number in the front (`tuner pick --index`).
+    pub point: usize,
+    /// What the page shows: its number and objective values.
+    pub label: String,
+    /// Its ξ.
+    pub xi: autotune::xi::Xi,
 }
 
 /// A study to run: its plan and the folder the trials go to.

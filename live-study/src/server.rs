@@ -395,6 +395,9 @@ enum PageMessage {
         controller: String,
         #[serde(default)]
         params: Option<String>,
+        /// The front point, for `controller: "front"`.
+        #[serde(default)]
+        point: Option<usize>,
     },
     Idle,
     Participant {
@@ -405,6 +408,22 @@ enum PageMessage {
     Fps {
         value: f64,
     },
+}
+
+/// The front point a page asked to drive, checked against the front's size.
+fn front_position(point: Option<usize>, points: usize) -> Result<usize, String> {
+    match (point, points) {
+        (_, 0) => Err(
+            "this live session has no front to drive: start it with `tuner live --front RUN`"
+                .to_owned(),
+        ),
+        (None, _) => Err("a front drive needs `point`, the front point's number".to_owned()),
+        (Some(k), n) if k >= n => Err(format!(
+            "front point {k} is not one of this front's {n} points (0 to {})",
+            n - 1
+        )),
+        (Some(k), _) => Ok(k),
+    }
 }
 
 fn notice(text: String) -> Message {
@@ -465,7 +484,11 @@ async fn page_session(app: App, socket: WebSocket) {
                 velocity: [vx, vy, omega],
                 received,
             }),
-            Ok(PageMessage::Drive { controller, params }) => match controller.as_str() {
+            Ok(PageMessage::Drive {
+                controller,
+                params,
+                point,
+            }) => match controller.as_str() {
                 "base" => Ok(UiCommand::Drive(DriveController::Base)),
                 "tuned" => Ok(UiCommand::Drive(DriveController::Tuned)),
                 "custom" => autotune::tuning::parse_xi_option(
@@ -475,8 +498,10 @@ async fn page_session(app: App, socket: WebSocket) {
                 )
                 .map(|xi| UiCommand::Drive(DriveController::Custom(xi)))
                 .map_err(|e| e.to_string()),
+                "front" => front_position(point, app.session.front_points)
+                    .map(|k| UiCommand::Drive(DriveController::Front(k))),
                 other => Err(format!(
-                    "controller `{other}` is not one of base, tuned, custom"
+                    "controller `{other}` is not one of base, tuned, custom, front"
                 )),
             },
             Ok(PageMessage::Idle) => Ok(UiCommand::Idle),

@@ -55,6 +55,8 @@ pub enum DriveController {
     Tuned,
     /// Any ξ.
     Custom(Xi),
+    /// The front point at this position of [`LiveOptions::front`].
+    Front(usize),
 }
 
 /// What a page asks of the session.
@@ -99,6 +101,8 @@ pub struct SessionHandle {
     /// Why the session ended on its own, when it did: the server then
     /// stops too, and `tuner live` exits with this error.
     pub failure: Arc<Mutex<Option<String>>>,
+    /// How many front points free driving may switch among.
+    pub front_points: usize,
 }
 
 /// Starts the robot and the session; returns the handle and the session
@@ -115,6 +119,7 @@ pub fn start(options: &LiveOptions) -> Result<(SessionHandle, JoinHandle<()>), L
         scene: Arc::new(scene_json(options)),
         shutdown: Arc::new(std::sync::atomic::AtomicBool::new(false)),
         failure: Arc::new(Mutex::new(None)),
+        front_points: options.front.len(),
     };
     let (ready_tx, ready_rx) = mpsc::channel();
     let thread_handle = handle.clone();
@@ -503,6 +508,15 @@ impl Session {
                     DriveController::Base => self.options.controllers.base,
                     DriveController::Tuned => self.options.controllers.tuned,
                     DriveController::Custom(xi) => xi,
+                    // The server admits only positions of the front.
+                    DriveController::Front(k) => match self.options.front.get(k) {
+                        Some(choice) => choice.xi,
+                        None => {
+                            self.mode = Mode::Idle;
+                            self.publish_status();
+                            return;
+                        }
+                    },
                 };
                 let movement = self.new_movement(self.q, FREE_DRIVE_S);
                 self.mode = Mode::Drive {
@@ -976,6 +990,11 @@ impl Session {
                     DriveController::Base => "base".to_owned(),
                     DriveController::Tuned => "tuned".to_owned(),
                     DriveController::Custom(_) => "custom".to_owned(),
+                    DriveController::Front(k) => self
+                        .options
+                        .front
+                        .get(*k)
+                        .map_or("front".to_owned(), |c| format!("front point {}", c.point)),
                 },
                 None,
             ),

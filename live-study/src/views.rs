@@ -51,7 +51,8 @@ pub struct Telemetry {
 pub struct StatusView {
     /// `idle`, `drive` or `trial`.
     pub(super) mode: &'static str,
-    /// The controller shown: `base`, `tuned`, `custom`, or the trial's label.
+    /// The controller shown: `base`, `tuned`, `custom`, `front point K`, or
+    /// the trial's label.
     pub(super) controller: String,
     /// The participant, in a study.
     pub(super) participant: Option<String>,
@@ -81,7 +82,8 @@ pub(super) struct TrialView {
     pub(super) running: bool,
 }
 
-/// The scene every page draws: room, spheres, limits, goals.
+/// The scene every page draws: room, spheres, limits, goals, and the front
+/// points to drive, if any.
 pub(super) fn scene_json(options: &LiveOptions) -> String {
     #[derive(Serialize)]
     struct Obstacle<'a> {
@@ -96,6 +98,11 @@ pub(super) fn scene_json(options: &LiveOptions) -> String {
         radius: f64,
     }
     #[derive(Serialize)]
+    struct FrontPoint<'a> {
+        point: usize,
+        label: &'a str,
+    }
+    #[derive(Serialize)]
     struct Scene<'a> {
         r#type: &'static str,
         room_min: [f64; 3],
@@ -107,6 +114,8 @@ pub(super) fn scene_json(options: &LiveOptions) -> String {
         goals: Vec<Goal<'a>>,
         study: bool,
         stall_ms: u128,
+        /// The front points free driving may switch among (by position).
+        front: Vec<FrontPoint<'a>>,
     }
     let room = &options.room;
     let scene = Scene {
@@ -137,6 +146,14 @@ pub(super) fn scene_json(options: &LiveOptions) -> String {
             .collect(),
         study: options.study.is_some(),
         stall_ms: INPUT_STALL.as_millis(),
+        front: options
+            .front
+            .iter()
+            .map(|c| FrontPoint {
+                point: c.point,
+                label: &c.label,
+            })
+            .collect(),
     };
     serde_json::to_string(&scene).unwrap_or_default()
 }

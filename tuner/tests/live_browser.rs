@@ -1,7 +1,8 @@
 //! `tuner live` in a real browser: headless Chromium (Debian's `chromium`,
 //! driven through `chromedriver`) opens the page the program serves, drives
 //! the robot with real key presses, and runs two trials of a study. The
-//! test checks that the robot moved the way the keys asked, that each trial's
+//! test checks that the robot moved the way the keys asked, that the page
+//! switches free driving to a point of a front, that each trial's
 //! files were written, that its joystick trace imports as a movement set,
 //! and that `tuner live-report` of the two trials renders.
 //!
@@ -14,6 +15,8 @@ use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+
+mod front_support;
 
 use fantoccini::actions::{InputSource, KeyAction, KeyActions};
 use fantoccini::{Client, ClientBuilder, Locator};
@@ -78,14 +81,16 @@ target = [6.35, 4.44]
 radius = 0.08
 "#;
 
-/// Starts `tuner live` with the study in `folder`; returns it and the URL
-/// it printed.
-fn start_live(folder: &Path, plan: &Path) -> (Guard, String) {
+/// Starts `tuner live` with the study in `folder` and the front of the
+/// run `front`; returns it and the URL it printed.
+fn start_live(folder: &Path, plan: &Path, front: &Path) -> (Guard, String) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_tuner"))
         .args(["live", "--bind", "127.0.0.1:0", "--study", "--plan"])
         .arg(plan)
         .arg("--out")
         .arg(folder)
+        .arg("--front")
+        .arg(front)
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
@@ -169,7 +174,10 @@ async fn a_browser_drives_the_robot_and_records_two_trials() {
     let plan = dir.path().join("plan.toml");
     std::fs::write(&plan, PLAN).unwrap();
     let folder = dir.path().join("study");
-    let (_live, url) = start_live(&folder, &plan);
+    let front = dir.path().join("front-run");
+    std::fs::create_dir(&front).unwrap();
+    front_support::write_front(&front);
+    let (_live, url) = start_live(&folder, &plan, &front);
 
     let port = free_port();
     let _driver = Guard(
@@ -250,6 +258,43 @@ async fn a_browser_drives_the_robot_and_records_two_trials() {
         Duration::from_secs(1),
     )
     .await;
+
+    // The front's points are offered by their values; choosing one drives
+    // it, and the key still moves the robot.
+    let options = client
+        .find_all(Locator::Css("#front-point option"))
+        .await
+        .unwrap();
+    assert_eq!(options.len(), 3);
+    assert!(
+        options[2]
+            .text()
+            .await
+            .unwrap()
+            .starts_with("point 2: performance J 0.9000"),
+        "{:?}",
+        options[2].text().await
+    );
+    options[2].click().await.unwrap();
+    click(&client, "drive-front").await;
+    wait_for(
+        &client,
+        "controller",
+        "front point 2",
+        Duration::from_secs(5),
+    )
+    .await;
+    let before = isocentre(&client).await;
+    key(&client, KeyAction::Down { value: ARROW_RIGHT }).await;
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    key(&client, KeyAction::Up { value: ARROW_RIGHT }).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let after = isocentre(&client).await;
+    assert!(
+        after[0] - before[0] > 0.05,
+        "front point 2 moved {:.3} along x",
+        after[0] - before[0]
+    );
 
     // The study: a participant, then the first trial, driven to its goal.
     click(&client, "stop").await;

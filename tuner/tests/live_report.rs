@@ -151,6 +151,7 @@ fn study() -> &'static Study {
             base: Xi::baseline(),
             tuned: Xi::paper_tuned(),
             tuned_source: "the paper's Table II".into(),
+            base_source: "the paper's Table II".into(),
         };
         let mut core = mpc_core();
         let mut trials = Vec::new();

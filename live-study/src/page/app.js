@@ -33,7 +33,7 @@ function connect() {
   };
   socket.onmessage = (event) => {
     const message = JSON.parse(event.data);
-    if (message.type === "scene") { scene = message; layout(); }
+    if (message.type === "scene") { scene = message; layout(); listFront(); }
     else if (message.type === "state") { onState(message); }
     else if (message.type === "status") { onStatus(message); }
     else if (message.type === "notice") { showNotice(message.level, message.text); }
@@ -293,6 +293,20 @@ $("pad").addEventListener("pointerup", () => { padAxes = null; });
 $("drive-base").onclick = () => send({ type: "drive", controller: "base" });
 $("drive-tuned").onclick = () => send({ type: "drive", controller: "tuned" });
 $("drive-custom").onclick = () => send({ type: "drive", controller: "custom", params: $("custom-params").value });
+$("drive-front").onclick = () => send({ type: "drive", controller: "front", point: Number($("front-point").value) });
+
+// The front's points (tuner live --front), by position, with their values.
+function listFront() {
+  const points = scene.front || [];
+  $("front-controls").classList.toggle("hidden", points.length === 0);
+  const select = $("front-point");
+  select.replaceChildren(...points.map((p, k) => {
+    const option = document.createElement("option");
+    option.value = String(k);
+    option.textContent = p.label;
+    return option;
+  }));
+}
 $("stop").onclick = () => send({ type: "idle" });
 $("set-participant").onclick = () => send({ type: "participant", id: $("participant").value.trim() });
 $("start-trial").onclick = () => send({ type: "start_trial" });

@@ -24,9 +24,9 @@ pub use plan::{
     participant_schedule, validate_participant_id,
 };
 pub use record::{
-    JOYSTICK_FILE, LOG_FILE, MANIFEST_FILE, RECORD_VERSION, StudyControllers, StudyManifest,
-    TRIAL_FILE, TRIALS_DIR, TrialOutcome, TrialRecord, read_manifest, read_trials, trial_dir,
-    write_joystick_csv, write_manifest, write_trial, write_trial_files,
+    DEFAULT_BASE_SOURCE, JOYSTICK_FILE, LOG_FILE, MANIFEST_FILE, RECORD_VERSION, StudyControllers,
+    StudyManifest, TRIAL_FILE, TRIALS_DIR, TrialOutcome, TrialRecord, read_manifest, read_trials,
+    trial_dir, write_joystick_csv, write_manifest, write_trial, write_trial_files,
 };
 
 pub use error::StudyError;

@@ -30,8 +30,21 @@ pub struct StudyControllers {
     pub base: Xi,
     /// The tuned ξ.
     pub tuned: Xi,
-    /// Where the tuned ξ came from: a tuning run's folder or `--params`.
+    /// Where the tuned ξ came from: a tuning run's folder, `--params`, or a
+    /// front point (`--compare`).
     pub tuned_source: String,
+    /// Where the base ξ came from: the paper's baseline, `--base`, or a
+    /// front point (`--compare`). Studies recorded before it read as
+    /// [`DEFAULT_BASE_SOURCE`].
+    #[serde(default = "default_base_source")]
+    pub base_source: String,
+}
+
+/// The base ξ's source when neither `--base` nor `--compare` names one.
+pub const DEFAULT_BASE_SOURCE: &str = "the paper's baseline ξ";
+
+fn default_base_source() -> String {
+    DEFAULT_BASE_SOURCE.to_owned()
 }
 
 impl StudyControllers {

@@ -9,9 +9,10 @@ use autotune::xi::Xi;
 use clap::Args;
 use live_study::server::{check_token, is_loopback, new_token, serve};
 use live_study::user_study::{
-    RECORD_VERSION, StudyControllers, StudyManifest, load_plan, read_manifest, write_manifest,
+    DEFAULT_BASE_SOURCE, RECORD_VERSION, StudyControllers, StudyManifest, load_plan, read_manifest,
+    write_manifest,
 };
-use live_study::{LiveError, LiveOptions, StudySetup, session};
+use live_study::{FrontChoice, LiveError, LiveOptions, StudySetup, session};
 
 /// Arguments of `tuner live`.
 #[derive(Debug, Args)]
@@ -38,6 +39,21 @@ pub struct LiveArgs {
     /// The base ξ, in the same forms (default: the paper's baseline).
     #[arg(long, value_name = "LIST", allow_hyphen_values = true)]
     pub base: Option<String>,
+    /// A multi-objective run (`tune --objectives`): the page can switch
+    /// free driving among its front's points, and `--compare` studies two
+    /// of them.
+    #[arg(long, value_name = "DIR")]
+    pub front: Option<PathBuf>,
+    /// Two points of the --front run's front, `I,J` (numbers as in
+    /// front.csv and `tuner pick --index`): the study compares them,
+    /// blinded, with point I in the base's place and J in the tuned's.
+    #[arg(
+        long,
+        value_name = "I,J",
+        requires_all = ["front", "study"],
+        conflicts_with_all = ["from", "params", "base"]
+    )]
+    pub compare: Option<String>,
     /// Run the user study: every participant drives each goal with both
     /// controllers, labelled A and B, in a seeded order; trials are saved
     /// in --out.
@@ -65,6 +81,76 @@ pub struct LiveArgs {
 
 fn input(detail: String) -> LiveError {
     LiveError::Robot(detail)
+}
+
+/// The front of a `--front` run as free driving offers it: each point with
+/// its objective values as the run shows them.
+fn front_choices(run: &std::path::Path) -> Result<Vec<FrontChoice>, LiveError> {
+    let front = autotune::front::load_front(run).map_err(|e| input(format!("--front: {e}")))?;
+    if front.points.is_empty() {
+        return Err(input(format!(
+            "--front: {} has no feasible point on its front: nothing to drive",
+            run.display()
+        )));
+    }
+    Ok(front
+        .points
+        .iter()
+        .map(|p| {
+            let values: Vec<String> = front
+                .labels
+                .iter()
+                .zip(&p.shown)
+                .map(|(label, value)| format!("{label} {value:.4}"))
+                .collect();
+            FrontChoice {
+                point: p.point,
+                label: format!("point {}: {}", p.point, values.join(", ")),
+                xi: p.xi,
+            }
+        })
+        .collect())
+}
+
+/// `--compare I,J`: the two front points, as the study's base and tuned
+/// controllers with their sources.
+fn compared_points(
+    text: &str,
+    front: &[FrontChoice],
+    run: &std::path::Path,
+) -> Result<StudyControllers, LiveError> {
+    let refuse = |why: String| input(format!("--compare {text}: {why}"));
+    let numbers: Vec<usize> = text
+        .split(',')
+        .map(|n| n.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| refuse("give two point numbers, I,J".to_owned()))?;
+    let [first, second] = numbers[..] else {
+        return Err(refuse(format!(
+            "{} numbers where two are needed",
+            numbers.len()
+        )));
+    };
+    if first == second {
+        return Err(refuse("the two points are the same point".to_owned()));
+    }
+    let find = |n: usize| {
+        front.iter().find(|c| c.point == n).ok_or_else(|| {
+            refuse(format!(
+                "point {n} is not on the front of {} (points 0 to {})",
+                run.display(),
+                front.len() - 1
+            ))
+        })
+    };
+    let (a, b) = (find(first)?, find(second)?);
+    let source = |c: &FrontChoice| format!("front {} of {}", c.label, run.display());
+    Ok(StudyControllers {
+        base: a.xi,
+        tuned: b.xi,
+        tuned_source: source(b),
+        base_source: source(a),
+    })
 }
 
 /// The tuned controller when none is given: the newest tuning run's result
@@ -112,29 +198,46 @@ pub fn run(args: LiveArgs, out: &mut dyn std::io::Write) -> Result<(), LiveError
         &label(&args.room, "room.toml (embedded)"),
     )
     .map_err(|e| input(e.to_string()))?;
-    let baseline = Xi::baseline();
-    let base = match &args.base {
-        Some(text) => {
-            parse_xi_option(text, &baseline, "--base").map_err(|e| input(e.to_string()))?
+    let front = match &args.front {
+        Some(run) => front_choices(run)?,
+        None => Vec::new(),
+    };
+    let controllers = match (&args.compare, &args.front) {
+        (Some(text), Some(run)) => compared_points(text, &front, run)?,
+        _ => {
+            let baseline = Xi::baseline();
+            let base = match &args.base {
+                Some(text) => {
+                    parse_xi_option(text, &baseline, "--base").map_err(|e| input(e.to_string()))?
+                }
+                None => baseline,
+            };
+            let (tuned, tuned_source) = match (&args.from, &args.params) {
+                (Some(dir), _) => {
+                    let run =
+                        load_tuning_run(dir, &robot, &room).map_err(|e| input(e.to_string()))?;
+                    (run.best_xi, format!("best feasible ξ of {}", dir.display()))
+                }
+                (None, Some(text)) => (
+                    parse_xi_option(text, &base, "--params").map_err(|e| input(e.to_string()))?,
+                    format!("--params {text}"),
+                ),
+                (None, None) => newest_tuned(&robot, &room),
+            };
+            StudyControllers {
+                base,
+                tuned,
+                tuned_source,
+                base_source: args
+                    .base
+                    .as_ref()
+                    .map_or(DEFAULT_BASE_SOURCE.to_owned(), |text| {
+                        format!("--base {text}")
+                    }),
+            }
         }
-        None => baseline,
     };
-    let (tuned, tuned_source) = match (&args.from, &args.params) {
-        (Some(dir), _) => {
-            let run = load_tuning_run(dir, &robot, &room).map_err(|e| input(e.to_string()))?;
-            (run.best_xi, format!("best feasible ξ of {}", dir.display()))
-        }
-        (None, Some(text)) => (
-            parse_xi_option(text, &base, "--params").map_err(|e| input(e.to_string()))?,
-            format!("--params {text}"),
-        ),
-        (None, None) => newest_tuned(&robot, &room),
-    };
-    let controllers = StudyControllers {
-        base,
-        tuned,
-        tuned_source,
-    };
+    let base = controllers.base;
     if let Some(token) = &args.token {
         check_token(token).map_err(|e| input(e.to_string()))?;
     }
@@ -193,6 +296,7 @@ pub fn run(args: LiveArgs, out: &mut dyn std::io::Write) -> Result<(), LiveError
         robot_path: args.robot.clone(),
         room_path: args.room.clone(),
         controllers,
+        front,
         study: study.clone(),
         node_dir: args.node_dir.clone(),
         log_dir: study.as_ref().map(|s| s.folder.join("nodes")),

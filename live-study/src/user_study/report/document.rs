@@ -341,7 +341,7 @@ pub(super) fn document(r: &LiveReport, svgs: Vec<String>) -> Vec<Block> {
     doc.push(Block::Table {
         header,
         rows: vec![
-            xi_row("base", &m.controllers.base, "base ξ"),
+            xi_row("base", &m.controllers.base, &m.controllers.base_source),
             xi_row("tuned", &m.controllers.tuned, &m.controllers.tuned_source),
         ],
     });
