@@ -559,8 +559,11 @@ impl MultiOptimizer {
         rng: &mut ChaCha8Rng,
     ) -> Result<(Goal, Vec<usize>), FitError> {
         let m = self.multi.objectives;
-        // Uniform on the simplex: normalized standard exponentials.
-        let raw: Vec<f64> = (0..m).map(|_| -(1.0 - rng.random::<f64>()).ln()).collect();
+        // Uniform on the simplex: normalized standard exponentials (drawn
+        // also with fixed weights, so that the stream of random numbers
+        // and with it the rest of the proposal is the same either way).
+        let drawn: Vec<f64> = (0..m).map(|_| -(1.0 - rng.random::<f64>()).ln()).collect();
+        let raw = self.multi.fixed_weights.clone().unwrap_or(drawn);
         let sum: f64 = raw.iter().sum();
         let weights: Vec<f64> = raw.iter().map(|w| w / sum).collect();
         let known: Vec<&Vec<f64>> = self

@@ -51,6 +51,12 @@ pub struct MultiSettings {
     /// scalarization `max_j w_j f_j + rho sum_j w_j f_j` (0.05 in Knowles
     /// 2006).
     pub parego_rho: f64,
+    /// Fixed scalarization weights, one per objective (normalized to sum
+    /// 1): with [`MultiAcquisition::ParEgo`] every proposal uses them
+    /// instead of a fresh draw, so the search optimizes one weighted trade,
+    /// the classic single-objective stand-in a front is compared with.
+    /// `None`: ParEGO's random weights.
+    pub fixed_weights: Option<Vec<f64>>,
 }
 
 impl Default for MultiSettings {
@@ -60,6 +66,7 @@ impl Default for MultiSettings {
             acquisition: MultiAcquisition::default(),
             reference_point: None,
             parego_rho: 0.05,
+            fixed_weights: None,
         }
     }
 }
@@ -86,6 +93,33 @@ impl MultiSettings {
                     "reference_point",
                     format!("coordinate {j} is {v}, not a finite number"),
                 );
+            }
+        }
+        if let Some(w) = &self.fixed_weights {
+            if self.acquisition != MultiAcquisition::ParEgo {
+                return bad(
+                    "fixed_weights",
+                    "fixed weights scalarize ParEGO's proposals; set acquisition to ParEgo".into(),
+                );
+            }
+            if w.len() != self.objectives {
+                return bad(
+                    "fixed_weights",
+                    format!("{} weights for {} objectives", w.len(), self.objectives),
+                );
+            }
+            if let Some((j, v)) = w
+                .iter()
+                .enumerate()
+                .find(|(_, v)| !(v.is_finite() && **v >= 0.0))
+            {
+                return bad(
+                    "fixed_weights",
+                    format!("weight {j} is {v}, not a finite number >= 0"),
+                );
+            }
+            if w.iter().sum::<f64>() <= 0.0 {
+                return bad("fixed_weights", "the weights sum to 0".into());
             }
         }
         if !(self.parego_rho.is_finite() && (0.0..=1.0).contains(&self.parego_rho)) {

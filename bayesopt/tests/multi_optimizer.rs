@@ -358,3 +358,78 @@ fn ehvi_beats_random_search_on_three_objective_dtlz2() {
     let random = median(runs.iter().map(|r| r.1).collect());
     assert!(bo > random + 0.05, "median EHVI {bo} vs random {random}");
 }
+
+#[test]
+fn fixed_weights_pull_the_search_to_their_end_of_the_front() {
+    // Weighting one objective alone, the acquisition proposals find a
+    // lower value of that objective than the other weighting does.
+    let best_after = |weights: [f64; 2]| {
+        let multi = MultiSettings {
+            acquisition: MultiAcquisition::ParEgo,
+            fixed_weights: Some(weights.to_vec()),
+            ..MultiSettings::default()
+        };
+        let mut o = MultiOptimizer::new(mpc_like_space(), quick(), multi, 5).unwrap();
+        let mut best = [f64::INFINITY; 2];
+        for _ in 0..20 {
+            let c = o.ask().unwrap();
+            let from_acquisition = c.proposal.source == ProposalSource::Acquisition;
+            let v = c.to_f64();
+            let values = mpc_like_objectives(&v);
+            if from_acquisition {
+                for (b, x) in best.iter_mut().zip(&values) {
+                    *b = b.min(*x);
+                }
+            }
+            o.tell(c, MultiEvaluation::unconstrained(values)).unwrap();
+        }
+        best
+    };
+    let tracking = best_after([1.0, 0.0]);
+    let time = best_after([0.0, 1.0]);
+    assert!(
+        tracking[0] < time[0] && time[1] < tracking[1],
+        "weights (1, 0) found {tracking:?}, weights (0, 1) {time:?}"
+    );
+}
+
+#[test]
+fn fixed_weights_are_checked() {
+    let space = mpc_like_space();
+    for (acquisition, weights, wanted) in [
+        (
+            MultiAcquisition::Ehvi,
+            vec![0.5, 0.5],
+            "set acquisition to ParEgo",
+        ),
+        (
+            MultiAcquisition::ParEgo,
+            vec![1.0],
+            "1 weights for 2 objectives",
+        ),
+        (
+            MultiAcquisition::ParEgo,
+            vec![1.0, -0.1],
+            "weight 1 is -0.1",
+        ),
+        (MultiAcquisition::ParEgo, vec![0.0, 0.0], "sum to 0"),
+        (
+            MultiAcquisition::ParEgo,
+            vec![f64::NAN, 1.0],
+            "weight 0 is NaN",
+        ),
+    ] {
+        let multi = MultiSettings {
+            acquisition,
+            fixed_weights: Some(weights.clone()),
+            ..MultiSettings::default()
+        };
+        let error = MultiOptimizer::new(space.clone(), quick(), multi, 1)
+            .err()
+            .unwrap_or_else(|| panic!("{acquisition:?} {weights:?} was accepted"));
+        assert!(
+            matches!(&error, BoError::InvalidSetting { name: "fixed_weights", reason } if reason.contains(wanted)),
+            "{error}"
+        );
+    }
+}

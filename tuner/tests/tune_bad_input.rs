@@ -372,3 +372,33 @@ fn validate_without_a_source_takes_the_newest_tuning_run() {
         report["tuning_run"]
     );
 }
+
+#[test]
+fn malformed_fixed_weights_are_refused_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    for (rule, wanted) in [
+        ("weights:1", "1 weights for 2 objectives"),
+        ("weights:a,b", "must be numbers"),
+        ("weights:0.5,-1", "weight 1 is -1"),
+        ("weights:0,0", "sum to 0"),
+        ("chebyshev", "valid: ehvi, parego, weights:"),
+    ] {
+        let e = failure(&tuner(
+            dir.path(),
+            &[
+                "tune",
+                "--objectives",
+                "performance,safety",
+                "--acquisition",
+                rule,
+                "--out",
+                "run",
+            ],
+        ));
+        assert!(
+            e.contains("--acquisition") && e.contains(wanted),
+            "{rule}: {e}"
+        );
+        assert!(!dir.path().join("run").exists());
+    }
+}

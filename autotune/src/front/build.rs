@@ -170,6 +170,7 @@ pub fn build(config: &FrontConfig) -> Result<Front, ValidationError> {
         version: FRONT_VERSION,
         objectives: objectives.clone(),
         acquisition: multi.settings.acquisition,
+        fixed_weights: multi.settings.fixed_weights.clone(),
         labels: (0..objectives.objectives.len())
             .map(|k| objectives.label(k))
             .collect(),

@@ -1,6 +1,8 @@
 //! A multi-objective tuning run's result (`tuner tune --objectives`): its
 //! front, each point validated on the held-out sets, the front's report,
-//! and `tuner pick`, which makes one point the run's result.
+//! `tuner pick`, which makes one point the run's result, and
+//! `tuner front-compare`, the hypervolume of several runs below one
+//! reference ([`compare_fronts`]).
 //!
 //! # Files in the run folder
 //! - `front.json`: every number ([`Front`]); `front.csv`: a row per point;
@@ -13,11 +15,13 @@
 //!   `picked.h`.
 
 mod build;
+mod compare;
 mod pick;
 mod records;
 mod render;
 
 pub use build::{FrontConfig, HeldOutSettings, build, hypervolume_over};
+pub use compare::{FrontComparison, RunHypervolume, compare_fronts};
 pub use pick::{PickOutcome, Rule, Selector, c_header, pick};
 pub use records::{
     EvaluatedPoint, FRONT_CSV, FRONT_FILE, FRONT_VERSION, Front, FrontPoint, HeldOutSet, Marker,

@@ -32,6 +32,10 @@ pub struct Front {
     pub objectives: ObjectiveSet,
     /// The proposal rule of the run.
     pub acquisition: MultiAcquisition,
+    /// ParEGO's fixed weights, when the run had them (`--acquisition
+    /// weights:...`); fronts written before read as none.
+    #[serde(default)]
+    pub fixed_weights: Option<Vec<f64>>,
     /// Each objective's label as shown (name and unit).
     pub labels: Vec<String>,
     /// Evaluations in the history (the initial ξ included).

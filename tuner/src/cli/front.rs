@@ -25,7 +25,10 @@ pub struct ObjectiveArgs {
     #[arg(long, value_name = "DEF")]
     pub safety: Option<String>,
     /// The multi-objective proposal rule: `ehvi` (exact expected
-    /// hypervolume improvement, the default) or `parego`.
+    /// hypervolume improvement, the default), `parego` (a random weighting
+    /// per proposal) or `weights:<w1>,<w2>[,<w3>]` (ParEGO's scalarization
+    /// with these fixed weights, one per objective in --objectives order:
+    /// a single-objective search of one trade, to compare a front with).
     #[arg(long, value_name = "RULE")]
     pub acquisition: Option<String>,
     /// Movements in each held-out set the front's points are validated on
@@ -72,22 +75,45 @@ impl ObjectiveArgs {
             None => SafetyDefinition::Closest,
         };
         let objectives = ObjectiveSet::parse(names, safety)?;
-        let acquisition = match self.acquisition.as_deref() {
-            None | Some("ehvi") => MultiAcquisition::Ehvi,
-            Some("parego") => MultiAcquisition::ParEgo,
+        let bad_rule = |reason: String| TuneError::Setting {
+            name: "--acquisition",
+            reason,
+        };
+        let (acquisition, fixed_weights) = match self.acquisition.as_deref() {
+            None | Some("ehvi") => (MultiAcquisition::Ehvi, None),
+            Some("parego") => (MultiAcquisition::ParEgo, None),
+            Some(rule) if rule.starts_with("weights:") => {
+                let list = &rule["weights:".len()..];
+                let weights = list
+                    .split(',')
+                    .map(|w| w.trim().parse::<f64>())
+                    .collect::<Result<Vec<f64>, _>>()
+                    .map_err(|_| {
+                        bad_rule(format!(
+                            "{rule:?}: the weights must be numbers, e.g. weights:0.5,0.5"
+                        ))
+                    })?;
+                (MultiAcquisition::ParEgo, Some(weights))
+            }
             Some(other) => {
-                return Err(TuneError::Setting {
-                    name: "--acquisition",
-                    reason: format!("{other:?} is not a proposal rule; valid: ehvi, parego"),
-                });
+                return Err(bad_rule(format!(
+                    "{other:?} is not a proposal rule; valid: ehvi, parego, weights:<w1>,<w2>[,<w3>]"
+                )));
             }
         };
+        let settings = MultiSettings {
+            objectives: objectives.objectives.len(),
+            acquisition,
+            fixed_weights,
+            ..MultiSettings::default()
+        };
+        settings.validate().map_err(|e| {
+            bad_rule(format!(
+                "{e} (one weight per objective of --objectives, each >= 0)"
+            ))
+        })?;
         Ok(Some(MultiHeader {
-            settings: MultiSettings {
-                objectives: objectives.objectives.len(),
-                acquisition,
-                ..MultiSettings::default()
-            },
+            settings,
             objectives,
         }))
     }
@@ -182,6 +208,106 @@ fn print_front(
         "pick a point: tuner pick {} --index K (or --rule \"best performance with closest >= 150 mm\")",
         run.display()
     )
+}
+
+/// Arguments of `tuner front-compare`.
+#[derive(Debug, Args)]
+pub struct FrontCompareArgs {
+    /// Multi-objective run folders (each with its front.json) of the same
+    /// objectives, e.g. an EHVI run, a random search (--initial-points
+    /// above the budget) and a fixed weighting (--acquisition weights:...).
+    #[arg(value_name = "RUN", num_args = 2.., required = true)]
+    pub runs: Vec<PathBuf>,
+    /// Evaluation counts at which to show the hypervolume (comma-separated;
+    /// default: a quarter, half, three quarters and all of the longest run).
+    #[arg(long, value_name = "LIST", value_delimiter = ',')]
+    pub at: Option<Vec<usize>>,
+    /// Also write the comparison, every run's whole trace included, as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+}
+
+/// Runs `tuner front-compare`.
+pub fn front_compare(args: FrontCompareArgs, out: &mut dyn Write) -> Result<(), ValidationError> {
+    let runs: Vec<&std::path::Path> = args.runs.iter().map(PathBuf::as_path).collect();
+    let comparison = autotune::front::compare_fronts(&runs)?;
+    let io = |path: PathBuf| {
+        move |e: std::io::Error| ValidationError::File {
+            path: path.clone(),
+            detail: e.to_string(),
+        }
+    };
+    let longest = comparison
+        .runs
+        .iter()
+        .map(|r| r.evaluations)
+        .max()
+        .unwrap_or(0);
+    let at = args.at.clone().unwrap_or_else(|| {
+        let mut at: Vec<usize> = (1..=4)
+            .map(|quarter| longest * quarter / 4)
+            .filter(|&k| k > 0)
+            .collect();
+        at.sort_unstable();
+        at.dedup();
+        at
+    });
+    let num = autotune::format::num;
+    let stdout = io(PathBuf::from("<stdout>"));
+    writeln!(
+        out,
+        "objectives {} ({}); hypervolume below the common reference ({})",
+        comparison.objectives,
+        comparison.labels.join(", "),
+        comparison
+            .reference_point
+            .iter()
+            .map(|v| num(*v))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )
+    .map_err(&stdout)?;
+    let header: Vec<String> = at.iter().map(|k| format!("after {k}")).collect();
+    writeln!(
+        out,
+        "| run | proposals | evaluations | feasible | front | {} |",
+        header.join(" | ")
+    )
+    .map_err(&stdout)?;
+    writeln!(out, "|---|---|---|---|---|{}", "---|".repeat(at.len())).map_err(&stdout)?;
+    for run in &comparison.runs {
+        let values: Vec<String> = at
+            .iter()
+            .map(|&k| {
+                if k > run.evaluations {
+                    "-".to_owned()
+                } else {
+                    run.at(k).map_or("-".to_owned(), num)
+                }
+            })
+            .collect();
+        writeln!(
+            out,
+            "| {} | {} | {} | {} | {} | {} |",
+            run.run.display(),
+            run.proposals,
+            run.evaluations,
+            run.feasible_evaluations,
+            run.front_points,
+            values.join(" | ")
+        )
+        .map_err(&stdout)?;
+    }
+    if let Some(path) = &args.json {
+        let text =
+            serde_json::to_string_pretty(&comparison).map_err(|e| ValidationError::File {
+                path: path.clone(),
+                detail: e.to_string(),
+            })?;
+        std::fs::write(path, text + "\n").map_err(io(path.clone()))?;
+        writeln!(out, "written: {}", path.display()).map_err(&stdout)?;
+    }
+    Ok(())
 }
 
 /// Arguments of `tuner pick`.

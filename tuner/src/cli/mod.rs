@@ -54,6 +54,8 @@ pub enum Command {
     Tune(tune::TuneArgs),
     /// Make one point of a multi-objective run's front its result, by number or by a rule.
     Pick(front::PickArgs),
+    /// Compare multi-objective runs by the hypervolume of their evaluations below one reference point.
+    FrontCompare(front::FrontCompareArgs),
     /// Run one ξ on a movement set and print its metrics and J.
     Evaluate(evaluate::EvaluateArgs),
     /// Write movement sets: a generated one, or recorded joystick traces.
@@ -107,6 +109,7 @@ pub fn execute(cli: Cli, out: &mut dyn std::io::Write) -> Result<(), CliError> {
         Some(Command::BoBench(args)) => Ok(bo_bench::run(args, out)?),
         Some(Command::Tune(args)) => tune::run(args, cli.quiet, out),
         Some(Command::Pick(args)) => Ok(front::pick(args, out)?),
+        Some(Command::FrontCompare(args)) => Ok(front::front_compare(args, out)?),
         Some(Command::Evaluate(args)) => Ok(evaluate::run(args, out)?),
         Some(Command::Movements(command)) => Ok(movements::run(command, out)?),
         Some(Command::Validate(args)) => Ok(validate::run(args, out)?),

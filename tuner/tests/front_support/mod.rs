@@ -36,6 +36,7 @@ pub fn write_front(run: &Path) {
         version: FRONT_VERSION,
         objectives,
         acquisition: Default::default(),
+        fixed_weights: None,
         labels: vec!["performance J".into(), "closest approach (m)".into()],
         evaluations: 3,
         feasible_evaluations: 3,
