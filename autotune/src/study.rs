@@ -103,6 +103,13 @@ pub struct HeldOutResult {
     pub meets_targets: bool,
     /// The targets missed, in words.
     pub missed: Vec<String>,
+    /// The 1-minute load average when the validation's rollouts started
+    /// and ended (`None`: not recorded, as in studies written before it).
+    #[serde(default)]
+    pub load_average: Option<[f64; 2]>,
+    /// The machine's logical CPUs.
+    #[serde(default)]
+    pub cpus: Option<usize>,
 }
 
 /// One seed: its tuning run and its validations.
@@ -334,7 +341,54 @@ pub fn held_out_result(
         near_5cm_percent: [near(&report.base), near(&report.tuned)],
         meets_targets: missed.is_empty(),
         missed,
+        load_average: report.reproducibility.load_average,
+        cpus: Some(
+            report
+                .reproducibility
+                .logical_cpus
+                .unwrap_or(report.reproducibility.available_parallelism),
+        ),
     }
+}
+
+/// The machine's load during the study's validations, in words, with a
+/// caveat when other work was running as some of them started (a load
+/// average of at least half the CPUs): t_C and the solve times, and with
+/// them J, then read higher than on an idle machine. `None` when no
+/// validation recorded its load.
+pub fn load_line(report: &StudyReport) -> Option<String> {
+    let held_out: Vec<&HeldOutResult> = report.seeds.iter().flat_map(|s| &s.held_out).collect();
+    let loads: Vec<[f64; 2]> = held_out.iter().filter_map(|h| h.load_average).collect();
+    if loads.is_empty() {
+        return None;
+    }
+    let cpus = held_out
+        .iter()
+        .filter_map(|h| h.cpus)
+        .max()
+        .unwrap_or(1)
+        .max(1);
+    let (lo, hi) = loads
+        .iter()
+        .flatten()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    let busy = loads
+        .iter()
+        .filter(|[start, _]| *start >= 0.5 * cpus as f64)
+        .count();
+    Some(format!(
+        "machine load: 1-minute load average {lo:.2} to {hi:.2} during the {} validations (their own nodes included), on {cpus} CPUs{}",
+        loads.len(),
+        if busy > 0 {
+            format!(
+                "; other work was running as {busy} of them started, so their t_C, solve times and deadline misses read higher than on an idle machine"
+            )
+        } else {
+            String::new()
+        }
+    ))
 }
 
 /// The verdict line and the pass counts of a study.
@@ -504,6 +558,13 @@ pub fn spread_svg(report: &StudyReport) -> Result<String, FigureError> {
 fn document(report: &StudyReport, figure: Figure) -> Vec<Block> {
     let mut doc = vec![Block::Heading(1, "Tuning study".into())];
     doc.push(Block::Paragraph(report.verdict.clone()));
+    if let Some(line) = load_line(report) {
+        doc.push(Block::Paragraph(format!(
+            "{}{}.",
+            line[..1].to_uppercase(),
+            &line[1..]
+        )));
+    }
     doc.push(Block::Paragraph(format!(
         "Created {} UTC, {} seeds, {:.0} s in all. Each seed tunes with its own optimizer seed and its own training and selection movements, then validates the chosen ξ against the paper's hand-tuned baseline on the same held-out sets (50 paper-style and 50 human-like movements, never seen in tuning). J is normalized per movement by the baseline, so J(base) ≈ 1. Targets per seed and set: J improved ≥ {} %, paired one-tailed p < {}, tuned better on ≥ {:.0} % of movements, and no collision, radius violation or failed solve.",
         report.created_utc,
@@ -714,6 +775,8 @@ mod tests {
             near_5cm_percent: [1.0, 2.0],
             meets_targets: improvement >= 14.0 && better >= 30 && collisions == 0,
             missed: vec![],
+            load_average: Some([0.4, 1.2 + improvement / 100.0]),
+            cpus: Some(2),
         }
     }
 
@@ -769,6 +832,43 @@ mod tests {
             line.contains("1 of 2 validations (1 seed × 2 held-out sets)"),
             "{line}"
         );
+    }
+
+    #[test]
+    fn the_load_line_gives_the_range_and_says_when_other_work_ran() {
+        let mut seeds = vec![seed(
+            1,
+            vec![held_out("paper", 5.0, 30, 0), held_out("human", 8.0, 30, 0)],
+        )];
+        let report = |seeds: &[SeedResult]| StudyReport {
+            version: STUDY_VERSION,
+            created_utc: String::new(),
+            targets: Targets::default(),
+            tuned: String::new(),
+            seeds: seeds.to_vec(),
+            passed: [0, 2],
+            verdict: String::new(),
+            command_line: Vec::new(),
+            wall_s: 1.0,
+            ceiling: Vec::new(),
+        };
+        let line = load_line(&report(&seeds)).unwrap();
+        assert!(
+            line.contains("0.40 to 1.28 during the 2 validations") && line.contains("on 2 CPUs"),
+            "{line}"
+        );
+        assert!(!line.contains("other work"), "{line}");
+        seeds[0].held_out[1].load_average = Some([3.5, 4.0]);
+        let line = load_line(&report(&seeds)).unwrap();
+        assert!(
+            line.contains("0.40 to 4.00")
+                && line.contains("other work was running as 1 of them started"),
+            "{line}"
+        );
+        for h in &mut seeds[0].held_out {
+            h.load_average = None;
+        }
+        assert_eq!(load_line(&report(&seeds)), None);
     }
 
     #[test]

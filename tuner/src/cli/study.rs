@@ -202,6 +202,9 @@ fn print_study(
         detail: e.to_string(),
     };
     writeln!(out, "{}", report.verdict).map_err(io)?;
+    if let Some(line) = autotune::study::load_line(report) {
+        writeln!(out, "{line}").map_err(io)?;
+    }
     if !report.tuned.is_empty() {
         writeln!(out, "tuned parameters: {}", report.tuned).map_err(io)?;
     }
