@@ -94,6 +94,75 @@ pub struct Reproducibility {
     /// the cores, and times and deadline misses read high.
     #[serde(default)]
     pub load_average: Option<[f64; 2]>,
+    /// CPUs that processes other than this run (and its nodes) kept busy
+    /// on average while the rollouts ran ([`CpuSample::other_work_since`]).
+    /// Unlike the load average it does not count the run's own nodes, nor
+    /// the work that ended just before (a study's tuning run).
+    #[serde(default)]
+    pub other_work_cpus: Option<f64>,
+}
+
+/// A reading of the machine's busy CPU time and of this process's own
+/// (itself and the children it has waited for, such as stopped nodes).
+#[derive(Clone, Copy, Debug)]
+pub struct CpuSample {
+    machine_busy_s: f64,
+    own_s: f64,
+    at: std::time::Instant,
+}
+
+impl CpuSample {
+    /// Reads `/proc/stat` and `getrusage`; `None` where either is missing.
+    pub fn now() -> Option<CpuSample> {
+        let stat = std::fs::read_to_string("/proc/stat").ok()?;
+        let fields: Vec<f64> = stat
+            .lines()
+            .find(|l| l.starts_with("cpu "))?
+            .split_whitespace()
+            .skip(1)
+            .map(|v| v.parse().ok())
+            .collect::<Option<_>>()?;
+        // user nice system idle iowait irq softirq steal: all but idle and
+        // iowait are busy.
+        let busy_ticks: f64 = fields
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| *k != 3 && *k != 4 && *k < 8)
+            .map(|(_, v)| v)
+            .sum();
+        // SAFETY: sysconf has no preconditions.
+        let ticks_per_s = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+        if ticks_per_s <= 0 {
+            return None;
+        }
+        let own_s = [libc::RUSAGE_SELF, libc::RUSAGE_CHILDREN]
+            .into_iter()
+            .map(|who| {
+                // SAFETY: getrusage writes the struct we own.
+                let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+                let ok = unsafe { libc::getrusage(who, &mut usage) } == 0;
+                let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+                ok.then(|| seconds(usage.ru_utime) + seconds(usage.ru_stime))
+            })
+            .sum::<Option<f64>>()?;
+        Some(CpuSample {
+            machine_busy_s: busy_ticks / ticks_per_s as f64,
+            own_s,
+            at: std::time::Instant::now(),
+        })
+    }
+
+    /// The CPUs other processes kept busy on average since this sample:
+    /// the machine's busy time less this process's own, over the wall
+    /// time. Children still running are not yet counted as own, so take
+    /// the later sample after the nodes have stopped.
+    pub fn other_work_since(&self) -> Option<f64> {
+        let now = CpuSample::now()?;
+        let wall = now.at.duration_since(self.at).as_secs_f64();
+        (wall > 0.0).then(|| {
+            ((now.machine_busy_s - self.machine_busy_s) - (now.own_s - self.own_s)).max(0.0) / wall
+        })
+    }
 }
 
 /// The 1-minute load average of this machine, if `/proc/loadavg` says.
@@ -194,6 +263,7 @@ pub fn gather(
         commands,
         notes,
         load_average: None,
+        other_work_cpus: None,
     }
 }
 

@@ -110,6 +110,10 @@ pub struct HeldOutResult {
     /// The machine's logical CPUs.
     #[serde(default)]
     pub cpus: Option<usize>,
+    /// CPUs other processes kept busy on average during the validation's
+    /// rollouts (`None`: not measured).
+    #[serde(default)]
+    pub other_work_cpus: Option<f64>,
 }
 
 /// One seed: its tuning run and its validations.
@@ -342,6 +346,7 @@ pub fn held_out_result(
         meets_targets: missed.is_empty(),
         missed,
         load_average: report.reproducibility.load_average,
+        other_work_cpus: report.reproducibility.other_work_cpus,
         cpus: Some(
             report
                 .reproducibility
@@ -352,8 +357,10 @@ pub fn held_out_result(
 }
 
 /// The machine's load during the study's validations, in words, with a
-/// caveat when other work was running as some of them started (a load
-/// average of at least half the CPUs): t_C and the solve times, and with
+/// caveat when other work was running during some of them (other
+/// processes kept at least [`crate::report::OTHER_WORK_SHARE`] of the CPUs
+/// busy, or, where that was not measured, a load average of at least half
+/// the CPUs as a validation started): t_C and the solve times, and with
 /// them J, then read higher than on an idle machine. `None` when no
 /// validation recorded its load.
 pub fn load_line(report: &StudyReport) -> Option<String> {
@@ -368,22 +375,42 @@ pub fn load_line(report: &StudyReport) -> Option<String> {
         .max()
         .unwrap_or(1)
         .max(1);
-    let (lo, hi) = loads
-        .iter()
-        .flatten()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+    let range = |values: &mut dyn Iterator<Item = f64>| {
+        values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
             (lo.min(v), hi.max(v))
-        });
-    let busy = loads
-        .iter()
-        .filter(|[start, _]| *start >= 0.5 * cpus as f64)
-        .count();
+        })
+    };
+    let (lo, hi) = range(&mut loads.iter().flatten().copied());
+    let other: Vec<f64> = held_out.iter().filter_map(|h| h.other_work_cpus).collect();
+    let (measured, busy) = if other.len() == held_out.len() {
+        let (other_lo, other_hi) = range(&mut other.iter().copied());
+        (
+            format!(
+                "other processes kept {other_lo:.2} to {other_hi:.2} of the {cpus} CPUs busy on average during the {} validations (1-minute load average {lo:.2} to {hi:.2}, the study's own nodes included)",
+                other.len()
+            ),
+            other
+                .iter()
+                .filter(|&&o| o >= crate::report::OTHER_WORK_SHARE * cpus as f64)
+                .count(),
+        )
+    } else {
+        (
+            format!(
+                "1-minute load average {lo:.2} to {hi:.2} during the {} validations (their own nodes included), on {cpus} CPUs",
+                loads.len()
+            ),
+            loads
+                .iter()
+                .filter(|[start, _]| *start >= 0.5 * cpus as f64)
+                .count(),
+        )
+    };
     Some(format!(
-        "machine load: 1-minute load average {lo:.2} to {hi:.2} during the {} validations (their own nodes included), on {cpus} CPUs{}",
-        loads.len(),
+        "machine load: {measured}{}",
         if busy > 0 {
             format!(
-                "; other work was running as {busy} of them started, so their t_C, solve times and deadline misses read higher than on an idle machine"
+                "; other work was running during {busy} of them, so their t_C, solve times and deadline misses read higher than on an idle machine"
             )
         } else {
             String::new()
@@ -777,6 +804,7 @@ mod tests {
             missed: vec![],
             load_average: Some([0.4, 1.2 + improvement / 100.0]),
             cpus: Some(2),
+            other_work_cpus: None,
         }
     }
 
@@ -862,7 +890,23 @@ mod tests {
         let line = load_line(&report(&seeds)).unwrap();
         assert!(
             line.contains("0.40 to 4.00")
-                && line.contains("other work was running as 1 of them started"),
+                && line.contains("other work was running during 1 of them"),
+            "{line}"
+        );
+        // Where other work was measured, a high load of the study's own
+        // nodes is no caveat; other processes' CPUs are.
+        seeds[0].held_out[0].other_work_cpus = Some(0.05);
+        seeds[0].held_out[1].other_work_cpus = Some(0.1);
+        let line = load_line(&report(&seeds)).unwrap();
+        assert!(
+            line.contains("other processes kept 0.05 to 0.10 of the 2 CPUs busy")
+                && !line.contains("other work was running"),
+            "{line}"
+        );
+        seeds[0].held_out[1].other_work_cpus = Some(0.9);
+        let line = load_line(&report(&seeds)).unwrap();
+        assert!(
+            line.contains("other work was running during 1 of them"),
             "{line}"
         );
         for h in &mut seeds[0].held_out {

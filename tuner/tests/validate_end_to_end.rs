@@ -355,8 +355,18 @@ fn the_report_holds_both_sets_on_the_same_held_out_movements() {
         .load_average
         .expect("/proc/loadavg is read");
     assert!(start >= 0.0 && end >= 0.0, "{start} {end}");
+    // Other processes' share is measured apart from the run's own nodes:
+    // at most every CPU of the machine.
+    let other = r
+        .reproducibility
+        .other_work_cpus
+        .expect("/proc/stat and getrusage are read");
+    let cpus = r.reproducibility.logical_cpus.unwrap_or(64) as f64;
+    assert!((0.0..=cpus + 0.5).contains(&other), "{other}");
     assert!(
-        f.stdout.contains("Machine load: 1-minute load average"),
+        f.stdout.contains("Machine load: other processes kept")
+            && f.stdout
+                .contains("CPUs busy on average during the rollouts (1-minute load average"),
         "{}",
         f.stdout
     );

@@ -102,10 +102,16 @@ pub fn j_verdict(r: &ValidationReport) -> String {
     }
 }
 
+/// The share of the machine other work kept busy, above which times read
+/// high: a quarter of the CPUs on average.
+pub const OTHER_WORK_SHARE: f64 = 0.25;
+
 /// The machine's load during the rollouts, in words, and a caveat when
-/// other work was running as they started (a 1-minute load average of at
-/// least half the CPUs): times and deadline misses then read high. `None`
-/// where the load is not known.
+/// other work was running: processes other than this run kept at least
+/// [`OTHER_WORK_SHARE`] of the CPUs busy on average (or, in reports
+/// written before that was measured, a 1-minute load average of at least
+/// half the CPUs as the rollouts started): t_C, the solve times and the
+/// deadline misses then read high. `None` where the load is not known.
 pub fn load_note(r: &ValidationReport) -> Option<String> {
     let [start, end] = r.reproducibility.load_average?;
     let cpus = r
@@ -113,9 +119,22 @@ pub fn load_note(r: &ValidationReport) -> Option<String> {
         .logical_cpus
         .unwrap_or(r.reproducibility.available_parallelism)
         .max(1);
-    let busy = start >= 0.5 * cpus as f64;
+    let (measured, busy) = match r.reproducibility.other_work_cpus {
+        Some(other) => (
+            format!(
+                "other processes kept {other:.2} of the {cpus} CPUs busy on average during the rollouts (1-minute load average {start:.2} at their start and {end:.2} at their end, this run's own nodes included)"
+            ),
+            other >= OTHER_WORK_SHARE * cpus as f64,
+        ),
+        None => (
+            format!(
+                "1-minute load average {start:.2} when the rollouts started and {end:.2} when they ended (this run's own nodes included), on {cpus} CPUs"
+            ),
+            start >= 0.5 * cpus as f64,
+        ),
+    };
     Some(format!(
-        "Machine load: 1-minute load average {start:.2} when the rollouts started and {end:.2} when they ended (this run's own nodes included), on {cpus} CPUs{}",
+        "Machine load: {measured}{}",
         if busy {
             ": other work was running, so t_C, the solve times and the deadline misses read higher than on an idle machine."
         } else {

@@ -664,6 +664,7 @@ pub fn run_against(
 
     let movements = Arc::new(config.movements.clone());
     let load_at_start = repro::load_average();
+    let cpu_at_start = repro::CpuSample::now();
     let mut rollout = Rollout::spawn(&config.rollout).map_err(TuneError::from)?;
     // Each movement's cost is normalized by the base ξ on the same movement
     // (or the set by the base's mean): J(base) ≈ 1 on any movement set.
@@ -687,6 +688,12 @@ pub fn run_against(
         assessment: base_assessment,
         rollout_s: base_s,
     } = base_played;
+    // Each controller's rollout is long: say where the run is, also
+    // without a terminal.
+    tracing::info!(
+        "validate: base ξ played on {} movements in {base_s:.1} s; now the tuned ξ",
+        config.movements.len()
+    );
     let started = Instant::now();
     let (tuned_logs, tuned_summaries, _, tuned_assessment) = evaluate_config(
         &mut rollout,
@@ -697,10 +704,13 @@ pub fn run_against(
         &config.scoring,
     )?;
     let tuned_s = started.elapsed().as_secs_f64();
+    tracing::info!("validate: tuned ξ played in {tuned_s:.1} s; writing the report");
     drop(rollout);
     let load_average = load_at_start
         .zip(repro::load_average())
         .map(|(a, b)| [a, b]);
+    // After the nodes have stopped, so that their time counts as this run's.
+    let other_work_cpus = cpu_at_start.and_then(|s| s.other_work_since());
     write_logs(&config.out.join("rollouts/base"), &base_logs).map_err(TuneError::from)?;
     write_logs(&config.out.join("rollouts/tuned"), &tuned_logs).map_err(TuneError::from)?;
 
@@ -774,6 +784,7 @@ pub fn run_against(
     });
     let mut report = build_report(config, base, tuned, scales, paper, &movements_bytes)?;
     report.reproducibility.load_average = load_average;
+    report.reproducibility.other_work_cpus = other_work_cpus;
     write_json(&report_path, &report)?;
     Ok((report, tuned_logs_kept))
 }
