@@ -300,11 +300,26 @@ pub fn compare_with_random(
     target: f64,
     rule: String,
 ) -> Result<ProblemReport, BoError> {
+    compare_with_random_observed(problem, settings, seeds, budget, target, rule, &mut |_| {})
+}
+
+/// [`compare_with_random`], telling `seed_done` each seed as it finishes
+/// (a long comparison's progress; this crate does no logging of its own).
+pub fn compare_with_random_observed(
+    problem: &Problem,
+    settings: &Settings,
+    seeds: std::ops::Range<u64>,
+    budget: usize,
+    target: f64,
+    rule: String,
+    seed_done: &mut dyn FnMut(u64),
+) -> Result<ProblemReport, BoError> {
     let mut runs = Vec::new();
     for seed in seeds {
         let bo = run_bo(problem, settings, seed, budget)?;
         let random = run_random(problem, seed, budget);
         runs.push((seed, bo, random));
+        seed_done(seed);
     }
     Ok(summarize(problem, budget, target, rule, runs))
 }

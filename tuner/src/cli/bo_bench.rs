@@ -4,7 +4,7 @@
 use std::io::Write;
 
 use bayesopt::bench_functions::{
-    Problem, ProblemReport, branin_problem, compare_with_random, hartmann6_problem,
+    Problem, ProblemReport, branin_problem, compare_with_random_observed, hartmann6_problem,
 };
 use bayesopt::{BoError, Settings};
 use clap::{Args, ValueEnum};
@@ -78,8 +78,15 @@ fn run_problem(
         settings.candidates = candidates;
     }
     let seeds = args.first_seed..args.first_seed.saturating_add(args.seeds);
-    Ok(compare_with_random(
-        problem, &settings, seeds, budget, target, rule,
+    let last = seeds.end.saturating_sub(1);
+    Ok(compare_with_random_observed(
+        problem,
+        &settings,
+        seeds,
+        budget,
+        target,
+        rule,
+        &mut |seed| tracing::info!("bo-bench: {}: seed {seed} done (last {last})", problem.name),
     )?)
 }
 
