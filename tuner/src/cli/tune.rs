@@ -339,12 +339,15 @@ pub(super) fn parse_bound(text: &str, bounds: &mut SearchBounds) -> Result<(), T
     bounds.set(name.trim(), lo, hi)
 }
 
-/// Progress bar on stderr: iteration, best J, ETA.
+/// Progress bar on stderr: iteration, best J (a multi-objective run: the
+/// last evaluation's objectives), ETA.
 /// Without a terminal (or with `--quiet`) there is no bar, and each
 /// evaluation is a log line instead.
 struct Bar {
     bar: Option<ProgressBar>,
     total: usize,
+    /// A multi-objective run's objective names, in the header's order.
+    objectives: Option<Vec<&'static str>>,
 }
 
 impl Progress for Bar {
@@ -368,6 +371,34 @@ impl Progress for Bar {
     }
 
     fn evaluated(&mut self, done: usize, line: &EvaluationLine, best: Option<f64>) {
+        if let Some(names) = &self.objectives {
+            // No single "best" on a front: the evaluation's own values.
+            let values = line.multi.as_ref().and_then(|m| m.values.as_ref());
+            let shown = values.map_or("no values".to_owned(), |v| {
+                names
+                    .iter()
+                    .zip(v)
+                    .map(|(n, x)| format!("{n} {x:.4}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            });
+            let feasible = if line.assessment.is_feasible() {
+                ""
+            } else {
+                " (infeasible)"
+            };
+            match &self.bar {
+                Some(bar) => {
+                    bar.set_position(done as u64);
+                    bar.set_message(format!("last {shown}{feasible}"));
+                }
+                None => tracing::info!(
+                    "tune: evaluation {done} of {} (objectives as minimized): {shown}{feasible}",
+                    self.total
+                ),
+            }
+            return;
+        }
         let last = line
             .assessment
             .objective
@@ -515,17 +546,30 @@ pub fn run(args: TuneArgs, quiet: bool, out: &mut dyn Write) -> Result<(), super
         objectives_given: args.multi.given(),
     };
     let terminal = std::io::stderr().is_terminal();
+    let objectives = multi
+        .as_ref()
+        .map(|m| m.objectives.objectives.iter().map(|o| o.name()).collect());
     let bar = (!quiet && terminal).then(|| {
         let bar = ProgressBar::with_draw_target(Some(1), ProgressDrawTarget::stderr());
-        if let Ok(style) = ProgressStyle::with_template(
-            "{elapsed_precise} {bar:20} {pos}/{len} best J {msg} ETA {eta}",
-        ) {
+        let template = if multi.is_some() {
+            "{elapsed_precise} {bar:20} {pos}/{len} {msg} ETA {eta}"
+        } else {
+            "{elapsed_precise} {bar:20} {pos}/{len} best J {msg} ETA {eta}"
+        };
+        if let Ok(style) = ProgressStyle::with_template(template) {
             bar.set_style(style);
         }
         crate::logging::attach_bar(&bar);
         bar
     });
-    let result = autotune::tuning::run(&config, &mut Bar { bar, total: 0 })?;
+    let result = autotune::tuning::run(
+        &config,
+        &mut Bar {
+            bar,
+            total: 0,
+            objectives,
+        },
+    )?;
     let stdout_error = |e: std::io::Error| TuneError::File {
         path: PathBuf::from("<stdout>"),
         detail: e.to_string(),
