@@ -267,4 +267,14 @@ fn a_tiny_multi_objective_run_gives_a_validated_front_and_pick_writes_a_point() 
     assert!(stdout.contains("front: "), "{stdout}");
     let again = load_front(&run).unwrap();
     assert_eq!(again.points, front.points);
+    // The resume kept the user's pick.
+    let kept = result(&run);
+    assert_eq!(kept.best_xi, Some(expected.xi));
+    assert!(
+        kept.picked
+            .as_ref()
+            .is_some_and(|p| p.index == expected.index && p.how.contains("--rule")),
+        "{:?}",
+        kept.picked
+    );
 }

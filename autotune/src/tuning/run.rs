@@ -466,11 +466,27 @@ fn finish_run(
     if let Some(outcome) = selection {
         super::result::apply_selection(&mut result, &run.lines, outcome);
     }
+    let result_path = config.out.join("result.json");
     if multi {
         let names = run.header.multi.as_ref().map(|m| m.objectives.names());
         super::result::clear_best_for_front(&mut result, names.unwrap_or_default());
+        // A resumed run keeps the user's `tuner pick`: history lines never
+        // change, so the picked evaluation is the same one.
+        let earlier = std::fs::read_to_string(&result_path)
+            .ok()
+            .and_then(|text| serde_json::from_str::<TuneResult>(&text).ok())
+            .and_then(|r| r.picked);
+        if let Some(picked) = earlier {
+            if let Some(line) = run.lines.iter().find(|l| l.index == picked.index) {
+                tracing::info!(
+                    "tune: kept the pick of evaluation {} ({}); `tuner pick` again to choose from the front as it is now",
+                    picked.index,
+                    picked.how
+                );
+                super::result::apply_pick(&mut result, line, picked);
+            }
+        }
     }
-    let result_path = config.out.join("result.json");
     let text = serde_json::to_string_pretty(&result).map_err(|e| file_error(&result_path, e))?;
     std::fs::write(&result_path, text + "\n").map_err(|e| file_error(&result_path, e))?;
     Ok(result)
