@@ -52,7 +52,21 @@ pub struct FrontComparison {
     pub runs: Vec<RunHypervolume>,
 }
 
-fn proposals(front: &Front) -> String {
+/// How a run proposed, in words: a run whose initial design covers its
+/// whole history (`--initial-points` above `--budget`) is a random search
+/// whatever its acquisition (read from its `history.jsonl`, when present).
+fn proposals(run: &Path, front: &Front) -> String {
+    let design_only = crate::tuning::read_history(&crate::tuning::history_path(run))
+        .ok()
+        .is_some_and(|h| {
+            h.header
+                .settings
+                .initial_points
+                .is_some_and(|n| n >= front.evaluated.len())
+        });
+    if design_only {
+        return "initial design only (random search)".to_owned();
+    }
     match (front.acquisition, &front.fixed_weights) {
         (bayesopt::MultiAcquisition::Ehvi, _) => "EHVI".to_owned(),
         (bayesopt::MultiAcquisition::ParEgo, None) => "ParEGO".to_owned(),
@@ -115,7 +129,7 @@ pub fn compare_fronts(runs: &[&Path]) -> Result<FrontComparison, ValidationError
             })?;
             Ok(RunHypervolume {
                 run: run.to_path_buf(),
-                proposals: proposals(front),
+                proposals: proposals(run, front),
                 evaluations: front.evaluated.len(),
                 feasible_evaluations: front.feasible_evaluations,
                 front_points: front.points.len(),

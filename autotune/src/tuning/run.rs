@@ -476,15 +476,15 @@ fn finish_run(
             .ok()
             .and_then(|text| serde_json::from_str::<TuneResult>(&text).ok())
             .and_then(|r| r.picked);
-        if let Some(picked) = earlier {
-            if let Some(line) = run.lines.iter().find(|l| l.index == picked.index) {
-                tracing::info!(
-                    "tune: kept the pick of evaluation {} ({}); `tuner pick` again to choose from the front as it is now",
-                    picked.index,
-                    picked.how
-                );
-                super::result::apply_pick(&mut result, line, picked);
-            }
+        if let Some(picked) = earlier
+            && let Some(line) = run.lines.iter().find(|l| l.index == picked.index)
+        {
+            tracing::info!(
+                "tune: kept the pick of evaluation {} ({}); `tuner pick` again to choose from the front as it is now",
+                picked.index,
+                picked.how
+            );
+            super::result::apply_pick(&mut result, line, picked);
         }
     }
     let text = serde_json::to_string_pretty(&result).map_err(|e| file_error(&result_path, e))?;
