@@ -82,7 +82,7 @@ fn runs_are_measured_below_the_worst_of_their_reference_points() {
         "{weights:?}"
     );
     assert_eq!(weights.proposals, "fixed weights (0.5, 0.5)");
-    assert_eq!(ehvi.proposals, "EHVI");
+    assert!(ehvi.proposals.starts_with("EHVI"), "{}", ehvi.proposals);
     // Past its end a run keeps its last value.
     assert!(close(ehvi.at(9), 0.41));
 }

@@ -3,93 +3,22 @@
 //! them blinded. The real `tuner live` with its real nodes over shared
 //! memory, spoken to over its WebSocket as the page does.
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 mod front_support;
+mod live_support;
 
 use front_support::{front_xis, write_front};
-use futures_util::{SinkExt, StreamExt};
-use tokio_tungstenite::tungstenite::Message;
-
-/// Ends `tuner live` with SIGTERM when dropped.
-struct Live {
-    child: Child,
-    /// `host:port` to connect to.
-    addr: String,
-}
-
-impl Drop for Live {
-    fn drop(&mut self) {
-        // SAFETY: signals a child process this test started.
-        unsafe {
-            libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM);
-        }
-        let _ = self.child.wait();
-    }
-}
-
-fn start(args: &[&str]) -> Live {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tuner"))
-        .args(["live", "--bind", "127.0.0.1:0"])
-        .args(args)
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-    let url = loop {
-        let line = lines.next().expect("tuner live printed its URL").unwrap();
-        if let Some(url) = line.strip_prefix("live: open ") {
-            break url.to_owned();
-        }
-    };
-    std::thread::spawn(move || for _ in lines {});
-    let host = url.trim_start_matches("http://").split('/').next().unwrap();
-    let port = host.rsplit_once(':').unwrap().1;
-    Live {
-        child,
-        addr: format!("127.0.0.1:{port}"),
-    }
-}
-
-type Socket =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
-fn message(value: serde_json::Value) -> Message {
-    Message::Text(value.to_string().into())
-}
-
-/// The next message of `type` that `accept` takes, within `timeout`.
-async fn next_where(
-    socket: &mut Socket,
-    kind: &str,
-    timeout: Duration,
-    accept: impl Fn(&serde_json::Value) -> bool,
-) -> serde_json::Value {
-    let deadline = Instant::now() + timeout;
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        let received = tokio::time::timeout(left, socket.next())
-            .await
-            .unwrap_or_else(|_| panic!("no such {kind} message within {timeout:?}"));
-        if let Some(Ok(Message::Text(text))) = received {
-            let value: serde_json::Value = serde_json::from_str(&text).unwrap();
-            if value["type"] == kind && accept(&value) {
-                return value;
-            }
-        }
-    }
-}
+use futures_util::SinkExt;
+use live_support::{connect, message, next_where};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn free_driving_switches_among_the_points_of_a_front() {
     let run = tempfile::tempdir().unwrap();
     write_front(run.path());
-    let live = start(&["--front", run.path().to_str().unwrap()]);
-    let (mut socket, _) = tokio_tungstenite::connect_async(format!("ws://{}/ws", live.addr))
-        .await
-        .unwrap();
+    let live = live_support::start("127.0.0.1:0", &["--front", run.path().to_str().unwrap()]);
+    let mut socket = connect(&live).await;
     let scene = next_where(&mut socket, "scene", Duration::from_secs(10), |_| true).await;
     let labels: Vec<&str> = scene["front"]
         .as_array()
@@ -161,15 +90,18 @@ fn a_study_compares_two_front_points_and_refuses_points_the_front_lacks() {
     let folder = studies.path().join("study");
     let folder_text = folder.to_str().unwrap();
     {
-        let _live = start(&[
-            "--study",
-            "--front",
-            run_text,
-            "--compare",
-            "0,2",
-            "--out",
-            folder_text,
-        ]);
+        let _live = live_support::start(
+            "127.0.0.1:0",
+            &[
+                "--study",
+                "--front",
+                run_text,
+                "--compare",
+                "0,2",
+                "--out",
+                folder_text,
+            ],
+        );
     }
     let manifest = live_study::user_study::read_manifest(&folder).unwrap();
     let [first, _, third] = front_xis();

@@ -3,55 +3,14 @@
 //! the robot to rest within the acceleration limits (up to the controller's
 //! own obstacle avoidance, a drift of a few mm/s).
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::process::{Child, Command, Stdio};
+mod live_support;
+
+use std::io::{Read, Write};
 use std::time::{Duration, Instant};
 
 use futures_util::{SinkExt, StreamExt};
+use live_support::{connect, message, next_of, start};
 use tokio_tungstenite::tungstenite::Message;
-
-/// Ends `tuner live` with SIGTERM when dropped.
-struct Live {
-    child: Child,
-    /// `host:port` to connect to.
-    addr: String,
-    /// The token in the printed URL, if any.
-    token: Option<String>,
-}
-
-impl Drop for Live {
-    fn drop(&mut self) {
-        // SAFETY: signals a child process this test started.
-        unsafe {
-            libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM);
-        }
-        let _ = self.child.wait();
-    }
-}
-
-fn start(bind: &str) -> Live {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tuner"))
-        .args(["live", "--bind", bind])
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-    let url = loop {
-        let line = lines.next().expect("tuner live printed its URL").unwrap();
-        if let Some(url) = line.strip_prefix("live: open ") {
-            break url.to_owned();
-        }
-    };
-    std::thread::spawn(move || for _ in lines {});
-    let rest = url.trim_start_matches("http://");
-    let (host, query) = rest.split_once('/').unwrap();
-    let port = host.rsplit_once(':').unwrap().1;
-    Live {
-        child,
-        addr: format!("127.0.0.1:{port}"),
-        token: query.strip_prefix("?token=").map(str::to_owned),
-    }
-}
 
 /// The status code of `GET path`.
 fn get_status(addr: &str, path: &str) -> u16 {
@@ -70,48 +29,13 @@ fn get_status(addr: &str, path: &str) -> u16 {
         .unwrap_or(0)
 }
 
-type Socket =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
-async fn connect(live: &Live) -> Socket {
-    let query = live
-        .token
-        .as_ref()
-        .map_or(String::new(), |t| format!("?token={t}"));
-    tokio_tungstenite::connect_async(format!("ws://{}/ws{query}", live.addr))
-        .await
-        .unwrap()
-        .0
-}
-
-fn message(value: serde_json::Value) -> Message {
-    Message::Text(value.to_string().into())
-}
-
-/// The next message of `type` within `timeout`.
-async fn next_of(socket: &mut Socket, kind: &str, timeout: Duration) -> serde_json::Value {
-    let deadline = Instant::now() + timeout;
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        let received = tokio::time::timeout(left, socket.next())
-            .await
-            .unwrap_or_else(|_| panic!("no {kind} message within {timeout:?}"));
-        if let Some(Ok(Message::Text(text))) = received {
-            let value: serde_json::Value = serde_json::from_str(&text).unwrap();
-            if value["type"] == kind {
-                return value;
-            }
-        }
-    }
-}
-
 fn triple(value: &serde_json::Value) -> [f64; 3] {
     std::array::from_fn(|i| value[i].as_f64().unwrap())
 }
 
 #[test]
 fn off_loopback_every_request_needs_the_printed_token() {
-    let live = start("0.0.0.0:0");
+    let live = start("0.0.0.0:0", &[]);
     let token = live.token.clone().expect("a token is printed off loopback");
     assert_eq!(token.len(), 32);
     assert_eq!(get_status(&live.addr, "/"), 403);
@@ -124,14 +48,14 @@ fn off_loopback_every_request_needs_the_printed_token() {
         200
     );
     // On loopback, no token is asked for.
-    let local = start("127.0.0.1:0");
+    let local = start("127.0.0.1:0", &[]);
     assert!(local.token.is_none());
     assert_eq!(get_status(&local.addr, "/"), 200);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_input_is_refused_and_a_stalled_or_closed_page_brings_the_robot_to_rest() {
-    let live = start("127.0.0.1:0");
+    let live = start("127.0.0.1:0", &[]);
     let robot = fixtures::default_robot();
     let mut driver = connect(&live).await;
     let mut observer = connect(&live).await;

@@ -67,14 +67,7 @@ fn proposals(run: &Path, front: &Front) -> String {
     if design_only {
         return "initial design only (random search)".to_owned();
     }
-    match (front.acquisition, &front.fixed_weights) {
-        (bayesopt::MultiAcquisition::Ehvi, _) => "EHVI".to_owned(),
-        (bayesopt::MultiAcquisition::ParEgo, None) => "ParEGO".to_owned(),
-        (bayesopt::MultiAcquisition::ParEgo, Some(w)) => format!(
-            "fixed weights ({})",
-            w.iter().map(f64::to_string).collect::<Vec<_>>().join(", ")
-        ),
-    }
+    front.proposal_rule()
 }
 
 /// Reads each run's `front.json` and computes its hypervolume trace below

@@ -164,6 +164,23 @@ pub(super) fn file_error(path: &Path, e: impl std::fmt::Display) -> ValidationEr
     }
 }
 
+impl Front {
+    /// How the run proposed, in words: `EHVI (exact expected hypervolume
+    /// improvement)`, `ParEGO` or `fixed weights (w1, w2)`.
+    pub fn proposal_rule(&self) -> String {
+        match (self.acquisition, &self.fixed_weights) {
+            (MultiAcquisition::Ehvi, _) => {
+                "EHVI (exact expected hypervolume improvement)".to_owned()
+            }
+            (MultiAcquisition::ParEgo, None) => "ParEGO".to_owned(),
+            (MultiAcquisition::ParEgo, Some(w)) => format!(
+                "fixed weights ({})",
+                w.iter().map(f64::to_string).collect::<Vec<_>>().join(", ")
+            ),
+        }
+    }
+}
+
 /// Reads a run folder's `front.json`.
 pub fn load_front(run: &Path) -> Result<Front, ValidationError> {
     let path = run.join(FRONT_FILE);

@@ -184,14 +184,7 @@ fn document(front: &Front, figures: Vec<Figure>) -> Vec<Block> {
     doc.push(Block::Paragraph(format!(
         "Objectives {} (all minimized by the optimizer; the closest approach is shown positive, more is better), proposals by {}. {} evaluations, {} feasible; the front has {} points. Hypervolume {} below the reference point {}.{}",
         front.objectives.names(),
-        match (front.acquisition, &front.fixed_weights) {
-            (bayesopt::MultiAcquisition::Ehvi, _) => "exact expected hypervolume improvement".to_owned(),
-            (bayesopt::MultiAcquisition::ParEgo, None) => "ParEGO".to_owned(),
-            (bayesopt::MultiAcquisition::ParEgo, Some(w)) => format!(
-                "ParEGO's scalarization with the fixed weights ({})",
-                w.iter().map(f64::to_string).collect::<Vec<_>>().join(", ")
-            ),
-        },
+        front.proposal_rule(),
         front.evaluations,
         front.feasible_evaluations,
         front.points.len(),
