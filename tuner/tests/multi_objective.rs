@@ -187,6 +187,54 @@ fn a_tiny_multi_objective_run_gives_a_validated_front_and_pick_writes_a_point() 
     success(&tuner(dir.path(), &["pick", &run_text, "--rule", &rule]));
     assert_eq!(result(&run).best_xi, Some(expected.xi));
 
+    // The same kind of rule on the validated values of the held-out
+    // paper-style set: the best held-out performance among all points.
+    let on_paper = |p: &autotune::front::FrontPoint| {
+        p.validation
+            .iter()
+            .find(|v| v.set == "paper")
+            .and_then(|v| v.values.as_ref())
+            .map(|v| v[0])
+    };
+    let held_out_best = front
+        .points
+        .iter()
+        .filter(|p| on_paper(p).is_some())
+        .min_by(|a, b| on_paper(a).unwrap().total_cmp(&on_paper(b).unwrap()))
+        .unwrap();
+    success(&tuner(
+        dir.path(),
+        &[
+            "pick",
+            &run_text,
+            "--rule",
+            "best performance",
+            "--on",
+            "paper",
+        ],
+    ));
+    let picked = result(&run);
+    assert_eq!(picked.best_xi, Some(held_out_best.xi));
+    assert!(
+        picked.picked.as_ref().unwrap().how.contains("--on paper"),
+        "{:?}",
+        picked.picked
+    );
+    let e = failure(&tuner(
+        dir.path(),
+        &[
+            "pick",
+            &run_text,
+            "--rule",
+            "best performance",
+            "--on",
+            "lab",
+        ],
+    ));
+    assert!(e.contains("--on lab") && e.contains("paper, human"), "{e}");
+    // Back to the training rule for the checks below.
+    success(&tuner(dir.path(), &["pick", &run_text, "--rule", &rule]));
+
     // A bad rule, an impossible rule and a bad index are named.
     let e = failure(&tuner(
         dir.path(),

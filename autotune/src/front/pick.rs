@@ -27,8 +27,59 @@ use crate::xi::Xi;
 pub enum Selector {
     /// The point's number in the front (`front.csv`'s `point`).
     Index(usize),
-    /// A rule (see the module docs).
+    /// A rule (see the module docs), on the training values.
     Rule(String),
+    /// A rule on the values of the held-out set `set` (`paper`, `human`)
+    /// that the front's points were validated on: a choice by validated
+    /// figures rather than by those the search saw.
+    RuleOn {
+        /// The rule.
+        rule: String,
+        /// The held-out set's name.
+        set: String,
+    },
+}
+
+/// The front's points with their values on held-out set `set` in place of
+/// the training values; a point without values there is left out.
+fn points_on_set(front: &Front, set: &str) -> Result<Vec<FrontPoint>, ValidationError> {
+    if front.held_out.is_empty() {
+        return Err(ValidationError::Input(format!(
+            "--on {set}: the front's points were not validated (the run had --front-validation-count 0); use the training values or validate the run again with `tuner tune --resume --front-validation-count N`"
+        )));
+    }
+    if !front.held_out.iter().any(|h| h.name == set) {
+        let names: Vec<&str> = front.held_out.iter().map(|h| h.name.as_str()).collect();
+        return Err(ValidationError::Input(format!(
+            "--on {set}: no held-out set of that name; the front's points were validated on {} (or use training)",
+            names.join(", ")
+        )));
+    }
+    let points: Vec<FrontPoint> = front
+        .points
+        .iter()
+        .filter_map(|p| {
+            let values = p
+                .validation
+                .iter()
+                .find(|v| v.set == set)?
+                .values
+                .as_ref()?;
+            let mut on_set = p.clone();
+            on_set.shown = values
+                .iter()
+                .enumerate()
+                .map(|(k, v)| front.objectives.shown(k, *v))
+                .collect();
+            Some(on_set)
+        })
+        .collect();
+    if points.is_empty() {
+        return Err(ValidationError::Input(format!(
+            "--on {set}: no point of the front has every objective's value on that set"
+        )));
+    }
+    Ok(points)
 }
 
 /// What [`pick`] did.
@@ -337,6 +388,19 @@ pub fn pick(run: &Path, selector: &Selector) -> Result<PickOutcome, ValidationEr
                 rule.choose(text, &front.objectives, &front.points)?,
                 format!("--rule {text:?}"),
             )
+        }
+        Selector::RuleOn { rule: text, set } => {
+            let rule = Rule::parse(text, &front.objectives)?;
+            let on_set = points_on_set(&front, set)?;
+            let chosen = rule.choose(text, &front.objectives, &on_set)?;
+            let point = front
+                .points
+                .iter()
+                .find(|p| p.point == chosen.point)
+                .ok_or_else(|| {
+                    ValidationError::Input(format!("front point {} vanished", chosen.point))
+                })?;
+            (point, format!("--rule {text:?} --on {set}"))
         }
     };
     let history = read_history(&crate::tuning::history_path(run))?;

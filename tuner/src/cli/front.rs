@@ -326,13 +326,24 @@ pub struct PickArgs {
     /// ops >=, <=, >, <; units mm/cm/m, us/ms/s, %.
     #[arg(long, value_name = "RULE", allow_hyphen_values = true)]
     pub rule: Option<String>,
+    /// The values the rule reads: `training` (the movements the search
+    /// saw; default) or a held-out set the front's points were validated
+    /// on (`paper`, `human`).
+    #[arg(long, value_name = "SET", requires = "rule")]
+    pub on: Option<String>,
 }
 
 /// Runs `tuner pick`.
 pub fn pick(args: PickArgs, out: &mut dyn Write) -> Result<(), ValidationError> {
     let selector = match (args.index, args.rule) {
         (Some(k), _) => Selector::Index(k),
-        (None, Some(rule)) => Selector::Rule(rule),
+        (None, Some(rule)) => match args.on.as_deref() {
+            None | Some("training") => Selector::Rule(rule),
+            Some(set) => Selector::RuleOn {
+                rule,
+                set: set.to_owned(),
+            },
+        },
         (None, None) => {
             return Err(ValidationError::Input(
                 "give --index K or --rule RULE".into(),
