@@ -391,7 +391,7 @@ pub fn load_line(report: &StudyReport) -> Option<String> {
             ),
             other
                 .iter()
-                .filter(|&&o| o >= crate::report::OTHER_WORK_SHARE * cpus as f64)
+                .filter(|&&o| crate::report::other_work_was_running(o, cpus))
                 .count(),
         )
     } else {

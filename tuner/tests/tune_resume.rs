@@ -82,7 +82,6 @@ fn a_killed_run_resumes_without_repeating_or_losing_an_evaluation() {
     );
     let status = tune_command(&out, budget)
         .arg("--resume")
-        .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .output()
         .unwrap();
@@ -90,6 +89,13 @@ fn a_killed_run_resumes_without_repeating_or_losing_an_evaluation() {
         status.status.success(),
         "{}",
         String::from_utf8_lossy(&status.stderr)
+    );
+    // Measured t_C: the run says how busy the rest of the machine was.
+    let stdout = String::from_utf8_lossy(&status.stdout);
+    assert!(
+        stdout.contains("machine load: other processes kept")
+            && stdout.contains("CPUs busy on average during the run"),
+        "{stdout}"
     );
     let after = evaluations(&history);
     assert_complete(&after, 1 + budget);

@@ -106,6 +106,15 @@ pub fn j_verdict(r: &ValidationReport) -> String {
 /// high: a quarter of the CPUs on average.
 pub const OTHER_WORK_SHARE: f64 = 0.25;
 
+/// Whether other processes keeping `other` of `cpus` CPUs busy make this
+/// run's times read high ([`OTHER_WORK_SHARE`]).
+pub fn other_work_was_running(other: f64, cpus: usize) -> bool {
+    other >= OTHER_WORK_SHARE * cpus.max(1) as f64
+}
+
+/// The caveat that follows a load figure when other work was running.
+pub const OTHER_WORK_CAVEAT: &str = "other work was running, so t_C, the solve times and the deadline misses read higher than on an idle machine";
+
 /// The machine's load during the rollouts, in words, and a caveat when
 /// other work was running: processes other than this run kept at least
 /// [`OTHER_WORK_SHARE`] of the CPUs busy on average (or, in reports
@@ -124,7 +133,7 @@ pub fn load_note(r: &ValidationReport) -> Option<String> {
             format!(
                 "other processes kept {other:.2} of the {cpus} CPUs busy on average during the rollouts (1-minute load average {start:.2} at their start and {end:.2} at their end, this run's own nodes included)"
             ),
-            other >= OTHER_WORK_SHARE * cpus as f64,
+            other_work_was_running(other, cpus),
         ),
         None => (
             format!(
@@ -136,9 +145,9 @@ pub fn load_note(r: &ValidationReport) -> Option<String> {
     Some(format!(
         "Machine load: {measured}{}",
         if busy {
-            ": other work was running, so t_C, the solve times and the deadline misses read higher than on an idle machine."
+            format!(": {OTHER_WORK_CAVEAT}.")
         } else {
-            "."
+            ".".to_owned()
         }
     ))
 }

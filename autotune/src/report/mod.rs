@@ -18,7 +18,10 @@ use crate::validation::{
     REPORT_VERSION, SetResult, ValidationError, ValidationReport, movement_set_sha256,
 };
 use document::document;
-pub use document::{OTHER_WORK_SHARE, display_unit, j_verdict, load_note, xi_row};
+pub use document::{
+    OTHER_WORK_CAVEAT, OTHER_WORK_SHARE, display_unit, j_verdict, load_note,
+    other_work_was_running, xi_row,
+};
 use figures::PathTrace;
 
 pub mod blocks;

@@ -562,6 +562,13 @@ pub fn run(args: TuneArgs, quiet: bool, out: &mut dyn Write) -> Result<(), super
         crate::logging::attach_bar(&bar);
         bar
     });
+    // Measured t_C reads high when other work shares the cores; counted
+    // work (--deterministic) does not depend on it.
+    let cpu_at_start = if args.deterministic {
+        None
+    } else {
+        autotune::repro::CpuSample::now()
+    };
     let result = autotune::tuning::run(
         &config,
         &mut Bar {
@@ -574,8 +581,25 @@ pub fn run(args: TuneArgs, quiet: bool, out: &mut dyn Write) -> Result<(), super
         path: PathBuf::from("<stdout>"),
         detail: e.to_string(),
     };
+    let load = cpu_at_start
+        .and_then(|s| s.other_work_since())
+        .map(|other| {
+            let cpus = std::thread::available_parallelism().map_or(1, usize::from);
+            format!(
+                "machine load: other processes kept {other:.2} of the {cpus} CPUs busy on average during the run{}",
+                if autotune::report::other_work_was_running(other, cpus) {
+                    format!("; {}", autotune::report::OTHER_WORK_CAVEAT)
+                } else {
+                    String::new()
+                }
+            )
+        });
     if result.objectives.is_none() {
-        return Ok(report(out, &out_dir, &result).map_err(stdout_error)?);
+        report(out, &out_dir, &result).map_err(stdout_error)?;
+        if let Some(line) = load {
+            writeln!(out, "{line}").map_err(stdout_error)?;
+        }
+        return Ok(());
     }
     writeln!(out, "run folder: {}", out_dir.display()).map_err(stdout_error)?;
     writeln!(
@@ -588,6 +612,9 @@ pub fn run(args: TuneArgs, quiet: bool, out: &mut dyn Write) -> Result<(), super
         result.proposal_s
     )
     .map_err(stdout_error)?;
+    if let Some(line) = load {
+        writeln!(out, "{line}").map_err(stdout_error)?;
+    }
     let front = FrontConfig {
         run: out_dir.clone(),
         robot: config.robot.clone(),
