@@ -11,7 +11,10 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use futures_util::{SinkExt, StreamExt};
+mod live_support;
+
+use futures_util::SinkExt;
+use live_support::{Socket, next_where};
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
@@ -144,9 +147,6 @@ fn start_study(dir: &Path) -> Live {
     start(command)
 }
 
-type Socket =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
 async fn connect(live: &Live) -> Socket {
     tokio_tungstenite::connect_async(format!("ws://{}/ws", live.addr))
         .await
@@ -161,32 +161,6 @@ async fn send(socket: &mut Socket, value: serde_json::Value) {
         .unwrap();
 }
 
-/// The next message of `kind` that satisfies `want`, within `timeout`.
-async fn wait_for(
-    socket: &mut Socket,
-    kind: &str,
-    timeout: Duration,
-    want: impl Fn(&serde_json::Value) -> bool,
-) -> serde_json::Value {
-    let deadline = Instant::now() + timeout;
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        let received = tokio::time::timeout(left, socket.next())
-            .await
-            .unwrap_or_else(|_| panic!("no {kind} message as wanted within {timeout:?}"));
-        match received {
-            Some(Ok(Message::Text(text))) => {
-                let value: serde_json::Value = serde_json::from_str(&text).unwrap();
-                if value["type"] == kind && want(&value) {
-                    return value;
-                }
-            }
-            Some(Ok(_)) => {}
-            other => panic!("the socket ended waiting for {kind}: {other:?}"),
-        }
-    }
-}
-
 fn notice_contains(text: &'static str) -> impl Fn(&serde_json::Value) -> bool {
     move |v| v["text"].as_str().is_some_and(|t| t.contains(text))
 }
@@ -199,7 +173,7 @@ async fn run_trial(socket: &mut Socket, participant: &str, expect: &'static str)
     )
     .await;
     send(socket, serde_json::json!({"type": "start_trial"})).await;
-    let notice = wait_for(
+    let notice = next_where(
         socket,
         "notice",
         Duration::from_secs(20),
@@ -224,7 +198,7 @@ async fn drive_moves(socket: &mut Socket) {
             serde_json::json!({"type": "input", "vx": 0.2, "vy": 0.0, "omega": 0.0}),
         )
         .await;
-        let state = wait_for(socket, "state", Duration::from_secs(10), |_| true).await;
+        let state = next_where(socket, "state", Duration::from_secs(10), |_| true).await;
         let v = state["ee_velocity"][0].as_f64().unwrap();
         if state["moving"] == true && state["reference"][0] == 0.2 && v > 0.05 {
             break;
@@ -329,7 +303,7 @@ async fn a_trial_that_cannot_be_written_is_kept_shown_and_saved_once_it_can_be()
     let mut socket = connect(&live).await;
     let text = run_trial(&mut socket, "P01", "NOT saved").await;
     assert!(text.contains("trials/P01"), "{text}");
-    let status = wait_for(&mut socket, "status", Duration::from_secs(5), |s| {
+    let status = next_where(&mut socket, "status", Duration::from_secs(5), |s| {
         s["problems"].as_array().is_some_and(|p| !p.is_empty())
     })
     .await;
@@ -345,7 +319,7 @@ async fn a_trial_that_cannot_be_written_is_kept_shown_and_saved_once_it_can_be()
     assert!(live.stderr_says("NOT saved"), "{}", live.stderr());
     // The fault goes away: the retry saves it and the page clears.
     std::fs::remove_file(&blocker).unwrap();
-    let text = wait_for(
+    let text = next_where(
         &mut socket,
         "notice",
         Duration::from_secs(10),
@@ -353,7 +327,7 @@ async fn a_trial_that_cannot_be_written_is_kept_shown_and_saved_once_it_can_be()
     )
     .await;
     assert!(text["text"].as_str().unwrap().contains("trial 1 of P01"));
-    wait_for(&mut socket, "status", Duration::from_secs(5), |s| {
+    next_where(&mut socket, "status", Duration::from_secs(5), |s| {
         s["problems"].as_array().is_some_and(|p| p.is_empty())
     })
     .await;
@@ -456,7 +430,7 @@ async fn a_websocket_from_another_origin_is_refused() {
     assert!(ok.starts_with("HTTP/1.1 101"), "{ok}");
     // The refused connection drove nothing; a good one works.
     let mut socket = connect(&live).await;
-    wait_for(&mut socket, "scene", Duration::from_secs(5), |_| true).await;
+    next_where(&mut socket, "scene", Duration::from_secs(5), |_| true).await;
 }
 
 #[test]
@@ -509,7 +483,7 @@ async fn survives_a_killed(node: &str) {
         serde_json::json!({"type": "drive", "controller": "base"}),
     )
     .await;
-    wait_for(&mut socket, "state", Duration::from_secs(10), |s| {
+    next_where(&mut socket, "state", Duration::from_secs(10), |s| {
         s["moving"] == true
     })
     .await;
@@ -519,7 +493,7 @@ async fn survives_a_killed(node: &str) {
     unsafe {
         libc::kill(pids[0], libc::SIGKILL);
     }
-    let notice = wait_for(
+    let notice = next_where(
         &mut socket,
         "notice",
         Duration::from_secs(30),

@@ -92,11 +92,15 @@ pub async fn next_where(
         let received = tokio::time::timeout(left, socket.next())
             .await
             .unwrap_or_else(|_| panic!("no such {kind} message within {timeout:?}"));
-        if let Some(Ok(Message::Text(text))) = received {
-            let value: serde_json::Value = serde_json::from_str(&text).unwrap();
-            if value["type"] == kind && accept(&value) {
-                return value;
+        match received {
+            Some(Ok(Message::Text(text))) => {
+                let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+                if value["type"] == kind && accept(&value) {
+                    return value;
+                }
             }
+            Some(Ok(_)) => {}
+            other => panic!("the socket ended waiting for {kind}: {other:?}"),
         }
     }
 }
