@@ -410,18 +410,31 @@ enum PageMessage {
     },
 }
 
+/// Why a page's front drive is refused.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+enum FrontRefusal {
+    /// The session was started without `--front`.
+    #[error("this live session has no front to drive: start it with `tuner live --front RUN`")]
+    NoFront,
+    /// The message named no point.
+    #[error("a front drive needs `point`, the front point's number")]
+    NoPoint,
+    /// The point is not on the front.
+    #[error("front point {point} is not one of this front's {points} points (0 to {last})", last = points - 1)]
+    OutOfRange {
+        /// The point asked for.
+        point: usize,
+        /// The front's size.
+        points: usize,
+    },
+}
+
 /// The front point a page asked to drive, checked against the front's size.
-fn front_position(point: Option<usize>, points: usize) -> Result<usize, String> {
+fn front_position(point: Option<usize>, points: usize) -> Result<usize, FrontRefusal> {
     match (point, points) {
-        (_, 0) => Err(
-            "this live session has no front to drive: start it with `tuner live --front RUN`"
-                .to_owned(),
-        ),
-        (None, _) => Err("a front drive needs `point`, the front point's number".to_owned()),
-        (Some(k), n) if k >= n => Err(format!(
-            "front point {k} is not one of this front's {n} points (0 to {})",
-            n - 1
-        )),
+        (_, 0) => Err(FrontRefusal::NoFront),
+        (None, _) => Err(FrontRefusal::NoPoint),
+        (Some(point), points) if point >= points => Err(FrontRefusal::OutOfRange { point, points }),
         (Some(k), _) => Ok(k),
     }
 }
@@ -499,7 +512,8 @@ async fn page_session(app: App, socket: WebSocket) {
                 .map(|xi| UiCommand::Drive(DriveController::Custom(xi)))
                 .map_err(|e| e.to_string()),
                 "front" => front_position(point, app.session.front_points)
-                    .map(|k| UiCommand::Drive(DriveController::Front(k))),
+                    .map(|k| UiCommand::Drive(DriveController::Front(k)))
+                    .map_err(|e| e.to_string()),
                 other => Err(format!(
                     "controller `{other}` is not one of base, tuned, custom, front"
                 )),
