@@ -63,23 +63,6 @@ fn sleep_until(deadline_ns: i64) {
     {}
 }
 
-/// Pins the calling thread to `core`.
-fn pin_thread(core: usize) -> Result<(), String> {
-    // SAFETY: `set` is a plain bit set that CPU_ZERO/CPU_SET initialize;
-    // pid 0 is the calling thread.
-    let status = unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_ZERO(&mut set);
-        libc::CPU_SET(core, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-    };
-    if status == 0 {
-        Ok(())
-    } else {
-        Err(std::io::Error::last_os_error().to_string())
-    }
-}
-
 /// Asks for `SCHED_FIFO` at `priority` for the calling thread.
 fn real_time_priority(priority: i32) -> Result<(), String> {
     let param = libc::sched_param {
@@ -106,7 +89,7 @@ fn lock_memory() -> Result<(), String> {
 /// Memory and arithmetic churn on `core` until `stop`.
 fn load(core: usize, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<u64> {
     std::thread::spawn(move || {
-        let _ = pin_thread(core);
+        let _ = common::pin_to_core(core);
         // Larger than the caches, so that it competes for memory too.
         let mut buffer = vec![1u64; 4 << 20];
         let mut sum = 0u64;
@@ -201,7 +184,7 @@ fn main() {
     println!(
         "real-time loop: {cycles} cycles of {period_us} µs at the {label} ξ on core {loop_core} of {cores}, {load_threads} load thread(s) on core 0"
     );
-    match pin_thread(loop_core) {
+    match common::pin_to_core(loop_core) {
         Ok(()) => println!("pinned: core {loop_core}"),
         Err(e) => println!("NOT pinned ({e})"),
     }

@@ -65,11 +65,16 @@ pub fn env_usize(name: &str, default: usize) -> usize {
         .unwrap_or(default)
 }
 
-/// Pins the process to the last core, so that a measurement does not
-/// migrate; returns the core, or why not.
+/// Pins the calling thread to the last core, so that a measurement does
+/// not migrate; returns the core, or why not.
 pub fn pin_to_one_core() -> Result<usize, String> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let core = cores - 1;
+    pin_to_core(core).map(|()| core)
+}
+
+/// Pins the calling thread to `core`, or says why not.
+pub fn pin_to_core(core: usize) -> Result<(), String> {
     // SAFETY: `set` is a plain bit set that CPU_ZERO/CPU_SET initialize;
     // pid 0 is the calling thread.
     let status = unsafe {
@@ -79,7 +84,7 @@ pub fn pin_to_one_core() -> Result<usize, String> {
         libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
     };
     if status == 0 {
-        Ok(core)
+        Ok(())
     } else {
         Err(std::io::Error::last_os_error().to_string())
     }
