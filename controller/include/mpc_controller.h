@@ -79,7 +79,8 @@ typedef enum mpc_solve_status {
     MPC_SOLVE_NOT_SOLVED = 5,
     /* The time budget ran out in the first QP: the command is zero at
      * rest, else the last plan advanced by one sample (never twice in a
-     * row). */
+     * row), else the previous command one acceleration step slower per
+     * joint (braking). */
     MPC_SOLVE_BUDGET_FALLBACK = 6
 } mpc_solve_status_t;
 

@@ -6,6 +6,9 @@
 
 mod mpc_support;
 
+use std::cell::Cell;
+use std::rc::Rc;
+
 use controller::mpc::{
     MpcInput, MpcParams, MpcWorkspace, NoClock, SolveStatus, SolverSettings, SqpObserver, solve,
     solve_with,
@@ -30,13 +33,13 @@ fn time_budget_stops_before_the_next_iteration_would_exceed_it() {
     apply_command(&mut input, &robot, u);
     let (_, free) = solve(&problem, &input, &settings, &mut *ws).unwrap();
     assert!(free.sqp_iterations >= 3, "{free:?}");
-    // One tick per iteration: after two, elapsed 2 + mean 1 > 2.5.
+    // One tick per reading outside the first QP: after two iterations,
+    // elapsed 2 + mean 1 > 2.5.
     let budget = SolverSettings {
         time_budget_ns: Some(2_500),
         ..settings
     };
-    let mut clock = Ticking::per_microsecond();
-    let (u, report) = solve_ticking(&problem, &input, &budget, &mut ws, &mut clock);
+    let (u, report) = solve_first_qp_free(&problem, &input, &budget, &mut ws);
     assert_eq!(report.status, SolveStatus::TimeBudget);
     assert_eq!(report.sqp_iterations, 2);
     assert!(u.iter().all(|x| x.is_finite()));
@@ -50,6 +53,67 @@ impl SqpObserver<N> for QpIterations {
     fn qp_solved(&mut self, _iteration: u32, _qp: &QpWorkspace<N>, report: &QpReport) {
         self.0.push(report.iterations);
     }
+}
+
+/// A clock whose readings cost nothing during the first QP of a solve,
+/// as if it were instant, so that a budget binds in a later QP or before
+/// a later SQP iteration (the first QP of a moving solve may stop at the
+/// budget as well; other tests look at that). [`FirstQpMarker`] tells it
+/// when the first QP runs.
+struct FreeFirstQp {
+    in_first_qp: Rc<Cell<bool>>,
+    inner: Ticking,
+}
+
+impl controller::mpc::Clock for FreeFirstQp {
+    fn now_ns(&mut self) -> u64 {
+        if self.in_first_qp.get() {
+            self.inner.now
+        } else {
+            self.inner.now_ns()
+        }
+    }
+}
+
+/// Marks the first QP of a solve for [`FreeFirstQp`].
+struct FirstQpMarker(Rc<Cell<bool>>);
+
+impl SqpObserver<N> for FirstQpMarker {
+    fn qp_built(&mut self, iteration: u32, _qp: &QpWorkspace<N>) {
+        if iteration == 0 {
+            self.0.set(true);
+        }
+    }
+    fn qp_solved(&mut self, iteration: u32, _qp: &QpWorkspace<N>, _report: &QpReport) {
+        if iteration == 0 {
+            self.0.set(false);
+        }
+    }
+}
+
+/// A solve timed by a per-microsecond [`Ticking`] clock that stands still
+/// during the first QP.
+fn solve_first_qp_free(
+    problem: &controller::mpc::MpcProblem,
+    input: &MpcInput,
+    settings: &SolverSettings,
+    ws: &mut MpcWorkspace<N>,
+) -> ([f64; 3], controller::mpc::SolveReport) {
+    let in_first_qp = Rc::new(Cell::new(false));
+    let mut clock = FreeFirstQp {
+        in_first_qp: Rc::clone(&in_first_qp),
+        inner: Ticking::per_microsecond(),
+    };
+    solve_with(
+        problem,
+        input,
+        settings,
+        ws,
+        &mut BuiltinQp,
+        &mut clock,
+        &mut FirstQpMarker(in_first_qp),
+    )
+    .unwrap()
 }
 
 /// A solve timed by `clock` with the built-in QP.
@@ -138,8 +202,8 @@ fn a_budget_that_runs_out_in_a_later_qp_answers_with_the_iterate_so_far() {
     let robot = robot();
     let table = room_table();
     let problem = problem(&robot, &table, MpcParams::baseline());
-    // One step after rest, without a warm start: the first QP always
-    // finishes (no safe answer without a step), the later ones may stop.
+    // One step after rest, without a warm start: several QPs; the clock
+    // stands still in the first, so the budget binds in the second.
     let mut input = at_rest([3.0, 0.0, 0.0], [0.25, 0.1, 0.3]);
     let settings = SolverSettings {
         warm_start: false,
@@ -165,24 +229,42 @@ fn a_budget_that_runs_out_in_a_later_qp_answers_with_the_iterate_so_far() {
         ..settings
     };
     let (after_one_step, _) = solve(&problem, &input, &one_step, &mut *ws).unwrap();
-    // One tick per reading: the SQP's check before its second iteration
-    // passes (elapsed 1 + mean 1 ≤ 5); the second QP starts at 3, runs one
-    // active-set iteration (4 + 1 ≤ 5) and stops before the next (the
-    // mean since its start is 2: 4 + 2 > 5).
+    // One tick per reading outside the first QP: the SQP's check before
+    // its second iteration passes (elapsed 1 + mean 1 ≤ 5); the second QP
+    // starts at 3, runs one active-set iteration (4 + 1 ≤ 5) and stops
+    // before the next (the mean since its start is 2: 4 + 2 > 5).
     let budget = SolverSettings {
         time_budget_ns: Some(5_000),
         ..settings
     };
-    let mut clock = Ticking::per_microsecond();
-    let (u, report) = solve_ticking(&problem, &input, &budget, &mut ws, &mut clock);
+    let (u, report) = solve_first_qp_free(&problem, &input, &budget, &mut ws);
     assert_eq!(report.status, SolveStatus::TimeBudget);
     assert_eq!(report.sqp_iterations, 2);
     assert_eq!(report.qp_iterations, qps.0[0] + 1);
     assert_eq!(u, after_one_step);
 }
 
+/// The command of one sample of the braking plan from `previous`: each
+/// joint one acceleration step slower, down to rest.
+fn braked(robot: &controller::robot::RobotModel, previous: [f64; 3]) -> [f64; 3] {
+    let limits = &robot.limits;
+    let mut out = [0.0; 3];
+    for i in 0..3 {
+        let step = limits.acceleration_max[i] * robot.sample_time;
+        let v = previous[i].clamp(-limits.velocity_max[i], limits.velocity_max[i]);
+        out[i] = if v > step {
+            v - step
+        } else if v < -step {
+            v + step
+        } else {
+            0.0
+        };
+    }
+    out
+}
+
 #[test]
-fn moving_a_budget_fallback_follows_the_last_plan_one_sample_and_never_twice_in_a_row() {
+fn moving_a_budget_fallback_follows_the_last_plan_one_sample_then_brakes() {
     let robot = robot();
     let table = room_table();
     let problem = problem(&robot, &table, MpcParams::baseline());
@@ -198,36 +280,84 @@ fn moving_a_budget_fallback_follows_the_last_plan_one_sample_and_never_twice_in_
         ..SolverSettings::default()
     };
     let mut clock = Ticking::per_microsecond();
-    let mut statuses = Vec::new();
-    for sample in 0..4 {
-        let plan = ws.last_solution().to_vec();
+    let plan = ws.last_solution().to_vec();
+    let (u, report) = solve_ticking(&problem, &input, &budget, &mut ws, &mut clock);
+    // The stored plan one sample on (inside the hard limits already).
+    assert_eq!(report.status, SolveStatus::BudgetFallback);
+    assert_eq!(report.qp_iterations, 0);
+    for (a, b) in u.iter().zip(&plan[1]) {
+        assert!((a - b).abs() <= 1e-12, "{u:?} vs {:?}", plan[1]);
+    }
+    apply_command(&mut input, &robot, u);
+    // Never that plan twice in a row: from then on the robot brakes, one
+    // acceleration step per sample, and every solve stays within the
+    // budget's reach (no QP iteration at all).
+    let mut speed = u;
+    for sample in 1..14 {
         let (u, report) = solve_ticking(&problem, &input, &budget, &mut ws, &mut clock);
-        statuses.push(report.status);
-        if report.status == SolveStatus::BudgetFallback {
-            // The plan one sample on (inside the hard limits already).
-            assert_eq!(report.qp_iterations, 0, "sample {sample}");
-            for (a, b) in u.iter().zip(&plan[1]) {
-                assert!(
-                    (a - b).abs() <= 1e-12,
-                    "sample {sample}: {u:?} vs {:?}",
-                    plan[1]
-                );
-            }
-        } else {
-            // A whole first QP, then the budget.
-            assert_eq!(report.status, SolveStatus::TimeBudget, "sample {sample}");
-            assert_eq!(report.sqp_iterations, 1, "sample {sample}");
+        assert_eq!(
+            report.status,
+            SolveStatus::BudgetFallback,
+            "sample {sample}"
+        );
+        assert_eq!(report.qp_iterations, 0, "sample {sample}");
+        let expected = braked(&robot, speed);
+        for (a, b) in u.iter().zip(&expected) {
+            assert!(
+                (a - b).abs() <= 1e-12,
+                "sample {sample}: {u:?} vs {expected:?}"
+            );
         }
-        assert!(u.iter().all(|x| x.is_finite()));
+        speed = u;
         apply_command(&mut input, &robot, u);
     }
-    assert_eq!(
-        statuses,
-        [
-            SolveStatus::BudgetFallback,
-            SolveStatus::TimeBudget,
-            SolveStatus::BudgetFallback,
-            SolveStatus::TimeBudget
-        ]
-    );
+    // Twelve steps stop any joint from the velocity box's edge.
+    assert_eq!(speed, [0.0; 3]);
+}
+
+#[test]
+fn a_budget_bounds_a_cold_solve_while_moving_by_braking() {
+    let robot = robot();
+    let table = room_table();
+    let problem = problem(&robot, &table, MpcParams::baseline());
+    let mut ws = workspace();
+    // A restart while moving: a reset workspace and a command history at
+    // speed, one acceleration step apart.
+    let previous = [0.2, -0.4, 0.35];
+    let mut before = previous;
+    before[1] += 0.03;
+    let input = MpcInput {
+        q: [3.0, 0.0, 0.0],
+        reference_velocity: [-0.1, 0.1, -0.2],
+        previous_command: previous,
+        command_before_previous: before,
+    };
+    let budget = SolverSettings {
+        time_budget_ns: Some(1),
+        ..SolverSettings::default()
+    };
+    ws.reset();
+    let mut clock = Ticking::per_microsecond();
+    let (u, report) = solve_ticking(&problem, &input, &budget, &mut ws, &mut clock);
+    assert_eq!(report.status, SolveStatus::BudgetFallback);
+    assert_eq!(report.qp_iterations, 0);
+    assert_eq!(u, braked(&robot, previous));
+    // The stored plan is the whole braking plan: hard-feasible, at rest at
+    // its end.
+    let plan = ws.last_solution();
+    let limits = &robot.limits;
+    let mut last = previous;
+    for uk in plan {
+        for i in 0..3 {
+            let step = limits.acceleration_max[i] * robot.sample_time;
+            assert!(uk[i].abs() <= limits.velocity_max[i]);
+            assert!((uk[i] - last[i]).abs() <= step + 1e-12, "{plan:?}");
+        }
+        last = *uk;
+    }
+    assert_eq!(plan[plan.len() - 1], [0.0; 3], "{plan:?}");
+    // Without the budget the same restart solves.
+    ws.reset();
+    let (_, free) = solve(&problem, &input, &SolverSettings::default(), &mut *ws).unwrap();
+    assert_eq!(free.status, SolveStatus::Converged, "{free:?}");
 }

@@ -78,7 +78,8 @@ pub enum CommandStatus {
     LineSearchFailure = 6,
     /// The time budget ran out in the solver's first QP; `u` is the answer
     /// that needs none: zero at rest, else the last plan advanced by one
-    /// sample (never twice in a row).
+    /// sample (never twice in a row), else the previous command one
+    /// acceleration step slower per joint (braking).
     BudgetFallback = 7,
 }
 

@@ -82,7 +82,8 @@ pub const MPC_SOLVE_LINE_SEARCH_FAILURE: i32 = 4;
 /// No solve happened: the last [`mpc_solve`] returned an error.
 pub const MPC_SOLVE_NOT_SOLVED: i32 = 5;
 /// The time budget ran out in the first QP: the command is zero at rest,
-/// else the last plan advanced by one sample (never twice in a row).
+/// else the last plan advanced by one sample (never twice in a row), else
+/// the previous command one acceleration step slower per joint (braking).
 pub const MPC_SOLVE_BUDGET_FALLBACK: i32 = 6;
 
 // Why a QP failed ([`MpcReport::qp_failure`]).

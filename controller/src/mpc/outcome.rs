@@ -22,7 +22,9 @@ pub enum SolveStatus {
     /// the command is the answer that needs none: at rest (a zero command
     /// history) zero, so that the robot stays at rest; moving, the last
     /// solve's plan advanced by one sample (never two solves in a row, so
-    /// an old plan is never followed further). The QP's working set is
+    /// an old plan is never followed further), or where there is no such
+    /// plan, every joint one acceleration step slower than the previous
+    /// command (braking to rest). The QP's working set is
     /// kept, and the next solve resumes from it (see
     /// [`SolverSettings::time_budget_ns`](crate::mpc::SolverSettings::time_budget_ns)).
     BudgetFallback,

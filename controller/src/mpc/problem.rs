@@ -63,15 +63,18 @@ pub struct SolverSettings {
     /// ([`SolveStatus::TimeBudget`](crate::mpc::SolveStatus::TimeBudget)). The first QP stops the same way
     /// wherever an answer without any step is safe
     /// ([`SolveStatus::BudgetFallback`](crate::mpc::SolveStatus::BudgetFallback)): at rest
-    /// (a zero command history), where the command is zero, and while
-    /// moving if the last solve did not fall back itself, where the command
-    /// is the last plan advanced by one sample. The QP keeps its working
-    /// set, so the next solve resumes it: at rest it meets the same QP
-    /// while the reference stays, and finishes it within a few samples
-    /// (the start is delayed by those). So the budget bounds every solve,
-    /// up to an iteration longer than the mean that predicted it and the
-    /// fallback's evaluation, except the one right after a fallback while
-    /// moving, whose first QP always finishes.
+    /// (a zero command history), where the command is zero; while moving
+    /// after a solve that did not fall back itself, the last plan advanced
+    /// by one sample; while moving otherwise (a reset workspace, a restart,
+    /// the solve right after a fallback), a braking plan: every joint one
+    /// acceleration step slower per sample than the previous command, down
+    /// to rest. The QP keeps its working set, so the next solve resumes it:
+    /// at rest it meets the same QP while the reference stays, and
+    /// finishes it within a few samples (the start is delayed by those).
+    /// So the budget bounds every solve, up to an active-set iteration
+    /// longer than the mean that predicted it and the fallback's
+    /// evaluation; a machine too slow for any QP brakes the robot to rest
+    /// and holds it there.
     pub time_budget_ns: Option<u64>,
     /// L1 weight ρ of every soft row (jerk, position, end-effector velocity).
     pub soft_penalty: f64,

@@ -348,12 +348,16 @@ pub(super) fn solve<const N: usize>(
         saved_bound_multipliers.as_flattened_mut(),
         (setup.rows(), n),
     )?;
-    // A time budget may stop the first QP too where a safe answer exists
-    // without it: at rest (no command in the history) the initial
-    // iterate's command, which keeps the robot at rest; moving, the stored
-    // plan advanced by one sample, at most MAX_STALE_STEPS samples in a row.
+    // A time budget may stop the first QP too, since a safe answer exists
+    // without it (see `Fallback`).
     let at_rest = input.previous_command == [0.0; 3] && input.command_before_previous == [0.0; 3];
-    let may_stop_first_qp = at_rest || (warm_started && *stale_steps < MAX_STALE_STEPS);
+    let fallback = if at_rest {
+        Fallback::Rest
+    } else if warm_started && *stale_steps < MAX_STALE_STEPS {
+        Fallback::StoredPlan
+    } else {
+        Fallback::Braking
+    };
     let scratch = scratch.as_flattened_mut();
     loop {
         qp_at_iterate(&setup, it.u, stages, qp, qp_rows_for, report.sqp_iterations)?;
@@ -370,9 +374,7 @@ pub(super) fn solve<const N: usize>(
         }
         observer.qp_built(iteration, qp);
         let (qp_report, stopped) = match settings.time_budget_ns {
-            Some(budget) if iteration > 0 || may_stop_first_qp => {
-                qp_within_budget(backend, qp, &qp_settings, clock, start, budget)
-            }
+            Some(budget) => qp_within_budget(backend, qp, &qp_settings, clock, start, budget),
             _ => (backend.solve(qp, &qp_settings), false),
         };
         report.sqp_iterations = iteration + 1;
@@ -384,7 +386,7 @@ pub(super) fn solve<const N: usize>(
                 // SQP stops before an iteration.
                 SolveStatus::TimeBudget
             } else {
-                fall_back_to_stored_plan(&setup, stages, &mut it, at_rest, stale_steps);
+                fall_back(&setup, stages, &mut it, fallback, stale_steps);
                 SolveStatus::BudgetFallback
             };
             break;
@@ -491,27 +493,56 @@ fn stop_before_qp<const N: usize>(
     None
 }
 
-/// The answer when a time budget stopped the first QP: at rest the zero
-/// plan, moving the stored plan one sample on, its last input held; the
-/// iterate's evaluation follows it.
-fn fall_back_to_stored_plan<const N: usize>(
+/// The answer when a time budget stops the first QP, where no step was
+/// taken: one that needs no QP and is hard-feasible.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Fallback {
+    /// At rest (a zero command history): the zero plan, which keeps the
+    /// robot at rest.
+    Rest,
+    /// Moving, after a solve that did not fall back itself: its plan one
+    /// sample on, its last input held (at most [`MAX_STALE_STEPS`] samples
+    /// in a row, so that an old plan is not followed further).
+    StoredPlan,
+    /// Moving without a plan to follow (a reset workspace, a restart, or
+    /// right after a fallback): every joint slows by one acceleration step
+    /// per sample from the previous command, down to rest.
+    ///
+    /// Why: before, this first QP always finished, so a budget bounded
+    /// every solve but these; from a reset workspace while moving that
+    /// QP took up to 500 active-set iterations (1.7 ms on the reference
+    /// machine against a 150 µs budget, `adversarial`).
+    Braking,
+}
+
+/// Replaces the iterate by the [`Fallback`]'s plan, its evaluation
+/// following it.
+fn fall_back<const N: usize>(
     setup: &Setup,
     stages: &mut Stages<N>,
     it: &mut Iterate,
-    at_rest: bool,
+    fallback: Fallback,
     stale_steps: &mut u32,
 ) {
-    if at_rest {
-        // Zero history: the zero plan is hard-feasible.
-        if it.u.iter().flatten().any(|&x| x != 0.0) {
-            it.u.fill([0.0; 3]);
-            it.eval = formulation::evaluate(setup, it.u, stages, Derivatives::None);
+    match fallback {
+        Fallback::Rest => {
+            // Zero history: the zero plan is hard-feasible.
+            if it.u.iter().flatten().any(|&x| x != 0.0) {
+                it.u.fill([0.0; 3]);
+                it.eval = formulation::evaluate(setup, it.u, stages, Derivatives::None);
+            }
+            *stale_steps = 0;
         }
-        *stale_steps = 0;
-    } else {
-        it.u.copy_within(1.., 0);
-        setup.project_hard(it.u);
-        it.eval = formulation::evaluate(setup, it.u, stages, Derivatives::None);
-        *stale_steps += 1;
+        Fallback::StoredPlan => {
+            it.u.copy_within(1.., 0);
+            setup.project_hard(it.u);
+            it.eval = formulation::evaluate(setup, it.u, stages, Derivatives::None);
+            *stale_steps += 1;
+        }
+        Fallback::Braking => {
+            setup.braking_plan(it.u);
+            it.eval = formulation::evaluate(setup, it.u, stages, Derivatives::None);
+            *stale_steps = stale_steps.saturating_add(1);
+        }
     }
 }

@@ -21,8 +21,8 @@ pub struct MpcWorkspace<const N: usize> {
     /// next warm-started solve starts.
     pub(super) warm_damping: f64,
     /// Consecutive solves that a time budget stopped in their first QP while
-    /// moving, each answering with the stored plan advanced by one sample
-    /// (see [`SolverSettings::time_budget_ns`](crate::mpc::SolverSettings::time_budget_ns)).
+    /// moving, answering with the stored plan advanced by one sample or,
+    /// from the second on, with a braking plan (see [`SolverSettings::time_budget_ns`](crate::mpc::SolverSettings::time_budget_ns)).
     pub(super) stale_steps: u32,
     /// `(N_p, N_c)` of the last complete QP build, whose position,
     /// acceleration and jerk rows the QP still holds; `(0, 0)` for none.

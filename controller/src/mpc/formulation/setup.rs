@@ -181,6 +181,29 @@ impl<'a> Setup<'a> {
         (lo, hi)
     }
 
+    /// The plan that slows every joint by one acceleration step per input
+    /// from the previous command (clamped into the velocity box) until it
+    /// is at rest: hard-feasible by construction (each input within the
+    /// box and one acceleration step of the one before).
+    pub fn braking_plan(&self, u: &mut [[f64; 3]]) {
+        let mut speed = self.previous_in_box;
+        for uj in u.iter_mut().take(self.nc) {
+            for i in 0..3 {
+                let step = self.acceleration_step[i];
+                speed[i] = if speed[i] > step {
+                    speed[i] - step
+                } else if speed[i] < -step {
+                    speed[i] + step
+                } else {
+                    0.0
+                };
+                uj[i] = speed[i];
+            }
+        }
+        // A no-op for a finite history; a guard against rounding.
+        self.project_hard(u);
+    }
+
     /// Moves `u` onto the hard constraint set (velocity box and acceleration
     /// steps) by clamping each input into the interval its predecessor
     /// allows. The interval always contains the predecessor, which is inside
