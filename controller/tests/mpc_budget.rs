@@ -10,8 +10,8 @@ use std::cell::Cell;
 use std::rc::Rc;
 
 use controller::mpc::{
-    MpcInput, MpcParams, MpcWorkspace, NoClock, SolveStatus, SolverSettings, SqpObserver, solve,
-    solve_with,
+    MpcInput, MpcParams, MpcWorkspace, NoClock, SolveStatus, SolverSettings, SqpObserver,
+    safe_command, solve, solve_with,
 };
 use controller::qp::{BuiltinQp, QpReport, QpWorkspace};
 use mpc_support::*;
@@ -244,25 +244,6 @@ fn a_budget_that_runs_out_in_a_later_qp_answers_with_the_iterate_so_far() {
     assert_eq!(u, after_one_step);
 }
 
-/// The command of one sample of the braking plan from `previous`: each
-/// joint one acceleration step slower, down to rest.
-fn braked(robot: &controller::robot::RobotModel, previous: [f64; 3]) -> [f64; 3] {
-    let limits = &robot.limits;
-    let mut out = [0.0; 3];
-    for i in 0..3 {
-        let step = limits.acceleration_max[i] * robot.sample_time;
-        let v = previous[i].clamp(-limits.velocity_max[i], limits.velocity_max[i]);
-        out[i] = if v > step {
-            v - step
-        } else if v < -step {
-            v + step
-        } else {
-            0.0
-        };
-    }
-    out
-}
-
 #[test]
 fn moving_a_budget_fallback_follows_the_last_plan_one_sample_then_brakes() {
     let robot = robot();
@@ -301,7 +282,7 @@ fn moving_a_budget_fallback_follows_the_last_plan_one_sample_then_brakes() {
             "sample {sample}"
         );
         assert_eq!(report.qp_iterations, 0, "sample {sample}");
-        let expected = braked(&robot, speed);
+        let expected = safe_command(&robot, &speed);
         for (a, b) in u.iter().zip(&expected) {
             assert!(
                 (a - b).abs() <= 1e-12,
@@ -316,7 +297,7 @@ fn moving_a_budget_fallback_follows_the_last_plan_one_sample_then_brakes() {
 }
 
 #[test]
-fn a_budget_bounds_a_cold_solve_while_moving_by_braking() {
+fn moving_without_a_plan_a_stopped_or_failed_first_qp_brakes() {
     let robot = robot();
     let table = room_table();
     let problem = problem(&robot, &table, MpcParams::baseline());
@@ -341,7 +322,7 @@ fn a_budget_bounds_a_cold_solve_while_moving_by_braking() {
     let (u, report) = solve_ticking(&problem, &input, &budget, &mut ws, &mut clock);
     assert_eq!(report.status, SolveStatus::BudgetFallback);
     assert_eq!(report.qp_iterations, 0);
-    assert_eq!(u, braked(&robot, previous));
+    assert_eq!(u, safe_command(&robot, &previous));
     // The stored plan is the whole braking plan: hard-feasible, at rest at
     // its end.
     let plan = ws.last_solution();
@@ -360,4 +341,26 @@ fn a_budget_bounds_a_cold_solve_while_moving_by_braking() {
     ws.reset();
     let (_, free) = solve(&problem, &input, &SolverSettings::default(), &mut *ws).unwrap();
     assert_eq!(free.status, SolveStatus::Converged, "{free:?}");
+    // A first QP that fails there (one active-set iteration allowed) brakes
+    // too, instead of holding the previous command.
+    ws.reset();
+    let starved = SolverSettings {
+        max_qp_iterations: 1,
+        ..SolverSettings::default()
+    };
+    let (u, failed) = solve(&problem, &input, &starved, &mut *ws).unwrap();
+    assert!(
+        matches!(failed.status, SolveStatus::QpFailure(_)),
+        "{failed:?}"
+    );
+    assert_eq!(u, safe_command(&robot, &previous));
+    // At rest it holds the robot there, as before.
+    ws.reset();
+    let rest = at_rest([3.0, 0.0, 0.0], [-0.1, 0.1, -0.2]);
+    let (u, failed) = solve(&problem, &rest, &starved, &mut *ws).unwrap();
+    assert!(
+        matches!(failed.status, SolveStatus::QpFailure(_)),
+        "{failed:?}"
+    );
+    assert_eq!(u, [0.0; 3]);
 }

@@ -60,7 +60,8 @@ pub enum CommandStatus {
     /// inside the hard limits.
     IterationLimit = 1,
     /// A QP subproblem failed; `u` is the best iterate so far, inside the
-    /// hard limits.
+    /// hard limits (the previous command one acceleration step slower where
+    /// the first QP failed while moving without a plan).
     SolverFailed = 2,
     /// The controller refused the state (non-finite, outside the limits, a
     /// sphere inside an obstacle or outside the ESDF) and `u` is its

@@ -74,7 +74,9 @@ pub const MPC_SOLVE_CONVERGED: i32 = 0;
 pub const MPC_SOLVE_ITERATION_LIMIT: i32 = 1;
 /// The time budget stopped the solve.
 pub const MPC_SOLVE_TIME_BUDGET: i32 = 2;
-/// A QP subproblem failed ([`MpcReport::qp_failure`] tells how).
+/// A QP subproblem failed ([`MpcReport::qp_failure`] tells how); the
+/// command is the best iterate, or braking where the first QP failed while
+/// moving without a stored plan.
 pub const MPC_SOLVE_QP_FAILURE: i32 = 3;
 /// The line search found no decrease of the merit function, or only poor
 /// steps with the damping at its cap; the command is the best iterate's.

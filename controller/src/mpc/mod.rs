@@ -271,13 +271,7 @@ pub fn safe_command(robot: &RobotModel, previous_command: &[f64; 3]) -> [f64; 3]
         if !(p.is_finite() && v_max.is_finite() && step.is_finite()) {
             continue;
         }
-        let v = formulation::clamp(p, -v_max.abs(), v_max.abs());
-        let slowed = libm::fabs(v) - step.abs();
-        *slot = if slowed > 0.0 {
-            libm::copysign(slowed, v)
-        } else {
-            0.0
-        };
+        *slot = formulation::braked(p, v_max, step);
     }
     out
 }

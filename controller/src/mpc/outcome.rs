@@ -28,7 +28,10 @@ pub enum SolveStatus {
     /// kept, and the next solve resumes from it (see
     /// [`SolverSettings::time_budget_ns`](crate::mpc::SolverSettings::time_budget_ns)).
     BudgetFallback,
-    /// The QP subproblem did not solve; the best iterate so far is returned.
+    /// The QP subproblem did not solve; the best iterate so far is returned
+    /// (where the first QP failed while moving without a stored plan to
+    /// follow, the braking plan of [`BudgetFallback`](Self::BudgetFallback)
+    /// instead of the previous command held).
     QpFailure(QpStatus),
     /// No step along the QP direction decreased the merit function (at a
     /// non-smooth point of the ESDF, or at the limit of floating point), or

@@ -396,6 +396,11 @@ pub(super) fn solve<const N: usize>(
         }
         if qp_report.status != QpStatus::Optimal || qp.solution().len() != n {
             report.status = SolveStatus::QpFailure(qp_report.status);
+            if iteration == 0 && fallback == Fallback::Braking {
+                // Moving without a plan, the iterate is the previous
+                // command held: brake instead of following it blind.
+                fall_back(&setup, stages, &mut it, fallback, stale_steps);
+            }
             break;
         }
         report.kkt_residual =

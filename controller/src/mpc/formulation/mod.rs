@@ -30,7 +30,7 @@ mod tests;
 mod tracking;
 
 pub use setup::HessianModel;
-pub(crate) use setup::{Setup, clamp};
+pub(crate) use setup::{Setup, braked, clamp};
 pub(crate) use stages::Stages;
 
 use barrier::{PlanarCurvature, barrier_hessian, barrier_stage};

@@ -189,14 +189,7 @@ impl<'a> Setup<'a> {
         let mut speed = self.previous_in_box;
         for uj in u.iter_mut().take(self.nc) {
             for i in 0..3 {
-                let step = self.acceleration_step[i];
-                speed[i] = if speed[i] > step {
-                    speed[i] - step
-                } else if speed[i] < -step {
-                    speed[i] + step
-                } else {
-                    0.0
-                };
+                speed[i] = braked(speed[i], self.velocity_max[i], self.acceleration_step[i]);
                 uj[i] = speed[i];
             }
         }
@@ -230,6 +223,19 @@ impl<'a> Setup<'a> {
             }
             before = Vector3::from(*uj);
         }
+    }
+}
+
+/// One sample of braking: `v` clamped into `±v_max`, then one
+/// acceleration `step` closer to zero, not past it (the safe command's rule
+/// and the braking plan's).
+pub(crate) fn braked(v: f64, v_max: f64, step: f64) -> f64 {
+    let v = clamp(v, -v_max.abs(), v_max.abs());
+    let slowed = libm::fabs(v) - step.abs();
+    if slowed > 0.0 {
+        libm::copysign(slowed, v)
+    } else {
+        0.0
     }
 }
 
