@@ -104,16 +104,14 @@ fn solve_first_qp_free(
         in_first_qp: Rc::clone(&in_first_qp),
         inner: Ticking::per_microsecond(),
     };
-    solve_with(
+    solve_timed(
         problem,
         input,
         settings,
         ws,
-        &mut BuiltinQp,
         &mut clock,
         &mut FirstQpMarker(in_first_qp),
     )
-    .unwrap()
 }
 
 /// A solve timed by `clock` with the built-in QP.
@@ -124,6 +122,25 @@ fn solve_ticking(
     ws: &mut MpcWorkspace<N>,
     clock: &mut Ticking,
 ) -> ([f64; 3], controller::mpc::SolveReport) {
+    solve_timed(
+        problem,
+        input,
+        settings,
+        ws,
+        clock,
+        &mut controller::mpc::NoObserver,
+    )
+}
+
+/// A solve with the built-in QP, timed by `clock` and watched by `observer`.
+fn solve_timed(
+    problem: &controller::mpc::MpcProblem,
+    input: &MpcInput,
+    settings: &SolverSettings,
+    ws: &mut MpcWorkspace<N>,
+    clock: &mut impl controller::mpc::Clock,
+    observer: &mut impl SqpObserver<N>,
+) -> ([f64; 3], controller::mpc::SolveReport) {
     solve_with(
         problem,
         input,
@@ -131,7 +148,7 @@ fn solve_ticking(
         ws,
         &mut BuiltinQp,
         clock,
-        &mut controller::mpc::NoObserver,
+        observer,
     )
     .unwrap()
 }
