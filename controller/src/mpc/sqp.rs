@@ -513,10 +513,10 @@ enum Fallback {
     /// right after a fallback): every joint slows by one acceleration step
     /// per sample from the previous command, down to rest.
     ///
-    /// Why: before, this first QP always finished, so a budget bounded
-    /// every solve but these; from a reset workspace while moving that
-    /// QP took up to 500 active-set iterations (1.7 ms on the reference
-    /// machine against a 150 µs budget, `adversarial`).
+    /// Why: without an answer here this first QP has to finish, and from a
+    /// reset workspace while moving it takes up to 500 active-set
+    /// iterations (1.8 ms on the reference machine against a 150 µs
+    /// budget, `adversarial`).
     Braking,
 }
 
