@@ -175,8 +175,19 @@ proptest! {
                 Ok((u, report)) => {
                     prop_assert!(finite);
                     prop_assert!(report.cost.is_finite() && !report.command_clamped);
+                    // Every status's command is hard-feasible: inside the
+                    // velocity box and one acceleration step of the previous
+                    // command (taken into the box), fallbacks included.
+                    let limits = &robot.limits;
                     for i in 0..3 {
-                        prop_assert!(u[i].abs() <= robot.limits.velocity_max[i]);
+                        let v_max = limits.velocity_max[i];
+                        let step = limits.acceleration_max[i] * robot.sample_time;
+                        let held = previous[i].clamp(-v_max, v_max);
+                        prop_assert!(u[i].abs() <= v_max);
+                        prop_assert!(
+                            (u[i] - held).abs() <= step * (1.0 + 1e-9),
+                            "joint {i}: {u:?} from {previous:?}, {:?}", report.status
+                        );
                     }
                 }
                 Err(controller::mpc::SolveError::NonFiniteInput { .. }) => prop_assert!(!finite),
