@@ -451,6 +451,41 @@ fn a_time_budget_with_the_callers_clock_bounds_the_solve() {
 }
 
 #[test]
+fn moving_from_a_fresh_workspace_a_budget_with_no_time_brakes() {
+    let mut ws = buffer();
+    let p = ws.as_mut_ptr().cast::<core::ffi::c_void>();
+    let (robot, table) = (robot(), table());
+    let status = unsafe { mpc_init(p, MPC_WORKSPACE_SIZE, &robot, table.as_ptr(), table.len()) };
+    assert_eq!(status, MPC_OK);
+    let mut now = 0u64;
+    let user = (&raw mut now).cast::<core::ffi::c_void>();
+    assert_eq!(
+        unsafe { mpc_set_time_budget(p, 1, Some(ticking), user) },
+        MPC_OK
+    );
+    // A controller started while the robot moves: no stored plan.
+    let moving = MpcCInput {
+        previous_command: [0.2, -0.4, 0.35],
+        command_before_previous: [0.2, -0.4, 0.35],
+        ..input([1.0, 0.0, 0.0])
+    };
+    let mut command = [f64::NAN; 3];
+    assert_eq!(
+        unsafe { mpc_solve(p, &moving, command.as_mut_ptr()) },
+        MPC_OK
+    );
+    let mut report = MpcReport::failed(0, 0);
+    assert_eq!(unsafe { mpc_last_report(p, &mut report) }, MPC_OK);
+    assert_eq!(report.solve_status, MPC_SOLVE_BUDGET_FALLBACK);
+    assert_eq!(report.qp_iterations, 0);
+    // One acceleration step slower per joint (0.025 m/s, 0.05 rad/s).
+    let expected = [0.175, -0.35, 0.3];
+    for (got, want) in command.iter().zip(expected) {
+        assert!((got - want).abs() < 1e-12, "{command:?}");
+    }
+}
+
+#[test]
 fn params_are_validated_not_clamped() {
     let mut ws = buffer();
     let p = ws.as_mut_ptr().cast::<core::ffi::c_void>();
