@@ -195,6 +195,17 @@ fn buffer() -> Box<[u64]> {
     std::vec![0u64; MPC_WORKSPACE_SIZE.div_ceil(8)].into_boxed_slice()
 }
 
+/// A workspace initialized for [`robot`] and [`table`], with the table it
+/// borrows (keep both alive while the workspace is used).
+fn initialized() -> (Box<[u64]>, Vec<u8>) {
+    let mut ws = buffer();
+    let p = ws.as_mut_ptr().cast::<core::ffi::c_void>();
+    let (robot, table) = (robot(), table());
+    let status = unsafe { mpc_init(p, MPC_WORKSPACE_SIZE, &robot, table.as_ptr(), table.len()) };
+    assert_eq!(status, MPC_OK);
+    (ws, table)
+}
+
 /// A small robot and a room-sized table with one wall at x = 6 m.
 fn robot() -> MpcRobot {
     let sphere = |link, along| MpcSphere {
@@ -325,12 +336,8 @@ fn init_checks_pointers_size_alignment_and_data() {
 
 #[test]
 fn solve_tracks_reports_and_falls_back_to_the_safe_command() {
-    let mut ws = buffer();
+    let (mut ws, _table) = initialized();
     let p = ws.as_mut_ptr().cast::<core::ffi::c_void>();
-    let robot = robot();
-    let table = table();
-    let status = unsafe { mpc_init(p, MPC_WORKSPACE_SIZE, &robot, table.as_ptr(), table.len()) };
-    assert_eq!(status, MPC_OK);
     let mut report = MpcReport::failed(0, 0);
     assert_eq!(
         unsafe { mpc_last_report(p, &mut report) },
@@ -354,7 +361,7 @@ fn solve_tracks_reports_and_falls_back_to_the_safe_command() {
         assert_ne!(report.solve_status, MPC_SOLVE_NOT_SOLVED);
         assert!(report.cost.is_finite());
         for (q, u) in q.iter_mut().zip(command) {
-            *q += robot.sample_time * u;
+            *q += robot().sample_time * u;
         }
         (before, previous) = (previous, command);
     }
@@ -400,11 +407,8 @@ unsafe extern "C" fn ticking(user: *mut core::ffi::c_void) -> u64 {
 
 #[test]
 fn a_time_budget_with_the_callers_clock_bounds_the_solve() {
-    let mut ws = buffer();
+    let (mut ws, _table) = initialized();
     let p = ws.as_mut_ptr().cast::<core::ffi::c_void>();
-    let (robot, table) = (robot(), table());
-    let status = unsafe { mpc_init(p, MPC_WORKSPACE_SIZE, &robot, table.as_ptr(), table.len()) };
-    assert_eq!(status, MPC_OK);
     let mut now = 0u64;
     let user = (&raw mut now).cast::<core::ffi::c_void>();
     let mut report = MpcReport::failed(0, 0);
@@ -452,11 +456,8 @@ fn a_time_budget_with_the_callers_clock_bounds_the_solve() {
 
 #[test]
 fn moving_from_a_fresh_workspace_a_budget_with_no_time_brakes() {
-    let mut ws = buffer();
+    let (mut ws, _table) = initialized();
     let p = ws.as_mut_ptr().cast::<core::ffi::c_void>();
-    let (robot, table) = (robot(), table());
-    let status = unsafe { mpc_init(p, MPC_WORKSPACE_SIZE, &robot, table.as_ptr(), table.len()) };
-    assert_eq!(status, MPC_OK);
     let mut now = 0u64;
     let user = (&raw mut now).cast::<core::ffi::c_void>();
     assert_eq!(
